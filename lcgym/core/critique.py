@@ -1,0 +1,248 @@
+"""The structured language label of one transition and the per-task label schema.
+
+A :class:`Critique` holds the three components of the paper's labels (Sec. 4.2):
+task progress ``<T>`` (a stage index), action optimality ``<A>`` (good/bad) and movement
+guidance ``<M>`` (a tuple of :class:`Guidance` items, one per slot that fires). The
+:class:`LabelSchema` of a task turns it into
+
+* text, via seeded phrase pools (:meth:`LabelSchema.render`),
+* categorical codes, one per classifier head (label-rules.md §10, used by LC-*-classifier),
+* a scalar reward (used by LC-*-reward and the offline-RL baselines).
+
+Label reward (documented mapping)::
+
+    r = (+1 if <A> is good else -1) + progress(<T>)
+
+where ``progress`` is the stage's declared progress in [0, 1] (0 for the first stage of a
+task, 1 for the last; tasks whose stages are not ordered, such as Maze directions, use 0).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from lcgym.core.templates import (
+    BAD_ACTION,
+    DEFAULT_STYLE,
+    DEGREE_WORDS,
+    GOOD_ACTION,
+    RECOMMEND,
+    Fragment,
+    Style,
+    assemble,
+    degree_bucket,
+    pick,
+)
+
+ConnectiveKind = Literal["positive", "negative"]
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One task-progress stage: its name, sentence pool and progress value in [0, 1]."""
+
+    name: str
+    sentences: tuple[str, ...]
+    progress: float = 0.0
+
+
+@dataclass(frozen=True)
+class AxisSlot:
+    """A movement-guidance axis slot: classes ``absent``, ``+`` (residual ≥ 0), ``-``.
+
+    The phrase is a recommend template (§1.5) with a direction word for the sign and a degree
+    adverb from the magnitude bucket (0.01 / 0.03).
+    """
+
+    name: str
+    positive: tuple[str, ...]
+    negative: tuple[str, ...]
+    templates: tuple[str, ...] = RECOMMEND
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        return ("absent", self.positive[0], self.negative[0])
+
+    def phrase(self, value: int, magnitude: float, rng: np.random.Generator) -> str:
+        words = self.positive if value == 1 else self.negative
+        direction = pick(words, rng)
+        degree = pick(DEGREE_WORDS[degree_bucket(magnitude)], rng)
+        return pick(self.templates, rng).format(direction=direction, degree=degree)
+
+
+@dataclass(frozen=True)
+class PhraseSlot:
+    """A movement-guidance phrase family: class 0 is ``absent``, class k draws from pool k-1."""
+
+    name: str
+    names: tuple[str, ...]
+    pools: tuple[tuple[str, ...], ...]
+
+    def __post_init__(self) -> None:
+        if len(self.names) != len(self.pools):
+            raise ValueError(f"slot {self.name!r}: {len(self.names)} names for {len(self.pools)}")
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        return ("absent", *self.names)
+
+    def phrase(self, value: int, magnitude: float, rng: np.random.Generator) -> str:
+        del magnitude
+        return pick(self.pools[value - 1], rng)
+
+
+Slot = AxisSlot | PhraseSlot
+
+
+@dataclass(frozen=True)
+class Guidance:
+    """One fired guidance slot: ``value`` ≥ 1 is the class index, ``magnitude`` the residual."""
+
+    slot: str
+    value: int
+    magnitude: float = 0.0
+
+
+@dataclass(frozen=True)
+class ConnectiveRule:
+    """Which connective pool precedes A and each guidance item (label-rules §2–§7 per task).
+
+    ``m_*_first`` applies to the first guidance item, ``m_*_rest`` to the following ones.
+    """
+
+    a_good: ConnectiveKind = "positive"
+    a_bad: ConnectiveKind = "negative"
+    m_good_first: ConnectiveKind = "positive"
+    m_good_rest: ConnectiveKind = "positive"
+    m_bad_first: ConnectiveKind = "positive"
+    m_bad_rest: ConnectiveKind = "positive"
+
+    def before_action(self, optimal: bool) -> ConnectiveKind:
+        return self.a_good if optimal else self.a_bad
+
+    def before_guidance(self, optimal: bool, index: int) -> ConnectiveKind:
+        if optimal:
+            return self.m_good_first if index == 0 else self.m_good_rest
+        return self.m_bad_first if index == 0 else self.m_bad_rest
+
+
+@dataclass(frozen=True)
+class Head:
+    """One classifier head: its name, label component and class names."""
+
+    name: str
+    component: Literal["T", "A", "M"]
+    classes: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class LabelSchema:
+    """Everything a task declares about its labels: stages, pools, slots, connectives."""
+
+    task: str
+    stages: tuple[Stage, ...]
+    slots: tuple[Slot, ...]
+    connectives: ConnectiveRule = ConnectiveRule()
+    good_action: tuple[str, ...] = GOOD_ACTION
+    bad_action: tuple[str, ...] = BAD_ACTION
+
+    def __post_init__(self) -> None:
+        names = [s.name for s in self.slots]
+        if len(set(names)) != len(names) or {"stage", "optimal"} & set(names):
+            raise ValueError(f"slot names must be unique and not 'stage'/'optimal': {names}")
+
+    @property
+    def heads(self) -> tuple[Head, ...]:
+        """Classifier heads: stage, optimality, then one per guidance slot (§10)."""
+        return (
+            Head("stage", "T", tuple(s.name for s in self.stages)),
+            Head("optimal", "A", ("bad", "good")),
+            *(Head(s.name, "M", s.classes) for s in self.slots),
+        )
+
+    def slot(self, name: str) -> Slot:
+        for slot in self.slots:
+            if slot.name == name:
+                return slot
+        raise KeyError(f"task {self.task!r} has no guidance slot {name!r}")
+
+    def critique(self, stage: int, optimal: bool, guidance: Sequence[Guidance] = ()) -> Critique:
+        """Build a validated, text-less critique of this schema."""
+        if not 0 <= stage < len(self.stages):
+            raise ValueError(f"stage {stage} out of range for task {self.task!r}")
+        order = {s.name: i for i, s in enumerate(self.slots)}
+        for item in guidance:
+            n_classes = len(self.slot(item.slot).classes)
+            if not 1 <= item.value < n_classes:
+                raise ValueError(f"slot {item.slot!r}: class {item.value} out of range")
+        items = tuple(sorted(guidance, key=lambda g: order[g.slot]))
+        return Critique(schema=self, stage=stage, optimal=bool(optimal), guidance=items)
+
+    def fragments(self, critique: Critique, rng: np.random.Generator) -> list[Fragment]:
+        """The T, A and M fragments of a critique, with their connective pools."""
+        fragments = [
+            Fragment("T", pick(self.stages[critique.stage].sentences, rng)),
+            Fragment(
+                "A",
+                pick(self.good_action if critique.optimal else self.bad_action, rng),
+                self.connectives.before_action(critique.optimal),
+            ),
+        ]
+        for index, item in enumerate(critique.guidance):
+            text = self.slot(item.slot).phrase(item.value, item.magnitude, rng)
+            kind = self.connectives.before_guidance(critique.optimal, index)
+            fragments.append(Fragment("M", text, kind))
+        return fragments
+
+    def render(
+        self, critique: Critique, rng: np.random.Generator, style: Style = DEFAULT_STYLE
+    ) -> str:
+        """Text of a critique; every random choice is drawn from ``rng``."""
+        return assemble(self.fragments(critique, rng), rng, style, optimal=critique.optimal)
+
+
+@dataclass(frozen=True)
+class Critique:
+    """The structured label of one transition (s_t, a_t, s_{t+1}).
+
+    Attributes:
+        schema: the task's label schema (vocabulary, heads, reward mapping).
+        stage: <T>, index into ``schema.stages``.
+        optimal: <A>, True if the action is judged good.
+        guidance: <M>, the fired guidance slots in the schema's slot order.
+        text: the rendered label (empty until rendered, see :meth:`with_text`).
+    """
+
+    schema: LabelSchema = field(repr=False)
+    stage: int
+    optimal: bool
+    guidance: tuple[Guidance, ...] = ()
+    text: str = ""
+
+    @property
+    def codes(self) -> np.ndarray:
+        """Class index per head (int64, shape ``(len(schema.heads),)``); slot 0 = absent."""
+        values = {g.slot: g.value for g in self.guidance}
+        codes = [self.stage, int(self.optimal)]
+        codes += [values.get(slot.name, 0) for slot in self.schema.slots]
+        return np.asarray(codes, dtype=np.int64)
+
+    @property
+    def reward(self) -> float:
+        """Scalar label reward: ±1 from <A> plus the <T> stage's progress in [0, 1]."""
+        sign = 1.0 if self.optimal else -1.0
+        return sign + float(self.schema.stages[self.stage].progress)
+
+    def with_text(self, rng: np.random.Generator, style: Style = DEFAULT_STYLE) -> Critique:
+        """A copy with ``text`` rendered from the schema's pools using ``rng``."""
+        return Critique(
+            self.schema,
+            self.stage,
+            self.optimal,
+            self.guidance,
+            self.schema.render(self, rng, style),
+        )

@@ -1,0 +1,33 @@
+"""Behaviours, collection to Minari, dataset recipes, cards and loading helpers."""
+
+from lcgym.data.behaviours import Behaviour
+from lcgym.data.card import LabelStats, render_card
+from lcgym.data.collection import (
+    EVAL_SEED_OFFSET,
+    build,
+    collect,
+    collect_episode,
+    datasets_root,
+    write_datasets,
+)
+from lcgym.data.episodes import INFO_FIELDS, Episode, MissingLabelsError, load_episodes
+from lcgym.data.recipe import MixtureEntry, Recipe, load_recipe
+
+__all__ = [
+    "EVAL_SEED_OFFSET",
+    "INFO_FIELDS",
+    "Behaviour",
+    "Episode",
+    "LabelStats",
+    "MissingLabelsError",
+    "MixtureEntry",
+    "Recipe",
+    "build",
+    "collect",
+    "collect_episode",
+    "datasets_root",
+    "load_episodes",
+    "load_recipe",
+    "render_card",
+    "write_datasets",
+]

@@ -1,0 +1,261 @@
+"""Collect labelled episodes and write them as Minari datasets (atomically, resumably).
+
+``build(recipe)`` collects D_E (expert episodes) then each mixture entry of D_G, writes
+``lcgym/<task>/expert-v0`` and ``lcgym/<task>/general-v0`` under ``MINARI_DATASETS_PATH``:
+
+* **Deterministic.** Episode ``i`` resets with env seed ``recipe.seed * 1_000_000 + i`` and
+  draws its behaviour noise from ``default_rng([recipe.seed, i, BEHAVIOUR_STREAM])``; the
+  label text comes from the env's seeded language generator.
+* **Atomic.** Datasets are written into a hidden staging folder beside the final location and
+  renamed into place only when complete; an interrupted build leaves no partial dataset.
+* **Resumable.** Each finished recipe entry is cached under ``.lcgym-cache/``; a rerun of the
+  same recipe picks up after the last finished entry. The cache is removed after the write.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import pickle
+import shutil
+import tempfile
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+import lcgym
+from lcgym.core.task import get_task
+from lcgym.data.behaviours import Behaviour
+from lcgym.data.episodes import Episode, stack_infos, to_minari_buffer
+from lcgym.data.recipe import Recipe
+
+BEHAVIOUR_STREAM = 0xBE4A
+SEEDS_PER_BUILD = 1_000_000
+EVAL_SEED_OFFSET = 10**9
+"""Evaluation episodes use env seeds from here on: disjoint from every dataset's seeds."""
+
+
+def episode_seed(recipe: Recipe, index: int) -> int:
+    """Env seed of the ``index``-th episode of a build."""
+    return recipe.seed * SEEDS_PER_BUILD + index
+
+
+def collect_episode(
+    env: gym.Env, behaviour: Behaviour, behaviour_id: int, seed: int, rng: np.random.Generator
+) -> Episode:
+    """Run one episode of ``behaviour`` on a labelled env reset with ``seed``."""
+    low = np.asarray(env.action_space.low, dtype=np.float64)
+    high = np.asarray(env.action_space.high, dtype=np.float64)
+    extra = {"behaviour": behaviour_id, "is_expert": behaviour.is_expert}
+    obs, info = env.reset(seed=seed)
+    observations, actions, rewards, terminations, truncations = [obs], [], [], [], []
+    infos = [{**info, **extra}]
+    done = False
+    while not done:
+        action = behaviour.act(info["expert_action"], low, high, rng)
+        obs, reward, terminated, truncated, info = env.step(action)
+        observations.append(obs)
+        actions.append(action)
+        rewards.append(float(reward))
+        terminations.append(bool(terminated))
+        truncations.append(bool(truncated))
+        infos.append({**info, **extra})
+        done = terminated or truncated
+    return Episode(
+        seed=seed,
+        behaviour=behaviour_id,
+        observations=np.asarray(observations, dtype=np.float64),
+        actions=np.asarray(actions, dtype=np.float32),
+        rewards=np.asarray(rewards, dtype=np.float64),
+        terminations=np.asarray(terminations, dtype=bool),
+        truncations=np.asarray(truncations, dtype=bool),
+        infos=stack_infos(infos),
+    )
+
+
+def recipe_hash(recipe: Recipe) -> str:
+    """Short content hash of a recipe (and the lcgym version), naming its build cache."""
+    payload = json.dumps({"recipe": recipe.to_dict(), "lcgym": lcgym.__version__}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()[:12]
+
+
+def _entries(recipe: Recipe) -> list[tuple[int, Behaviour, str, int]]:
+    """(behaviour id, behaviour, budget kind, budget) for D_E then every mixture entry."""
+    entries = [(0, recipe.behaviours[0], "episodes", recipe.expert_episodes)]
+    for index, entry in enumerate(recipe.mixture, start=1):
+        entries.append((index, entry.behaviour, "steps", entry.steps))
+    return entries
+
+
+def _atomic_pickle(obj: Any, path: Path) -> None:
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "wb") as file:
+        pickle.dump(obj, file, protocol=pickle.HIGHEST_PROTOCOL)
+    os.replace(tmp, path)
+
+
+def collect(recipe: Recipe, cache_dir: Path | None = None, progress: bool = True) -> list[Episode]:
+    """Collect every episode of a recipe: D_E first, then the mixture, in recipe order."""
+    task = get_task(recipe.task)
+    env = gym.make(task.env_id)
+    episodes: list[Episode] = []
+    try:
+        for behaviour_id, behaviour, budget_kind, budget in _entries(recipe):
+            cached = cache_dir / f"entry_{behaviour_id}.pkl" if cache_dir else None
+            if cached is not None and cached.exists():
+                with open(cached, "rb") as file:
+                    episodes.extend(pickle.load(file))
+                continue
+            chunk: list[Episode] = []
+            desc = f"{task.name}/{behaviour.name}"
+            with tqdm(total=budget, desc=desc, unit=budget_kind[:-1], disable=not progress) as bar:
+                used = 0
+                while used < budget:
+                    index = len(episodes) + len(chunk)
+                    rng = np.random.default_rng([recipe.seed, index, BEHAVIOUR_STREAM])
+                    episode = collect_episode(
+                        env, behaviour, behaviour_id, episode_seed(recipe, index), rng
+                    )
+                    chunk.append(episode)
+                    count = 1 if budget_kind == "episodes" else episode.steps
+                    bar.update(min(count, budget - used))
+                    used += count
+            if cached is not None:
+                _atomic_pickle(chunk, cached)
+            episodes.extend(chunk)
+    finally:
+        env.close()
+    return episodes
+
+
+@contextlib.contextmanager
+def _datasets_path(path: Path) -> Iterator[None]:
+    previous = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(path)
+    try:
+        yield
+    finally:
+        if previous is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = previous
+
+
+def datasets_root(root: str | Path | None = None) -> Path:
+    """The Minari datasets folder: ``root``, else ``$MINARI_DATASETS_PATH``, else Minari's."""
+    if root is not None:
+        path = Path(root)
+    else:
+        from minari.storage import get_dataset_path
+
+        path = Path(get_dataset_path())
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _metadata(recipe: Recipe, kind: str, episodes: list[Episode]) -> dict[str, Any]:
+    task = get_task(recipe.task)
+    part = "the expert dataset D_E" if kind == "expert" else "the general dataset D_G (⊇ D_E)"
+    return {
+        "description": (
+            f"lcgym {task.title}: {part}. {task.description} {recipe.description} Per-step "
+            "infos: critique (label text), critique_codes (classifier heads), critique_reward, "
+            "expert_action, success, behaviour, is_expert."
+        ),
+        "lcgym": {
+            "version": lcgym.__version__,
+            "task": task.name,
+            "kind": kind,
+            "recipe": recipe.to_dict(),
+            "behaviours": [b.name for b in recipe.behaviours],
+            "heads": [{"name": h.name, "classes": list(h.classes)} for h in task.schema.heads],
+            "episodes": len(episodes),
+            "seeds": [min(e.seed for e in episodes), max(e.seed for e in episodes)],
+        },
+    }
+
+
+def _create(dataset_id: str, recipe: Recipe, kind: str, episodes: list[Episode]) -> None:
+    import minari
+
+    task = get_task(recipe.task)
+    meta = _metadata(recipe, kind, episodes)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*(code_permalink|author_email).*")
+        dataset = minari.create_dataset_from_buffers(
+            dataset_id=dataset_id,
+            buffer=[to_minari_buffer(ep, i) for i, ep in enumerate(episodes)],
+            env=task.env_id,
+            eval_env=task.env_id,
+            algorithm_name=f"lcgym-recipe:{','.join(b.name for b in recipe.behaviours)}",
+            author="lcgym developers",
+            description=meta["description"],
+            requirements=[f"lcgym=={lcgym.__version__}", *task.requirements],
+            data_format="hdf5",
+        )
+    dataset.storage.update_metadata({"lcgym": meta["lcgym"]})
+
+
+def write_datasets(
+    recipe: Recipe, episodes: list[Episode], root: str | Path | None = None, overwrite: bool = False
+) -> dict[str, str]:
+    """Write D_E and D_G of ``episodes`` as Minari datasets; returns ``{kind: dataset_id}``."""
+    task = get_task(recipe.task)
+    root = datasets_root(root)
+    ids = {kind: task.dataset_id(kind) for kind in ("expert", "general")}
+    parts = {"expert": [e for e in episodes if e.is_expert], "general": episodes}
+    if not parts["expert"]:
+        raise ValueError("recipe produced no expert episodes")
+    existing = [i for i in ids.values() if (root / i).exists()]
+    if existing and not overwrite:
+        raise FileExistsError(
+            f"{', '.join(existing)} already exist(s) under {root}; rebuild with overwrite=True "
+            "(lcgym build --overwrite)"
+        )
+    staging = Path(tempfile.mkdtemp(prefix=".lcgym-staging-", dir=root))
+    try:
+        with _datasets_path(staging):
+            for kind, dataset_id in ids.items():
+                _create(dataset_id, recipe, kind, parts[kind])
+        for dataset_id in ids.values():
+            final = root / dataset_id
+            final.parent.mkdir(parents=True, exist_ok=True)
+            if final.exists():
+                os.replace(final, staging / f"replaced-{final.name}")
+            os.replace(staging / dataset_id, final)
+        for namespace in ("lcgym", f"lcgym/{task.name}"):
+            meta = root / namespace / "namespace_metadata.json"
+            if not meta.exists():
+                shutil.copyfile(staging / namespace / "namespace_metadata.json", meta)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return ids
+
+
+def build(
+    recipe: Recipe,
+    root: str | Path | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> tuple[dict[str, str], list[Episode]]:
+    """Collect a recipe (resuming from its cache) and write its two datasets."""
+    root = datasets_root(root)
+    task = get_task(recipe.task)
+    ids = [task.dataset_id(k) for k in ("expert", "general")]
+    if not overwrite and any((root / i).exists() for i in ids):
+        raise FileExistsError(
+            f"{' / '.join(ids)} already exist under {root}; pass overwrite=True (--overwrite)"
+        )
+    cache_dir = root / ".lcgym-cache" / f"{task.name}-{recipe_hash(recipe)}"
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    episodes = collect(recipe, cache_dir=cache_dir, progress=progress)
+    written = write_datasets(recipe, episodes, root=root, overwrite=overwrite)
+    shutil.rmtree(cache_dir, ignore_errors=True)
+    return written, episodes

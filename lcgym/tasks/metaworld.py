@@ -1,0 +1,456 @@
+"""MetaWorld Sweep and BoxClose (label-rules.md §4, the paper's "Environment and tasks details").
+
+Setting (the paper's): 9-D observation ``[hand xyz, object xyz, goal xyz]``; 4-D action =
+absolute target hand position + grab effort, executed by a P-controller for up to 20
+simulator steps (gain 25, early stop once the largest error is below 1e-4); horizon 30; the
+episode terminates on success. Object and goal positions are drawn on every reset from the
+env's seed.
+
+Deliberate deviations from the reference generator, each measured or argued in
+``docs/labels.md``:
+
+* **Settled reset.** MetaWorld drops the lid/cube from above the table at reset; the env
+  lets the scene settle (20 simulator steps, hand held, gripper open) before the first
+  observation, so the reset observation and the lid position captured there are real.
+* **Axis inclusion by distance.** An axis is mentioned when the step *increased* the
+  distance to the expert target on that axis (the reference mentions an axis whenever the
+  hand's coordinate decreased), with a 1 mm dead-band against simulator jitter.
+* **Lid captured at reset.** BoxClose's "lid has moved" test compares with the lid position
+  of the current episode's (settled) reset, not of the wrapper's first-ever step.
+* **Sweep grasp hold.** MetaWorld's scripted sweep policy was written for per-step deltas;
+  executed as absolute targets it starts sweeping before the gripper has closed on the cube
+  (66/100 successes, ``python bench/expert_success.py --variant scripted --tasks sweep``).
+  The expert adds one waypoint rule: at the cube with the gripper still open (opening > 0.8)
+  it holds the hand above the cube with the policy's grab effort until the gripper has
+  closed. Everything else is the scripted policy's ``_desired_pos`` / ``_grab_effort``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from functools import partial
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from lcgym.core.critique import (
+    AxisSlot,
+    ConnectiveRule,
+    Critique,
+    Guidance,
+    LabelSchema,
+    PhraseSlot,
+    Stage,
+)
+from lcgym.core.task import Task, register_task
+from lcgym.utils import require
+
+GRAB_THRESHOLD = 0.5
+"""Grab effort above which the gripper counts as commanded closed (label-rules §4)."""
+
+
+def _mw_modules() -> tuple[Any, Any, Any]:
+    require("metaworld", "metaworld==3.1.1")
+    import metaworld.policies as policies
+    import mujoco
+    from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+
+    return ALL_V3_ENVIRONMENTS, policies, mujoco
+
+
+class MetaWorldTaskEnv(gym.Env):
+    """A MetaWorld v3 task with the paper's compact observation and absolute-target actions.
+
+    Args:
+        env_name: MetaWorld v3 task name, e.g. ``"box-close-v3"``.
+        gain: P-controller gain (delta = clip(gain · (target − hand), −1, 1)).
+        max_substeps: simulator steps per action at most.
+        tolerance: early stop once max |target − hand| is below it.
+        settle_substeps: simulator steps of settling after the MetaWorld reset.
+        render_mode: forwarded to MetaWorld (``"rgb_array"`` needs an OpenGL backend).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 5}
+
+    def __init__(
+        self,
+        env_name: str,
+        gain: float = 25.0,
+        max_substeps: int = 20,
+        tolerance: float = 1e-4,
+        settle_substeps: int = 20,
+        render_mode: str | None = None,
+    ) -> None:
+        envs, _, self._mujoco = _mw_modules()
+        if env_name not in envs:
+            raise ValueError(f"unknown MetaWorld v3 task {env_name!r}")
+        self.env_name = env_name
+        self.gain, self.max_substeps, self.tolerance = gain, max_substeps, tolerance
+        self.settle_substeps = settle_substeps
+        self.render_mode = render_mode
+        mw = envs[env_name](render_mode=render_mode)
+        # Goal-observable, re-randomised on every reset from mw.np_random (seeded in reset).
+        mw._partially_observable = False
+        mw.__dict__.pop("sawyer_observation_space", None)
+        mw._freeze_rand_vec = False
+        mw.seeded_rand_vec = True
+        mw._set_task_called = True
+        mw.max_path_length = np.iinfo(np.int32).max
+        self.mw = mw
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(9,), dtype=np.float64)
+        self.action_space = spaces.Box(
+            low=np.append(mw.hand_low, -1.0).astype(np.float32),
+            high=np.append(mw.hand_high, 1.0).astype(np.float32),
+            dtype=np.float32,
+        )
+
+    @property
+    def hand(self) -> np.ndarray:
+        return np.array(self.mw.get_endeff_pos(), dtype=np.float64)
+
+    @property
+    def object_position(self) -> np.ndarray:
+        return np.array(self.mw._get_pos_objects()[:3], dtype=np.float64)
+
+    @property
+    def goal(self) -> np.ndarray:
+        return np.array(self.mw._target_pos, dtype=np.float64)
+
+    @property
+    def gripper_opening(self) -> float:
+        """Finger distance normalised to [0, 1] (MetaWorld's observation element 3)."""
+        right, left = self.mw.data.body("rightclaw").xpos, self.mw.data.body("leftclaw").xpos
+        return float(np.clip(np.linalg.norm(right - left) / 0.1, 0.0, 1.0))
+
+    def _observation(self) -> np.ndarray:
+        return np.concatenate([self.hand, self.object_position, self.goal])
+
+    def _simulate(self, delta: np.ndarray, grab: float) -> None:
+        self.mw.set_xyz_action(delta)
+        self.mw.do_simulation([grab, -grab], n_frames=self.mw.frame_skip)
+        self._mujoco.mj_forward(self.mw.model, self.mw.data)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if seed is not None:
+            self.mw.seed(int(seed))
+        self.mw.reset()
+        for _ in range(self.settle_substeps):
+            self._simulate(np.zeros(3), -1.0)
+        return self._observation(), {"success": False}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (4,):
+            raise ValueError(f"{self.env_name} expects an action of shape (4,), got {action.shape}")
+        low, high = self.action_space.low, self.action_space.high
+        target = np.clip(action[:3], low[:3], high[:3])
+        grab = float(np.clip(action[3], -1.0, 1.0))
+        delta = np.zeros(3)
+        for _ in range(self.max_substeps):
+            error = target - self.hand
+            if np.max(np.abs(error)) < self.tolerance:
+                break
+            delta = np.clip(self.gain * error, -1.0, 1.0)
+            self._simulate(delta, grab)
+        _, mw_info = self.mw.evaluate_state(self.mw._get_obs(), np.append(delta, grab))
+        success = bool(mw_info["success"])
+        return self._observation(), float(success), success, False, {"success": success}
+
+    def render(self) -> Any:
+        return self.mw.render()
+
+    def close(self) -> None:
+        self.mw.close()
+
+
+# ---------------------------------------------------------------- experts
+
+
+def _policy_view(env: MetaWorldTaskEnv) -> dict[str, np.ndarray]:
+    obs = env._observation()
+    return {"hand_pos": obs[0:3], "obj_pos": obs[3:6], "goal_pos": obs[6:9]}
+
+
+class SweepExpert:
+    """MetaWorld's ``SawyerSweepV3Policy`` waypoint + grab, plus the grasp-hold rule.
+
+    Args:
+        hold_grasp: apply the grasp-hold rule (see module docstring); ``False`` is the
+            unmodified scripted policy.
+        hold_opening: gripper opening above which the gripper still counts as open.
+    """
+
+    def __init__(self, hold_grasp: bool = True, hold_opening: float = 0.8) -> None:
+        self.policy = _mw_modules()[1].SawyerSweepV3Policy
+        self.hold_grasp, self.hold_opening = hold_grasp, hold_opening
+
+    def __call__(self, env: gym.Env) -> np.ndarray:
+        view = _policy_view(env)
+        o_d = {
+            "hand_pos": view["hand_pos"],
+            "cube_pos": view["obj_pos"],
+            "goal_pos": view["goal_pos"],
+        }
+        target = np.asarray(self.policy._desired_pos(o_d), dtype=np.float64)
+        grab = float(self.policy._grab_effort(o_d))
+        grasp_point = o_d["cube_pos"] + np.array([0.0, 0.0, 0.015])
+        at_cube = (
+            o_d["hand_pos"][0] < 0.2
+            and np.linalg.norm(o_d["hand_pos"][:2] - grasp_point[:2]) <= 0.04
+            and abs(o_d["hand_pos"][2] - grasp_point[2]) <= 0.04
+        )
+        if self.hold_grasp and at_cube and env.gripper_opening > self.hold_opening:
+            target = np.array([*grasp_point[:2], o_d["hand_pos"][2]])
+        return np.append(target, grab).astype(np.float32)
+
+
+class BoxCloseExpert:
+    """MetaWorld's ``SawyerBoxCloseV3Policy`` waypoint + grab, unmodified."""
+
+    def __init__(self) -> None:
+        self.policy = _mw_modules()[1].SawyerBoxCloseV3Policy
+
+    def __call__(self, env: gym.Env) -> np.ndarray:
+        view = _policy_view(env)
+        o_d = {
+            "hand_pos": view["hand_pos"],
+            "lid_pos": view["obj_pos"],
+            "box_pos": view["goal_pos"][:2],
+        }
+        target = np.asarray(self.policy._desired_pos(o_d), dtype=np.float64)
+        return np.append(target, float(self.policy._grab_effort(o_d))).astype(np.float32)
+
+
+# ---------------------------------------------------------------- labels
+
+
+def _gripper_pool(verb: str, participle: str) -> tuple[str, ...]:
+    return (
+        f"You should {verb} the gripper.",
+        f"You need to {verb} the gripper.",
+        f"{verb.capitalize()} the gripper.",
+        f"The gripper should be {participle}.",
+        f"You must {verb} the gripper.",
+        f"Please {verb} the gripper.",
+    )
+
+
+GRIPPER = PhraseSlot(
+    "gripper",
+    ("open", "close"),
+    (_gripper_pool("open", "opened"), _gripper_pool("close", "closed")),
+)
+AXES = (
+    AxisSlot("x", ("to the left", "toward the left"), ("to the right", "toward the right")),
+    AxisSlot("y", ("to the front", "toward the front"), ("to the back", "toward the back")),
+    AxisSlot("z", ("upward", "to the top"), ("downward", "to the bottom")),
+)
+MW_CONNECTIVES = ConnectiveRule(
+    a_good="positive", a_bad="negative", m_good_first="negative", m_good_rest="positive"
+)
+
+
+def _should_need(*phrases: str) -> tuple[str, ...]:
+    return tuple(f"You {modal} {p}." for modal in ("should", "need to") for p in phrases)
+
+
+SWEEP_SCHEMA = LabelSchema(
+    task="sweep",
+    stages=(
+        Stage(
+            "reach",
+            tuple(
+                f"You should {p} the cube."
+                for p in ("move to", "fetch", "get to", "move toward", "go to")
+            ),
+            progress=0.0,
+        ),
+        Stage(
+            "sweep",
+            (
+                "You should move sideways to the goal.",
+                "You should push sideways to the goal.",
+                "You should go sideways to the goal.",
+                "You should get sideways to the goal.",
+                "You should move sideways toward the goal.",
+            ),
+            progress=1.0,
+        ),
+    ),
+    slots=(GRIPPER, *AXES),
+    connectives=MW_CONNECTIVES,
+)
+
+BOXCLOSE_SCHEMA = LabelSchema(
+    task="boxclose",
+    stages=(
+        Stage(
+            "fetch",
+            (*_should_need("fetch the lid", "get the lid"), "You should go to the lid."),
+            progress=0.0,
+        ),
+        Stage("lift", _should_need("lift up the lid", "pick up the lid", "raise the lid"), 0.5),
+        Stage(
+            "place",
+            _should_need(
+                "place the lid on the box", "put the lid on the box", "close the lid on the box"
+            ),
+            1.0,
+        ),
+    ),
+    slots=(GRIPPER, *AXES),
+    connectives=MW_CONNECTIVES,
+)
+
+
+class MetaWorldLabeler(ABC):
+    """<A>, gripper clause and axis guidance shared by Sweep and BoxClose (label-rules §4).
+
+    * <A> bad iff ‖e − p₁‖ > ‖e − p₀‖ and ‖e − p₁‖ ≥ ``reach_tolerance``, with e the expert
+      target at s_t (the reference has no tolerance: a gripper closing at a hold waypoint
+      nudges the hand by a few mm and the expert's own step was labelled bad).
+    * gripper: e_grab > 0.5 and a_grab < 0.5 → close; e_grab < 0.5 and a_grab > 0.5 → open.
+    * axis i: mentioned iff |e_i − p₁ᵢ| > |e_i − p₀ᵢ| and |e_i − p₁ᵢ| ≥ ``axis_dead_band``;
+      direction from the sign of r = e − p₁, degree from |r_i|.
+    Subclasses decide the stage <T>.
+    """
+
+    schema: LabelSchema
+
+    def __init__(self, axis_dead_band: float = 1e-3, reach_tolerance: float = 0.01) -> None:
+        self.axis_dead_band = axis_dead_band
+        self.reach_tolerance = reach_tolerance
+        self.object_at_reset = np.zeros(3)
+
+    def reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        self.object_at_reset = np.array(obs[3:6], dtype=np.float64)
+
+    @abstractmethod
+    def stage(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> int:
+        """<T> of the transition, decided from s_{t+1} (label-rules §1.1)."""
+
+    def guidance(
+        self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray, expert: np.ndarray
+    ) -> list[Guidance]:
+        items: list[Guidance] = []
+        expert_grab, grab = float(expert[3]), float(action[3])
+        if expert_grab > GRAB_THRESHOLD and grab < GRAB_THRESHOLD:
+            items.append(Guidance("gripper", 2))
+        elif expert_grab < GRAB_THRESHOLD and grab > GRAB_THRESHOLD:
+            items.append(Guidance("gripper", 1))
+        target, before, after = expert[:3], obs[:3], next_obs[:3]
+        for i, slot in enumerate(AXES):
+            residual = float(target[i] - after[i])
+            grew = abs(residual) > abs(target[i] - before[i])
+            if grew and abs(residual) >= self.axis_dead_band:
+                items.append(Guidance(slot.name, 1 if residual >= 0 else 2, abs(residual)))
+        return items
+
+    def label(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        next_obs: np.ndarray,
+        info: dict[str, Any],
+        expert_action: np.ndarray,
+    ) -> Critique:
+        target = np.asarray(expert_action[:3], dtype=np.float64)
+        after = np.linalg.norm(target - next_obs[:3])
+        optimal = after <= np.linalg.norm(target - obs[:3]) or after < self.reach_tolerance
+        return self.schema.critique(
+            stage=self.stage(obs, action, next_obs),
+            optimal=bool(optimal),
+            guidance=self.guidance(obs, action, next_obs, expert_action),
+        )
+
+
+class SweepLabeler(MetaWorldLabeler):
+    """Sweep <T> (§4a): cube gripped iff it moved this step, is within 0.1 of the hand and
+    the grab command exceeds 0.5; "moved" ignores displacements below ``moved_tolerance``."""
+
+    schema = SWEEP_SCHEMA
+
+    def __init__(self, moved_tolerance: float = 1e-4, **kwargs: float) -> None:
+        super().__init__(**kwargs)
+        self.moved_tolerance = moved_tolerance
+
+    def stage(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> int:
+        cube, hand = next_obs[3:6], next_obs[0:3]
+        moved = np.linalg.norm(cube - obs[3:6]) > self.moved_tolerance
+        gripped = moved and np.linalg.norm(cube - hand) < 0.1 and action[3] > GRAB_THRESHOLD
+        return int(gripped)
+
+
+class BoxCloseLabeler(MetaWorldLabeler):
+    """BoxClose <T> (§4b): gripped = lid within 0.15 of the hand, moved since this episode's
+    reset (beyond ``moved_tolerance``) and grab > 0.5; lifted = lid z > 0.06.
+
+    "Gripped" stays judged from the grab command (the reference's rule): MuJoCo's pad-contact
+    test flickers off during a held lift (measured on expert episodes), so a contact rule
+    would make the stage flicker.
+    """
+
+    schema = BOXCLOSE_SCHEMA
+
+    def __init__(self, moved_tolerance: float = 1e-3, **kwargs: float) -> None:
+        super().__init__(**kwargs)
+        self.moved_tolerance = moved_tolerance
+
+    def stage(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> int:
+        lid, hand = next_obs[3:6], next_obs[0:3]
+        moved = np.linalg.norm(lid - self.object_at_reset) > self.moved_tolerance
+        gripped = np.linalg.norm(lid - hand) < 0.15 and moved and action[3] > GRAB_THRESHOLD
+        if not gripped:
+            return 0
+        return 2 if lid[2] > 0.06 else 1
+
+
+# ---------------------------------------------------------------- tasks
+
+_REQUIREMENTS = ("metaworld==3.1.1", "mujoco==3.3.0")
+_ACTIONS = ("target_x", "target_y", "target_z", "grab_effort")
+
+SWEEP = register_task(
+    Task(
+        name="sweep",
+        title="Sweep",
+        description=(
+            "MetaWorld sweep-v3: sweep the cube sideways off the table to the goal. 9-D "
+            "observation (hand, cube, goal xyz), 4-D action (absolute hand target xyz + grab "
+            "effort, executed by a P-controller for up to 20 simulator steps), horizon 30."
+        ),
+        make_base_env=partial(MetaWorldTaskEnv, "sweep-v3"),
+        make_expert=SweepExpert,
+        make_labeler=SweepLabeler,
+        schema=SWEEP_SCHEMA,
+        horizon=30,
+        observation_names=tuple(f"{b}_{a}" for b in ("hand", "cube", "goal") for a in "xyz"),
+        action_names=_ACTIONS,
+        requirements=_REQUIREMENTS,
+    )
+)
+
+BOXCLOSE = register_task(
+    Task(
+        name="boxclose",
+        title="BoxClose",
+        description=(
+            "MetaWorld box-close-v3: grasp the lid and place it on the box. 9-D observation "
+            "(hand, lid, box xyz), 4-D action (absolute hand target xyz + grab effort, "
+            "executed by a P-controller for up to 20 simulator steps), horizon 30."
+        ),
+        make_base_env=partial(MetaWorldTaskEnv, "box-close-v3"),
+        make_expert=BoxCloseExpert,
+        make_labeler=BoxCloseLabeler,
+        schema=BOXCLOSE_SCHEMA,
+        horizon=30,
+        observation_names=tuple(f"{b}_{a}" for b in ("hand", "lid", "box") for a in "xyz"),
+        action_names=_ACTIONS,
+        requirements=_REQUIREMENTS,
+    )
+)

@@ -1,0 +1,183 @@
+import hashlib
+import json
+from pathlib import Path
+from typing import ClassVar
+
+import gymnasium as gym
+import minari
+import numpy as np
+import pytest
+
+import lcgym.data.collection as collect_module
+from lcgym.core.wrapper import LanguageLabelWrapper
+from lcgym.data import (
+    Behaviour,
+    MissingLabelsError,
+    MixtureEntry,
+    Recipe,
+    build,
+    load_episodes,
+    render_card,
+)
+from lcgym.data.episodes import INFO_FIELDS, from_minari_episode
+
+
+class Interrupted(Exception):
+    """Stands for a crash or Ctrl-C in the middle of a build."""
+
+
+def tiny(task="boxclose", seed=0):
+    return Recipe(
+        task=task,
+        seed=seed,
+        expert_episodes=2,
+        mixture=(
+            MixtureEntry(Behaviour("noisy-0.05", "noisy", noise=0.05), steps=20),
+            MixtureEntry(Behaviour("random", "random"), steps=20),
+        ),
+        description="tiny test recipe",
+    )
+
+
+def hdf5_digest(root: Path, dataset_id: str) -> str:
+    data = root / dataset_id / "data" / "main_data.hdf5"
+    return hashlib.sha256(data.read_bytes()).hexdigest()
+
+
+def test_minari_round_trip_keeps_text_codes_and_behaviours(minari_root):
+    ids, episodes = build(tiny(), progress=False)
+    assert ids == {"expert": "lcgym/boxclose/expert-v0", "general": "lcgym/boxclose/general-v0"}
+    general = minari.load_dataset("lcgym/boxclose/general-v0")
+    expert = minari.load_dataset("lcgym/boxclose/expert-v0")
+    assert expert.total_episodes == 2
+    assert general.total_episodes == len(episodes)
+    assert general.total_steps == sum(e.steps for e in episodes) >= 2 + 40
+    loaded = load_episodes(general)
+    for original, back in zip(episodes, loaded, strict=True):
+        assert back.labels == original.labels
+        assert all(isinstance(t, str) and t for t in back.labels)
+        np.testing.assert_array_equal(back.codes, original.codes)
+        np.testing.assert_array_equal(back.observations, original.observations)
+        np.testing.assert_array_equal(back.actions, original.actions)
+        assert back.seed == original.seed
+        assert set(back.infos) == set(INFO_FIELDS)
+    # D_E ⊂ D_G, and is_expert marks exactly the expert episodes.
+    expert_eps = load_episodes(expert)
+    assert all(e.is_expert for e in expert_eps)
+    assert [e.seed for e in expert_eps] == [e.seed for e in loaded if e.is_expert]
+    assert sorted({e.behaviour for e in loaded}) == [0, 1, 2]
+
+
+def test_metadata_and_recovered_environment(minari_root):
+    build(tiny(), progress=False)
+    dataset = minari.load_dataset("lcgym/boxclose/general-v0")
+    meta = dataset.storage.metadata
+    assert meta["author"] == {"lcgym developers"}
+    assert "general dataset" in meta["description"]
+    assert any(r.startswith("metaworld") for r in meta["requirements"])
+    assert meta["lcgym"]["behaviours"] == ["expert", "noisy-0.05", "random"]
+    assert meta["lcgym"]["heads"][0]["name"] == "stage"
+    env = dataset.recover_environment()
+    eval_env = dataset.recover_environment(eval_env=True)
+    for e in (env, eval_env):
+        assert e.spec.id == "lcgym/BoxClose-v0"
+        _, info = e.reset(seed=123)
+        _, _, _, _, info = e.step(info["expert_action"])
+        assert info["critique"]
+    wrapper = env
+    while not isinstance(wrapper, LanguageLabelWrapper):
+        wrapper = wrapper.env
+    assert wrapper.task.name == "boxclose"
+
+
+def test_same_seed_same_dataset_files_different_seed_differs(tmp_path):
+    roots = [tmp_path / name for name in ("a", "b", "c")]
+    build(tiny(seed=0), root=roots[0], progress=False)
+    build(tiny(seed=0), root=roots[1], progress=False)
+    build(tiny(seed=1), root=roots[2], progress=False)
+    for kind in ("expert", "general"):
+        dataset_id = f"lcgym/boxclose/{kind}-v0"
+        assert hdf5_digest(roots[0], dataset_id) == hdf5_digest(roots[1], dataset_id)
+        assert hdf5_digest(roots[0], dataset_id) != hdf5_digest(roots[2], dataset_id)
+
+
+def test_existing_dataset_is_not_overwritten_without_flag(minari_root):
+    build(tiny(), progress=False)
+    with pytest.raises(FileExistsError, match="overwrite"):
+        build(tiny(), progress=False)
+    build(tiny(seed=3), overwrite=True, progress=False)
+    seeds = [e.seed for e in load_episodes("lcgym/boxclose/expert-v0")]
+    assert seeds == [3_000_000, 3_000_001]
+
+
+def test_interrupted_write_leaves_no_dataset(minari_root, monkeypatch):
+    calls = []
+    original = collect_module._create
+
+    def failing_create(dataset_id, *args, **kwargs):
+        calls.append(dataset_id)
+        original(dataset_id, *args, **kwargs)
+        if dataset_id.endswith("general-v0"):
+            raise Interrupted("simulated interruption")
+
+    monkeypatch.setattr(collect_module, "_create", failing_create)
+    with pytest.raises(Interrupted):
+        build(tiny(), progress=False)
+    assert len(calls) == 2
+    assert not (minari_root / "lcgym" / "boxclose" / "expert-v0").exists()
+    assert not (minari_root / "lcgym" / "boxclose" / "general-v0").exists()
+    assert not list(minari_root.glob(".lcgym-staging-*"))
+
+
+def test_interrupted_collection_resumes_from_the_cache(minari_root, monkeypatch):
+    recipe = tiny()
+    reference = collect_module.collect(recipe, progress=False)
+    seen = []
+    crashed = []
+    original = collect_module.collect_episode
+
+    def flaky(env, behaviour, behaviour_id, seed, rng):
+        seen.append(behaviour_id)
+        if behaviour_id == 2 and not crashed:
+            crashed.append(True)
+            raise Interrupted("simulated interruption in the random entry")
+        return original(env, behaviour, behaviour_id, seed, rng)
+
+    monkeypatch.setattr(collect_module, "collect_episode", flaky)
+    with pytest.raises(Interrupted):
+        build(recipe, progress=False)
+    finished = seen.copy()
+    seen.clear()
+    _, episodes = build(recipe, progress=False)
+    assert 0 not in seen and 1 not in seen  # the expert and noisy entries came from the cache
+    assert 0 in finished and 1 in finished
+    assert [e.labels for e in episodes] == [e.labels for e in reference]
+    assert not list((minari_root / ".lcgym-cache").iterdir())
+
+
+def test_dataset_without_label_fields_is_a_clear_error(minari_root):
+    env = gym.make("lcgym/Sweep-v0")
+
+    class Bare:
+        seed = 0
+        observations = np.zeros((2, 9))
+        actions = np.zeros((1, 4))
+        rewards = np.zeros(1)
+        terminations = np.zeros(1, dtype=bool)
+        truncations = np.zeros(1, dtype=bool)
+        infos: ClassVar[dict] = {"success": np.zeros(2, dtype=bool)}
+
+    with pytest.raises(MissingLabelsError, match=r"no lcgym label fields.*critique"):
+        from_minari_episode(Bare(), "someone/else-v0")
+    env.close()
+
+
+def test_card_reports_sizes_mixture_and_label_stats(minari_root):
+    recipe = tiny()
+    _, episodes = build(recipe, progress=False)
+    card = render_card(recipe, episodes, "lcgym build boxclose --scale tiny")
+    assert "`lcgym build boxclose --scale tiny`" in card
+    assert "| D_E (expert) | `lcgym/boxclose/expert-v0` | 2 |" in card
+    assert "| 0 | expert | expert |" in card and "| 2 | random | random |" in card
+    assert "<T> stage `fetch`" in card and "good <A>" in card
+    assert json.dumps(recipe.to_dict())

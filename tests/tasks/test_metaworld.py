@@ -1,0 +1,213 @@
+"""Label-rule unit tests (label-rules.md §4) on hand-computed transitions, and the experts."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import lcgym  # noqa: F401
+from lcgym.core.templates import NEGATIVE, POSITIVE
+from lcgym.tasks.metaworld import BoxCloseLabeler, SweepLabeler
+
+GOAL = [0.5, 0.6, 0.0]
+
+
+def obs(hand, obj=(0.0, 0.6, 0.02), goal=GOAL):
+    return np.array([*hand, *obj, *goal], dtype=np.float64)
+
+
+def label(labeler, hand0, hand1, expert, grab=0.0, obj0=(0.0, 0.6, 0.02), obj1=None):
+    s0, s1 = obs(hand0, obj0), obs(hand1, obj0 if obj1 is None else obj1)
+    return labeler.label(s0, np.array([*hand1, grab]), s1, {}, np.array(expert, dtype=np.float64))
+
+
+@pytest.fixture
+def sweep():
+    labeler = SweepLabeler()
+    labeler.reset(obs((0.0, 0.6, 0.2)), {})
+    return labeler
+
+
+def codes(critique):
+    return dict(zip([h.name for h in critique.schema.heads], critique.codes.tolist(), strict=True))
+
+
+def test_action_good_iff_distance_to_expert_target_did_not_grow(sweep):
+    expert = [0.1, 0.6, 0.2, -1.0]
+    assert label(sweep, (0, 0.6, 0.2), (0.05, 0.6, 0.2), expert).optimal
+    assert not label(sweep, (0, 0.6, 0.2), (-0.05, 0.6, 0.2), expert).optimal
+
+
+def test_ending_within_reach_tolerance_is_good(sweep):
+    expert = [0.1, 0.6, 0.2, -1.0]
+    assert label(sweep, (0.1, 0.6, 0.2), (0.104, 0.6, 0.2), expert).optimal
+    assert not label(sweep, (0.1, 0.6, 0.2), (0.115, 0.6, 0.2), expert).optimal
+
+
+@pytest.mark.parametrize(
+    ("hand0", "hand1", "expert_xyz", "slot", "value", "magnitude"),
+    [
+        # x: residual >= 0 is "left" (class 1): e_x - p1_x = 0.1 - (-0.05) = 0.15
+        ((0.0, 0.6, 0.2), (-0.05, 0.6, 0.2), (0.1, 0.6, 0.2), "x", 1, 0.15),
+        # x: residual < 0 is "right" (class 2)
+        ((0.0, 0.6, 0.2), (0.05, 0.6, 0.2), (-0.1, 0.6, 0.2), "x", 2, 0.15),
+        # y: residual < 0 is "back" (class 2): e_y - p1_y = 0.6 - 0.65
+        ((0.0, 0.61, 0.2), (0.0, 0.65, 0.2), (0.0, 0.6, 0.2), "y", 2, 0.05),
+        # z: residual >= 0 is "upward" (class 1): 0.2 - 0.185 = 0.015
+        ((0.0, 0.6, 0.19), (0.0, 0.6, 0.185), (0.0, 0.6, 0.2), "z", 1, 0.015),
+    ],
+)
+def test_axis_direction_sign_per_axis(sweep, hand0, hand1, expert_xyz, slot, value, magnitude):
+    critique = label(sweep, hand0, hand1, [*expert_xyz, -1.0])
+    [item] = [g for g in critique.guidance if g.slot == slot]
+    assert item.value == value
+    assert item.magnitude == pytest.approx(magnitude)
+    assert codes(critique)[slot] == value
+
+
+def test_axis_included_by_distance_not_by_coordinate_decrease(sweep):
+    # The hand's x decreased (the reference's buggy trigger) but it got closer to e_x: no x.
+    critique = label(sweep, (0.0, 0.6, 0.2), (-0.1, 0.6, 0.2), [-0.2, 0.6, 0.2, -1.0])
+    assert critique.guidance == ()
+    # Error growth below the 1 mm dead-band is not mentioned either.
+    critique = label(sweep, (0.2, 0.6, 0.2), (0.2005, 0.6, 0.2), [0.2, 0.6, 0.2, -1.0])
+    assert critique.guidance == ()
+
+
+@pytest.mark.parametrize(
+    ("expert_grab", "grab", "clause"),
+    [(1.0, 0.0, 2), (0.7, 0.49, 2), (-1.0, 0.7, 1), (0.5, 0.0, 0), (1.0, 0.5, 0), (0.7, 0.9, 0)],
+)
+def test_gripper_clause(sweep, expert_grab, grab, clause):
+    critique = label(sweep, (0, 0.6, 0.2), (0, 0.6, 0.2), [0.0, 0.6, 0.2, expert_grab], grab=grab)
+    assert codes(critique)["gripper"] == clause
+
+
+def test_degree_words_follow_the_residual_bucket(sweep):
+    rng = np.random.default_rng(0)
+    for hand1_x, words in [
+        (-0.005, ("slowly", "softly", "gently")),
+        (-0.02, ("steadily", "calmly", "gradually")),
+        (-0.2, ("firmly", "quickly", "strongly")),
+    ]:
+        critique = label(sweep, (0.0, 0.6, 0.2), (hand1_x, 0.6, 0.2), [0.0, 0.6, 0.2, -1.0])
+        text = critique.with_text(rng).text
+        assert "left" in text
+        assert any(word in text for word in words), text
+
+
+def test_sweep_stage_needs_moved_cube_near_hand_and_grab(sweep):
+    cube0, cube1 = (0.0, 0.6, 0.0), (0.05, 0.6, 0.0)
+    args = ((0.0, 0.6, 0.05), (0.05, 0.6, 0.05), [0.5, 0.6, 0.1, 0.7])
+    assert label(sweep, *args, grab=0.7, obj0=cube0, obj1=cube1).stage == 1
+    assert label(sweep, *args, grab=0.4, obj0=cube0, obj1=cube1).stage == 0
+    assert label(sweep, *args, grab=0.7, obj0=cube0, obj1=cube0).stage == 0
+    far = label(
+        sweep,
+        (0.0, 0.6, 0.3),
+        (0.05, 0.6, 0.3),
+        [0.5, 0.6, 0.1, 0.7],
+        grab=0.7,
+        obj0=cube0,
+        obj1=cube1,
+    )
+    assert far.stage == 0
+
+
+def test_boxclose_stages_and_lid_captured_at_each_reset():
+    labeler = BoxCloseLabeler()
+    lid_a, lid_b = (0.0, 0.5, 0.01), (0.04, 0.52, 0.01)
+    labeler.reset(obs((0, 0.6, 0.2), lid_a), {})
+    lifted = label(
+        labeler,
+        (0, 0.5, 0.1),
+        (0, 0.5, 0.14),
+        [0, 0.5, 0.15, 1.0],
+        grab=1.0,
+        obj0=lid_a,
+        obj1=(0.0, 0.5, 0.07),
+    )
+    assert lifted.stage == 2
+    held_low = label(
+        labeler,
+        (0, 0.5, 0.05),
+        (0, 0.5, 0.08),
+        [0, 0.5, 0.15, 1.0],
+        grab=1.0,
+        obj0=lid_a,
+        obj1=(0.0, 0.5, 0.03),
+    )
+    assert held_low.stage == 1
+    open_gripper = label(
+        labeler,
+        (0, 0.5, 0.05),
+        (0, 0.5, 0.08),
+        [0, 0.5, 0.15, 1.0],
+        grab=0.5,
+        obj0=lid_a,
+        obj1=(0.0, 0.5, 0.03),
+    )
+    assert open_gripper.stage == 0
+    # A new episode: the lid rests at lid_b. Against a stale lid_a it would count as moved.
+    labeler.reset(obs((0, 0.6, 0.2), lid_b), {})
+    resting = label(
+        labeler,
+        (0.04, 0.52, 0.05),
+        (0.04, 0.52, 0.05),
+        [0.04, 0.52, 0.03, 1.0],
+        grab=1.0,
+        obj0=lid_b,
+        obj1=lid_b,
+    )
+    assert resting.stage == 0
+
+
+def _connectives(text):
+    return [part.split(", ")[0] for part in text.split(". ")[1:]]
+
+
+def test_metaworld_connective_pools(sweep):
+    rng = np.random.default_rng(1)
+    # Good with gripper + axis: A positive, first extra (gripper) negative, then positive.
+    good = label(sweep, (0.0, 0.6, 0.2), (0.0, 0.6, 0.205), [0.0, 0.6, 0.2, 1.0], grab=0.0)
+    good = good.with_text(rng)
+    assert good.optimal and [g.slot for g in good.guidance] == ["gripper", "z"]
+    a, gripper, axis = _connectives(good.text)
+    assert a in POSITIVE and gripper in NEGATIVE and axis in POSITIVE
+    assert "close the gripper" in good.text or "gripper should be closed" in good.text
+    # Bad: A negative, every extra positive.
+    bad = label(sweep, (0.0, 0.6, 0.2), (-0.1, 0.7, 0.2), [0.1, 0.6, 0.2, 1.0], grab=0.0)
+    bad = bad.with_text(rng)
+    a, *extras = _connectives(bad.text)
+    assert not bad.optimal and a in NEGATIVE and len(extras) == 3
+    assert all(c in POSITIVE for c in extras)
+
+
+@pytest.mark.parametrize("env_id", ["lcgym/Sweep-v0", "lcgym/BoxClose-v0"])
+def test_expert_succeeds_and_random_labels_are_mostly_bad(env_id):
+    env = gym.make(env_id)
+    successes, expert_good = [], []
+    for seed in range(20):
+        _, info = env.reset(seed=10_000 + seed)
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(info["expert_action"])
+            expert_good.append(info["critique_codes"][1])
+            done = terminated or truncated
+        successes.append(info["success"])
+    assert np.mean(successes) >= 0.9
+    assert np.mean(expert_good) >= 0.9
+    env.action_space.seed(0)
+    random_good, random_corrected = [], []
+    for seed in range(30):
+        env.reset(seed=20_000 + seed)
+        done = False
+        while not done:
+            _, _, terminated, truncated, info = env.step(env.action_space.sample())
+            random_good.append(info["critique_codes"][1])
+            random_corrected.append(np.any(info["critique_codes"][2:] > 0))
+            done = terminated or truncated
+    # The reference <A> rule (distance to the expert target did not grow) passes about half of
+    # the random steps (47% BoxClose, 42% Sweep over 100 episodes); most labels are bad and
+    # nearly all carry corrective guidance.
+    assert np.mean(random_good) < 0.5
+    assert np.mean(random_corrected) > 0.8
