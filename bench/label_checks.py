@@ -90,7 +90,8 @@ def main() -> None:
         if "contact_off" in shares:
             print(f"expert gripped steps with no pad contact: {100 * shares['contact_off']:.1f}%")
         print(
-            f"random policy: good <A> {100 * good:.1f}%, steps with <M> guidance {100 * guided:.1f}%"
+            f"random policy: good <A> {100 * good:.1f}%, "
+            f"steps with <M> guidance {100 * guided:.1f}%"
         )
 
 

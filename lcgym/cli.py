@@ -32,7 +32,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
 
     recipe = load_recipe(args.recipe or args.task)
     if get_task(args.task).name != recipe.task:
-        raise SystemExit(f"recipe {args.recipe} is for task {recipe.task!r}, not {args.task!r}")
+        raise ValueError(f"recipe {args.recipe} is for task {recipe.task!r}, not {args.task!r}")
     if args.seed is not None:
         recipe = recipe.with_seed(args.seed)
     if args.scale != 1.0:
@@ -137,10 +137,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; bad input (unknown task, existing dataset, bad recipe) exits with code 2."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     args.argv = argv
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except (KeyError, ValueError, FileExistsError, FileNotFoundError, ImportError) as err:
+        parser.exit(2, f"lcgym: error: {err}\n")
 
 
 if __name__ == "__main__":
