@@ -151,11 +151,11 @@ def _datasets_path(path: Path) -> Iterator[None]:
 def datasets_root(root: str | Path | None = None) -> Path:
     """The Minari datasets folder: ``root``, else ``$MINARI_DATASETS_PATH``, else Minari's."""
     if root is not None:
-        path = Path(root)
+        path = Path(root).resolve()
     else:
         from minari.storage import get_dataset_path
 
-        path = Path(get_dataset_path())
+        path = Path(get_dataset_path()).resolve()
     path.mkdir(parents=True, exist_ok=True)
     return path
 

@@ -181,3 +181,9 @@ def test_card_reports_sizes_mixture_and_label_stats(minari_root):
     assert "| 0 | expert | expert |" in card and "| 2 | random | random |" in card
     assert "<T> stage `fetch`" in card and "good <A>" in card
     assert json.dumps(recipe.to_dict())
+
+
+def test_relative_root_is_accepted(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    ids, _ = build(tiny(), root="relative/minari", progress=False)
+    assert (tmp_path / "relative" / "minari" / ids["general"] / "data").is_dir()

@@ -1,0 +1,179 @@
+"""lcgym datasets as tensors, and the normalizer that travels with every model.
+
+Shapes at the interface (N transitions of a task with obs dim O, action dim A, H heads):
+
+=============  ===========  ==================================================
+field          shape        meaning
+=============  ===========  ==================================================
+obs            (N, O)       s_t
+action         (N, A)       a_t
+next_obs       (N, O)       s_{t+1}
+labels         list[N]      label text l_t of (s_t, a_t)
+codes          (N, H)       classifier-head classes of l_t (int64)
+reward         (N,)         label reward r_t
+is_expert      (N,)         transition of D_E (bool)
+episode        (N,)         episode index in its dataset (int64)
+=============  ===========  ==================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from lcgym.core.task import Task, get_task
+from lcgym.data.episodes import Episode, load_episodes
+
+
+@dataclass
+class TransitionData:
+    """All transitions of a labelled dataset, as tensors (see module docstring)."""
+
+    task: str
+    obs: torch.Tensor
+    action: torch.Tensor
+    next_obs: torch.Tensor
+    labels: list[str]
+    codes: torch.Tensor
+    reward: torch.Tensor
+    is_expert: torch.Tensor
+    episode: torch.Tensor
+
+    def __len__(self) -> int:
+        return len(self.obs)
+
+    @property
+    def obs_dim(self) -> int:
+        return self.obs.shape[1]
+
+    @property
+    def act_dim(self) -> int:
+        return self.action.shape[1]
+
+    @classmethod
+    def from_episodes(cls, task: str | Task, episodes: Sequence[Episode]) -> TransitionData:
+        """Flatten episodes into transitions (label of (s_t, a_t) is infos[t + 1])."""
+        spec = get_task(task)
+        if not episodes:
+            raise ValueError(f"no episodes given for task {spec.name!r}")
+        obs = np.concatenate([ep.observations[:-1] for ep in episodes])
+        if obs.shape[1] != spec.obs_dim:
+            raise ValueError(
+                f"dataset observations have {obs.shape[1]} dims but task {spec.name!r} "
+                f"has {spec.obs_dim}; is this a dataset of another task?"
+            )
+        action = np.concatenate([ep.actions for ep in episodes])
+        if action.shape[1] != spec.act_dim:
+            raise ValueError(
+                f"dataset actions have {action.shape[1]} dims but task {spec.name!r} "
+                f"has {spec.act_dim}"
+            )
+        data = cls(
+            task=spec.name,
+            obs=torch.as_tensor(obs, dtype=torch.float32),
+            action=torch.as_tensor(action, dtype=torch.float32),
+            next_obs=torch.as_tensor(
+                np.concatenate([ep.observations[1:] for ep in episodes]), dtype=torch.float32
+            ),
+            labels=[text for ep in episodes for text in ep.labels],
+            codes=torch.as_tensor(np.concatenate([ep.codes for ep in episodes]), dtype=torch.int64),
+            reward=torch.as_tensor(
+                np.concatenate([ep.infos["critique_reward"][1:] for ep in episodes]),
+                dtype=torch.float32,
+            ),
+            is_expert=torch.as_tensor(
+                np.concatenate([np.full(ep.steps, ep.is_expert) for ep in episodes])
+            ),
+            episode=torch.as_tensor(
+                np.concatenate([np.full(ep.steps, i) for i, ep in enumerate(episodes)])
+            ),
+        )
+        data.check_finite()
+        return data
+
+    def check_finite(self) -> None:
+        """Raise if any observation, action or reward is NaN/inf (names the field and row)."""
+        for name in ("obs", "action", "next_obs", "reward"):
+            values = getattr(self, name)
+            bad = ~torch.isfinite(values.reshape(len(values), -1)).all(dim=1)
+            if bad.any():
+                row = int(torch.nonzero(bad)[0])
+                raise ValueError(f"{self.task} data: NaN or inf in {name!r} at transition {row}")
+
+    def subset(self, mask: torch.Tensor) -> TransitionData:
+        """The transitions where ``mask`` is True."""
+        index = torch.nonzero(mask).squeeze(1)
+        return TransitionData(
+            task=self.task,
+            obs=self.obs[index],
+            action=self.action[index],
+            next_obs=self.next_obs[index],
+            labels=[self.labels[i] for i in index.tolist()],
+            codes=self.codes[index],
+            reward=self.reward[index],
+            is_expert=self.is_expert[index],
+            episode=self.episode[index],
+        )
+
+
+def load_task_data(
+    task: str | Task, kind: str = "general", root: str | Path | None = None
+) -> TransitionData:
+    """Load ``lcgym/<task>/<kind>-v0`` from Minari into tensors."""
+    import minari
+
+    from lcgym.data.collection import _datasets_path, datasets_root
+
+    spec = get_task(task)
+    dataset_id = spec.dataset_id(kind)
+    with _datasets_path(datasets_root(root)):
+        try:
+            dataset = minari.load_dataset(dataset_id)
+        except FileNotFoundError as err:
+            raise FileNotFoundError(
+                f"{dataset_id} not found under {datasets_root(root)}; build it with "
+                f"`lcgym build {spec.name}`"
+            ) from err
+    return TransitionData.from_episodes(spec, load_episodes(dataset))
+
+
+class Normalizer(nn.Module):
+    """Observation z-scoring and action scaling to [-1, 1]; saved with every model.
+
+    Observations: (s − mean) / std with std floored at 1e-6. Actions: 2 (a − low)/(high − low) − 1
+    with the task's action box, so normalized actions of every learner live in [-1, 1].
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int) -> None:
+        super().__init__()
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+        self.register_buffer("act_low", -torch.ones(act_dim))
+        self.register_buffer("act_high", torch.ones(act_dim))
+
+    @classmethod
+    def fit(cls, data: TransitionData) -> Normalizer:
+        """Observation statistics of ``data`` and its task's action box."""
+        spec = get_task(data.task)
+        normalizer = cls(data.obs_dim, data.act_dim)
+        normalizer.obs_mean.copy_(data.obs.mean(dim=0))
+        normalizer.obs_std.copy_(data.obs.std(dim=0).clamp_min(1e-6))
+        env = spec.make_base_env()
+        normalizer.act_low.copy_(torch.as_tensor(env.action_space.low, dtype=torch.float32))
+        normalizer.act_high.copy_(torch.as_tensor(env.action_space.high, dtype=torch.float32))
+        env.close()
+        return normalizer
+
+    def obs(self, obs: torch.Tensor) -> torch.Tensor:
+        return (obs - self.obs_mean) / self.obs_std
+
+    def action(self, action: torch.Tensor) -> torch.Tensor:
+        return 2.0 * (action - self.act_low) / (self.act_high - self.act_low) - 1.0
+
+    def unaction(self, action: torch.Tensor) -> torch.Tensor:
+        return (action + 1.0) * 0.5 * (self.act_high - self.act_low) + self.act_low
