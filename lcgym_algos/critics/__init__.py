@@ -1,0 +1,70 @@
+"""Critics trained on D_G and frozen: captioner μ_φ, reward model R_φ, classifier C_φ."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import torch
+
+from lcgym.core.task import get_task
+from lcgym_algos.critics.base import Critic, CriticConfig, Targets, take
+from lcgym_algos.critics.captioner import Captioner, CaptionerConfig
+from lcgym_algos.critics.classifier import ClassifierConfig, ClassifierCritic
+from lcgym_algos.critics.reward import RewardConfig, RewardCritic
+from lcgym_algos.init import init_weights
+
+CRITIC_CONFIGS: dict[str, type[CriticConfig]] = {
+    "captioner": CaptionerConfig,
+    "reward": RewardConfig,
+    "classifier": ClassifierConfig,
+}
+
+
+def make_critic(
+    config: CriticConfig,
+    task: str,
+    labels: list[str],
+    generator: torch.Generator,
+    extra: dict[str, Any] | None = None,
+) -> Critic:
+    """Build (untrained) the critic of ``config`` for ``task``."""
+    spec = get_task(task)
+    extra = extra or {}
+    if isinstance(config, CaptionerConfig):
+        return Captioner.create(
+            config, spec.obs_dim, spec.act_dim, labels, generator, extra.get("tokenizer_json")
+        )
+    if isinstance(config, ClassifierConfig):
+        if not config.classes:
+            config.classes = tuple(len(h.classes) for h in spec.schema.heads)
+        return init_weights(ClassifierCritic(config, spec.obs_dim, spec.act_dim), generator)
+    if isinstance(config, RewardConfig):
+        return init_weights(RewardCritic(config, spec.obs_dim, spec.act_dim), generator)
+    raise ValueError(f"unknown critic config {type(config).__name__}")
+
+
+def critic_config(kind: str, **fields: Any) -> CriticConfig:
+    """A critic config by kind name."""
+    if kind not in CRITIC_CONFIGS:
+        raise ValueError(f"unknown critic kind {kind!r}; known: {', '.join(CRITIC_CONFIGS)}")
+    cls = CRITIC_CONFIGS[kind]
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: v for k, v in fields.items() if k in names})
+
+
+__all__ = [
+    "CRITIC_CONFIGS",
+    "Captioner",
+    "CaptionerConfig",
+    "ClassifierConfig",
+    "ClassifierCritic",
+    "Critic",
+    "CriticConfig",
+    "RewardConfig",
+    "RewardCritic",
+    "Targets",
+    "critic_config",
+    "make_critic",
+    "take",
+]

@@ -1,0 +1,61 @@
+"""Multi-head classifier C_φ (the LC-*-classifier baselines): shared MLP + one head per slot."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from lcgym_algos.critics.base import Critic, CriticConfig, Targets
+from lcgym_algos.data import TransitionData
+from lcgym_algos.nets import mlp
+
+
+@dataclasses.dataclass
+class ClassifierConfig(CriticConfig):
+    """C_φ hyperparameters (paper: [256, 256] ReLU encoder, batch 256, lr 1e-4).
+
+    Attributes:
+        hidden: shared encoder sizes (the last one feeds every head).
+        activation: hidden activation.
+        classes: classes per head (set from the task's label schema).
+    """
+
+    kind: str = "classifier"
+    hidden: tuple[int, ...] = (256, 256)
+    activation: str = "relu"
+    classes: tuple[int, ...] = ()
+
+
+class ClassifierCritic(Critic):
+    """Per-sample loss (1/H) Σ_h CE(C_φ^h(s, a), c^h) (Eq. of L_C)."""
+
+    config: ClassifierConfig
+
+    def __init__(self, config: ClassifierConfig, obs_dim: int, act_dim: int) -> None:
+        super().__init__(config, obs_dim, act_dim)
+        if not config.classes:
+            raise ValueError("ClassifierConfig.classes must list the classes of every head")
+        *encoder, width = config.hidden
+        self.encoder = nn.Sequential(
+            mlp(obs_dim + act_dim, encoder, width, config.activation), nn.ReLU()
+        )
+        self.heads = nn.ModuleList(nn.Linear(width, c) for c in config.classes)
+
+    def targets(self, data: TransitionData) -> Targets:
+        return {"codes": data.codes}
+
+    def logits(self, obs: torch.Tensor, action: torch.Tensor) -> list[torch.Tensor]:
+        """One (B, C_h) logit tensor per head."""
+        features = self.encoder(torch.cat([obs, action], dim=-1))
+        return [head(features) for head in self.heads]
+
+    def loss(self, obs: torch.Tensor, action: torch.Tensor, targets: Targets) -> torch.Tensor:
+        codes = targets["codes"]
+        per_head = [
+            F.cross_entropy(logits, codes[:, h], reduction="none")
+            for h, logits in enumerate(self.logits(obs, action))
+        ]
+        return torch.stack(per_head, dim=1).mean(dim=1)

@@ -1,0 +1,132 @@
+"""Every learner: fits on tiny data with a falling loss; save → load → same predictions."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from lcgym_algos import (
+    UnknownLearnerError,
+    available_learners,
+    evaluate,
+    load_learner,
+    make_learner,
+)
+from lcgym_algos.base import CONFIG_VERSION, TrainLogger
+from tests.lcgym_algos.conftest import TINY
+
+ALGOS = [
+    "bc",
+    "lc-bc",
+    "lc-bc-reward",
+    "lc-bc-classifier",
+    "dp",
+    "lc-dp",
+    "lc-dp-reward",
+    "lc-dp-classifier",
+]
+
+
+def tiny(name, **extra):
+    return make_learner(name, task="boxclose", device="cpu", log_every=5, **{**TINY[name], **extra})
+
+
+def test_all_eight_are_registered():
+    assert set(ALGOS) <= set(available_learners())
+
+
+@pytest.mark.parametrize("name", ALGOS)
+def test_fit_lowers_the_loss_and_save_load_keeps_predictions(name, tiny_data, tmp_path):
+    expert, general = tiny_data
+    learner = tiny(name, steps=80)
+    history = learner.fit(expert, general, progress=False)
+    primary = "dp" if "dp" in name else "bc"  # the imitation term; L_LC is a moving hinge
+    losses = [row[primary] for row in history]
+    assert np.mean(losses[-4:]) < np.mean(losses[:4])
+    if name.startswith("lc-"):
+        assert "lc" in history[-1] and learner.critic is not None
+    learner.save(tmp_path / "model")
+    loaded = load_learner(tmp_path / "model")
+    obs = expert.obs[:5].numpy()
+    np.testing.assert_allclose(loaded.predict(obs), learner.predict(obs), rtol=1e-5, atol=1e-6)
+    single = loaded.predict(obs[0])
+    assert single.shape == (4,)
+    np.testing.assert_allclose(single, loaded.predict(obs)[0], rtol=1e-5, atol=1e-6)
+    assert loaded.config == learner.config
+
+
+def test_checkpoint_resume_matches_an_uninterrupted_run(tiny_data, tmp_path):
+    expert, general = tiny_data
+    straight = tiny("lc-bc-reward", steps=20)
+    straight.fit(expert, general, progress=False)
+    first = tiny("lc-bc-reward", steps=20, checkpoint_every=10)
+    first.fit(expert, general, steps=10, checkpoint_dir=tmp_path, progress=False)
+    resumed = tiny("lc-bc-reward", steps=20, checkpoint_every=10)
+    resumed.fit(expert, general, checkpoint_dir=tmp_path, progress=False)
+    assert resumed.step == 20
+    for a, b in zip(straight.policy.parameters(), resumed.policy.parameters(), strict=True):
+        torch.testing.assert_close(a, b)
+
+
+def test_logs_go_to_csv_and_tensorboard(tiny_data, tmp_path):
+    expert, general = tiny_data
+    logger = TrainLogger(tmp_path)
+    learner = tiny("bc", steps=12)
+    learner.fit(
+        expert, general, logger=logger, progress=False, evaluator=lambda lrn: {"success": 0.5}
+    )
+    logger.close()
+    lines = (tmp_path / "log.csv").read_text().splitlines()
+    assert lines[0].startswith("step,loss") and "success" in lines[0]
+    assert len(lines) == 1 + 3  # steps 5, 10, 12
+    assert any((tmp_path / "tb").iterdir())
+
+
+def test_evaluation_records(tiny_data):
+    expert, general = tiny_data
+    learner = tiny("dp", steps=2, action_horizon=2)
+    learner.fit(expert, general, progress=False)
+    records = evaluate(learner, episodes=3, n_envs=2)
+    assert [r.seed for r in records] == [10**9, 10**9 + 1, 10**9 + 2]
+    assert all(1 <= r.length <= 30 for r in records)
+
+
+def test_clear_errors(tiny_data, tmp_path):
+    expert, general = tiny_data
+    with pytest.raises(UnknownLearnerError, match=r"unknown algorithm 'lc-xx'.*lc-bc"):
+        make_learner("lc-xx")
+    with pytest.raises(ValueError, match="has no field 'hiden'"):
+        make_learner("bc", hiden=(3,))
+    sweep = make_learner("bc", task="sweep", device="cpu")
+    with pytest.raises(ValueError, match="configured for task 'sweep'"):
+        sweep.fit(expert, general, steps=1, progress=False)
+    bad = type(expert)(**{**expert.__dict__, "action": expert.action.clone()})
+    bad.action[:] = float("nan")
+    with pytest.raises(FloatingPointError, match="NaN or inf in a training batch"):
+        tiny("bc").fit(bad, general, steps=1, progress=False)
+    learner = tiny("bc", steps=1)
+    learner.fit(expert, general, progress=False)
+    with pytest.raises(ValueError, match=r"shape \(9,\) or \(B, 9\)"):
+        learner.predict(np.zeros(5))
+    learner.save(tmp_path / "old")
+    meta = json.loads((tmp_path / "old" / "config.json").read_text())
+    meta["config_version"] = CONFIG_VERSION + 1
+    (tmp_path / "old" / "config.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="config version"):
+        load_learner(tmp_path / "old")
+
+
+def test_third_party_learner_via_entry_point(monkeypatch):
+    import lcgym_algos.base as base
+    from lcgym_algos.bc import BCConfig, BCLearner
+
+    class Plugin:
+        def load(self):
+            return lambda: base.register_learner("my-bc", BCLearner, lambda: BCConfig(hidden=(8,)))
+
+    monkeypatch.setattr(
+        base, "entry_points", lambda group: [Plugin()] if group == base.ENTRY_POINT_GROUP else []
+    )
+    assert "my-bc" in base.available_learners()
+    assert make_learner("my-bc").config.hidden == (8,)
