@@ -259,6 +259,7 @@ class Learner(ABC):
         expert: TransitionData,
         general: TransitionData | None = None,
         steps: int | None = None,
+        epochs: float | None = None,
         evaluator: Evaluator | None = None,
         logger: TrainLogger | None = None,
         checkpoint_dir: str | Path | None = None,
@@ -266,6 +267,7 @@ class Learner(ABC):
     ) -> list[dict[str, float]]:
         """Train on D_E (and critics on D_G); resumes from ``checkpoint_dir`` if it holds one.
 
+        The length is ``steps`` updates, else ``epochs`` over D_E, else the config's.
         Returns the log rows (step, losses, evaluation metrics).
         """
         general = general if general is not None else expert
@@ -280,6 +282,9 @@ class Learner(ABC):
                     f"data dims (obs {data.obs_dim}, act {data.act_dim}) do not match task "
                     f"{self.task.name!r} (obs {self.task.obs_dim}, act {self.task.act_dim})"
                 )
+        if steps is None and epochs is not None:
+            per_update = self.config.batch_size * self.config.grad_accum
+            steps = max(1, math.ceil(epochs * len(expert) / per_update))
         total = steps if steps is not None else self.total_steps(len(expert))
         checkpoint = Path(checkpoint_dir) / "checkpoint.pt" if checkpoint_dir else None
         if self.normalizer is None:
