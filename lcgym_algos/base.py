@@ -413,9 +413,8 @@ class Learner(ABC):
                 self.config.critic, self.task.name, [], self.generator, state["critic"]["extra"]
             )
             critic.load_state_dict(state["critic"]["weights"])
-            critic.to(self.device)
-            critic.freeze()
-            self.critic = critic
+            self.critic = critic.to(self.device)
+            self.critic.freeze()
 
     def _checkpoint(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -44,6 +45,27 @@ def make_critic(
     raise ValueError(f"unknown critic config {type(config).__name__}")
 
 
+def save_critic(critic: Critic, path: str | Path) -> None:
+    """Write a trained critic's weights and extra state (atomic)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save({"weights": critic.state_dict(), "extra": critic.extra_state()}, tmp)
+    tmp.replace(path)
+
+
+def load_critic(
+    config: CriticConfig, task: str, path: str | Path, device: torch.device | str = "cpu"
+) -> Critic:
+    """A frozen critic from :func:`save_critic`, rebuilt for ``config``."""
+    state = torch.load(path, map_location=device, weights_only=False)
+    critic = make_critic(config, task, [], torch.Generator().manual_seed(0), state["extra"])
+    critic.load_state_dict(state["weights"])
+    critic.to(device)
+    critic.freeze()
+    return critic
+
+
 def critic_config(kind: str, **fields: Any) -> CriticConfig:
     """A critic config by kind name."""
     if kind not in CRITIC_CONFIGS:
@@ -65,6 +87,8 @@ __all__ = [
     "RewardCritic",
     "Targets",
     "critic_config",
+    "load_critic",
     "make_critic",
+    "save_critic",
     "take",
 ]

@@ -1,0 +1,17 @@
+"""Benchmark harness: protocols, runs with JSON records, tables and plots (``lcgym-bench``)."""
+
+from lcgym_algos.bench.report import load_records, plot, render, summarise
+from lcgym_algos.bench.runner import Job, Protocol, load_protocol, make_jobs, run_job, run_local
+
+__all__ = [
+    "Job",
+    "Protocol",
+    "load_protocol",
+    "load_records",
+    "make_jobs",
+    "plot",
+    "render",
+    "run_job",
+    "run_local",
+    "summarise",
+]

@@ -1,0 +1,200 @@
+"""Tables (Markdown, CSV, LaTeX) and plots (PNG) from benchmark records.
+
+Success is reported as mean ± std over seeds, in percent. As in the paper's main table, the
+best value per task is bold and the second underlined, ranked separately within the
+feed-forward (BC) and diffusion (DP) families; the paper's reported numbers stand in a side
+column for reference.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from collections import defaultdict
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+ORDER = (
+    "bc",
+    "lc-bc-reward",
+    "lc-bc-classifier",
+    "lc-bc",
+    "dp",
+    "lc-dp-reward",
+    "lc-dp-classifier",
+    "lc-dp",
+)
+
+
+def family(algo: str) -> str:
+    return "dp" if algo == "dp" or algo.startswith("lc-dp") else "bc"
+
+
+@dataclass(frozen=True)
+class Cell:
+    mean: float
+    std: float
+    seeds: int
+
+
+def load_records(out: str | Path, protocol: str) -> list[dict]:
+    """Every record of a protocol (a packaged name or a protocol TOML) under ``out``."""
+    from lcgym_algos.bench.runner import load_protocol
+
+    base = Path(out) / "records" / load_protocol(protocol).name
+    return [json.loads(p.read_text()) for p in sorted(base.glob("*/*/seed*.json"))]
+
+
+def paper_results() -> dict[str, dict[str, list[float]]]:
+    text = (resources.files("lcgym_algos.bench") / "paper_results.toml").read_text()
+    return tomllib.loads(text)
+
+
+def summarise(records: list[dict]) -> dict[str, dict[str, Cell]]:
+    """{task: {algo: Cell}} of success rates in percent."""
+    grouped: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for record in records:
+        grouped[record["task"]][record["algo"]].append(100.0 * record["success"])
+    return {
+        task: {algo: Cell(float(np.mean(v)), float(np.std(v)), len(v)) for algo, v in algos.items()}
+        for task, algos in grouped.items()
+    }
+
+
+def _ranks(cells: dict[str, Cell]) -> dict[str, int]:
+    ranks: dict[str, int] = {}
+    for fam in ("bc", "dp"):
+        members = sorted((a for a in cells if family(a) == fam), key=lambda a: -cells[a].mean)
+        for position, algo in enumerate(members):
+            ranks[algo] = position
+    return ranks
+
+
+def _algos(summary: dict[str, dict[str, Cell]]) -> list[str]:
+    present = {a for cells in summary.values() for a in cells}
+    return [a for a in ORDER if a in present] + sorted(present - set(ORDER))
+
+
+def render(summary: dict[str, dict[str, Cell]], fmt: str) -> str:
+    """The results table as ``md``, ``csv`` or ``tex``."""
+    tasks = sorted(summary)
+    algos = _algos(summary)
+    paper = paper_results()
+    ranks = {task: _ranks(summary[task]) for task in tasks}
+
+    def cell(task: str, algo: str) -> str:
+        if algo not in summary[task]:
+            return "–"
+        c = summary[task][algo]
+        text = f"{c.mean:.1f} ± {c.std:.1f}" if fmt != "tex" else f"{c.mean:.1f} $\\pm$ {c.std:.1f}"
+        rank = ranks[task][algo]
+        if fmt == "md":
+            return f"**{text}**" if rank == 0 else f"<u>{text}</u>" if rank == 1 else text
+        if fmt == "tex":
+            return (
+                f"\\textbf{{{text}}}"
+                if rank == 0
+                else f"\\underline{{{text}}}"
+                if rank == 1
+                else text
+            )
+        return text
+
+    def reported(task: str, algo: str) -> str:
+        value = paper.get(task, {}).get(algo)
+        return "–" if value is None else f"{value[0]:.1f} ± {value[1]:.1f}"
+
+    if fmt == "csv":
+        lines = ["algo," + ",".join(f"{t}_mean,{t}_std,{t}_seeds,{t}_paper" for t in tasks)]
+        for algo in algos:
+            parts = [algo]
+            for task in tasks:
+                c = summary[task].get(algo)
+                parts += [f"{c.mean:.2f}", f"{c.std:.2f}", str(c.seeds)] if c else ["", "", ""]
+                parts.append(reported(task, algo).replace(" ± ", "±"))
+            lines.append(",".join(parts))
+        return "\n".join(lines) + "\n"
+    header = ["Method"] + [x for t in tasks for x in (t, f"{t} (paper)")]
+    rows = [
+        [algo] + [x for t in tasks for x in (cell(t, algo), reported(t, algo))] for algo in algos
+    ]
+    if fmt == "md":
+        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        lines += ["| " + " | ".join(r) + " |" for r in rows]
+        return "\n".join(lines) + "\n"
+    if fmt == "tex":
+        spec = "l" + "c" * (len(header) - 1)
+        lines = [
+            f"\\begin{{tabular}}{{{spec}}}",
+            "\\toprule",
+            " & ".join(header) + " \\\\",
+            "\\midrule",
+        ]
+        lines += [" & ".join(r).replace("±", "$\\pm$") + " \\\\" for r in rows]
+        lines += ["\\bottomrule", "\\end{tabular}"]
+        return "\n".join(lines) + "\n"
+    raise ValueError(f"unknown table format {fmt!r}; use md, csv or tex")
+
+
+def plot(records: list[dict], out_dir: str | Path) -> list[Path]:
+    """Bar chart of success per task and algorithm, and success-vs-update curves (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = summarise(records)
+    written = []
+    tasks, algos = sorted(summary), _algos(summary)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 4), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        cells = [summary[task].get(a) for a in algos]
+        ax.bar(
+            range(len(algos)),
+            [c.mean if c else 0 for c in cells],
+            yerr=[c.std if c else 0 for c in cells],
+            capsize=3,
+            color=["tab:blue" if family(a) == "bc" else "tab:orange" for a in algos],
+        )
+        ax.set_xticks(range(len(algos)), algos, rotation=45, ha="right")
+        ax.set_ylim(0, 100)
+        ax.set_title(task)
+        ax.set_ylabel("success (%)")
+    fig.tight_layout()
+    path = out_dir / "success_bars.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    written.append(path)
+    curves: dict[tuple[str, str], list[list[tuple[int, float]]]] = defaultdict(list)
+    for record in records:
+        points = [
+            (r["step"], 100 * r["success"]) for r in record.get("history", []) if "success" in r
+        ]
+        if points:
+            curves[(record["task"], record["algo"])].append(points)
+    if curves:
+        fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 4), squeeze=False)
+        for ax, task in zip(axes[0], tasks, strict=True):
+            for algo in algos:
+                runs = curves.get((task, algo))
+                if not runs:
+                    continue
+                steps = [s for s, _ in runs[0]]
+                values = np.mean([[v for _, v in run] for run in runs if len(run) == len(steps)], 0)
+                ax.plot(steps, values, marker="o", label=algo)
+            ax.set_title(task)
+            ax.set_xlabel("policy updates")
+            ax.set_ylabel("success (%)")
+            ax.set_ylim(0, 100)
+            ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = out_dir / "success_curves.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        written.append(path)
+    return written

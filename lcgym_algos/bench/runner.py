@@ -1,0 +1,258 @@
+"""Benchmark runs: (task, algorithm, seed) under a protocol → one JSON record each.
+
+A record holds the config, package versions, git commit, dataset ids and hashes, per-episode
+evaluation results, the training history and the wall time. Runs whose record exists are
+skipped, so ``lcgym-bench run`` resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import platform
+import subprocess
+import time
+import tomllib
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from importlib import metadata, resources
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from lcgym.core.task import get_task
+
+PACKAGES = ("lcgym", "torch", "numpy", "gymnasium", "metaworld", "mujoco", "minari", "transformers")
+
+
+@dataclasses.dataclass(frozen=True)
+class Protocol:
+    """A benchmark protocol (``lcgym_algos/bench/protocols/<name>.toml``)."""
+
+    name: str
+    description: str
+    dataset_scale: float
+    episodes: int
+    reductions: tuple[str, ...]
+    algos: dict[str, dict[str, Any]]
+    eval_every: int = 0
+
+    def overrides(self, algo: str) -> dict[str, Any]:
+        from lcgym_algos.base import _flatten
+
+        return _flatten(self.algos.get(algo, {}))
+
+
+def load_protocol(name_or_path: str) -> Protocol:
+    """A packaged protocol by name (``cpu``, ``paper``) or a TOML file."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml":
+        text = path.read_text()
+    else:
+        resource = resources.files("lcgym_algos.bench") / "protocols" / f"{name_or_path}.toml"
+        if not resource.is_file():
+            raise ValueError(f"unknown protocol {name_or_path!r}; packaged: cpu, paper")
+        text = resource.read_text()
+    data = tomllib.loads(text)
+    return Protocol(
+        name=data["name"],
+        description=data.get("description", ""),
+        dataset_scale=float(data.get("dataset_scale", 1.0)),
+        episodes=int(data.get("episodes", 50)),
+        reductions=tuple(data.get("reductions", [])),
+        algos=data.get("algos", {}),
+        eval_every=int(data.get("eval_every", 0)),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    task: str
+    algo: str
+    seed: int
+    protocol: str
+    out: str
+    root: str | None = None
+    extra: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def record_path(self) -> Path:
+        name = load_protocol(self.protocol).name
+        return Path(self.out) / "records" / name / self.task / self.algo / f"seed{self.seed}.json"
+
+
+def versions() -> dict[str, str]:
+    found = {"python": platform.python_version()}
+    for package in PACKAGES:
+        try:
+            found[package] = metadata.version(package)
+        except metadata.PackageNotFoundError:
+            continue
+    return found
+
+
+def git_commit() -> str:
+    """HEAD of the source tree, with ``+dirty`` when it has uncommitted changes."""
+    here = Path(__file__).resolve().parent
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", *args], capture_output=True, text=True, check=True, cwd=here
+        ).stdout.strip()
+
+    try:
+        return git("rev-parse", "HEAD") + ("+dirty" if git("status", "--porcelain") else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def ensure_datasets(task: str, scale: float, root: str | None) -> None:
+    """Build the task's datasets (recipe × ``scale``) if they are missing."""
+    from lcgym.data import build, datasets_root, load_recipe
+
+    spec = get_task(task)
+    base = datasets_root(root)
+    if all((base / spec.dataset_id(k)).exists() for k in ("expert", "general")):
+        return
+    recipe = load_recipe(spec.name)
+    build(recipe if scale == 1.0 else recipe.scaled(scale), root=base, overwrite=True)
+
+
+def _critic_path(job: Job, critic_config: Any) -> Path:
+    payload = json.dumps(dataclasses.asdict(critic_config), sort_keys=True)
+    key = hashlib.sha256(payload.encode()).hexdigest()[:10]
+    name = load_protocol(job.protocol).name
+    return Path(job.out) / "critics" / name / job.task / f"seed{job.seed}-{key}.pt"
+
+
+def run_job(job: Job) -> dict[str, Any]:
+    """Train and evaluate one (task, algo, seed); writes and returns its record."""
+    from lcgym.data import datasets_root
+    from lcgym_algos import evaluate, load_task_data, make_evaluator, make_learner, success_rate
+    from lcgym_algos.critics import load_critic, save_critic
+
+    torch.set_num_threads(1)
+    if job.record_path.exists():
+        return json.loads(job.record_path.read_text())
+    protocol = load_protocol(job.protocol)
+    started = time.perf_counter()
+    overrides = {**protocol.overrides(job.algo), **dict(job.extra)}
+    learner = make_learner(job.algo, task=job.task, seed=job.seed, **overrides)
+    expert = load_task_data(job.task, "expert", job.root)
+    general = load_task_data(job.task, "general", job.root)
+    critic_file = None
+    if learner.config.critic is not None:
+        critic_file = _critic_path(job, learner.config.critic)
+        if critic_file.exists():
+            learner.critic = load_critic(
+                learner.config.critic, job.task, critic_file, learner.device
+            )
+    evaluator = None
+    if protocol.eval_every:
+        learner.config.eval_every = protocol.eval_every
+        evaluator = make_evaluator(protocol.episodes)
+    learner.fit(expert, general, evaluator=evaluator, progress=False)
+    if critic_file is not None and not critic_file.exists() and learner.critic is not None:
+        save_critic(learner.critic, critic_file)
+    records = evaluate(learner, episodes=protocol.episodes)
+    base = datasets_root(job.root)
+    spec = get_task(job.task)
+    record = {
+        "task": spec.name,
+        "algo": job.algo,
+        "seed": job.seed,
+        "protocol": protocol.name,
+        "config": learner.config.to_dict(),
+        "versions": versions(),
+        "git_commit": git_commit(),
+        "datasets": {
+            kind: {
+                "id": spec.dataset_id(kind),
+                "sha256": file_sha256(base / spec.dataset_id(kind) / "data" / "main_data.hdf5"),
+            }
+            for kind in ("expert", "general")
+        },
+        "episodes": [dataclasses.asdict(r) for r in records],
+        "success": success_rate(records),
+        "history": learner.history,
+        "wall_time_s": time.perf_counter() - started,
+    }
+    job.record_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = job.record_path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(record, indent=1))
+    tmp.replace(job.record_path)
+    return record
+
+
+def make_jobs(
+    tasks: Sequence[str],
+    algos: Sequence[str],
+    seeds: Iterable[int],
+    protocol: str,
+    out: str,
+    root: str | None = None,
+    extra: dict[str, Any] | None = None,
+) -> list[Job]:
+    """Seed-major job list; runs whose record exists are dropped."""
+    from lcgym_algos.base import available_learners
+
+    known = available_learners()
+    for algo in algos:
+        if algo not in known:
+            raise ValueError(f"unknown algorithm {algo!r}; available: {', '.join(known)}")
+    frozen = tuple(sorted((extra or {}).items()))
+    jobs = [
+        Job(get_task(t).name, a, s, protocol, out, root, frozen)
+        for s in seeds
+        for t in tasks
+        for a in algos
+    ]
+    return [job for job in jobs if not job.record_path.exists()]
+
+
+def run_local(jobs: Sequence[Job], workers: int | None = None) -> list[dict[str, Any]]:
+    """Run jobs in local processes (one torch thread each; default: one per core)."""
+    workers = workers or os.cpu_count() or 1
+    if workers == 1:
+        return [run_job(job) for job in jobs]
+    results = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(run_job, job): job for job in jobs}
+        for future in as_completed(futures):
+            record = future.result()
+            results.append(record)
+            print(
+                f"done {record['task']} {record['algo']} seed{record['seed']}: "
+                f"{100 * record['success']:.0f}%",
+                flush=True,
+            )
+    return results
+
+
+def run_ray(jobs: Sequence[Job], address: str | None = None) -> list[dict[str, Any]]:
+    """Run jobs as Ray tasks (``pip install 'lcgym[ray]'``), one CPU each."""
+    from lcgym.utils import require
+
+    require("ray", "lcgym[ray]")
+    import ray
+
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1)(run_job)
+        return ray.get([remote.remote(job) for job in jobs])
+    finally:
+        if started_here:
+            ray.shutdown()

@@ -1,0 +1,148 @@
+"""The benchmark harness: protocols, resumable runs with records, tables, plots, Ray."""
+
+import importlib.util
+import json
+
+import pytest
+
+from lcgym_algos.bench import load_protocol, load_records, make_jobs, plot, render, run_local
+from lcgym_algos.bench.cli import main as bench_main
+from lcgym_algos.bench.runner import run_ray
+
+PROTOCOL = """
+name = "test"
+description = "tiny"
+episodes = 2
+eval_every = 4
+reductions = ["everything"]
+[algos.bc]
+steps = 8
+hidden = [16]
+[algos.lc-bc-reward]
+steps = 8
+hidden = [16]
+critic = { hidden = [16], steps = 5 }
+"""
+
+
+@pytest.fixture
+def protocol_file(tmp_path):
+    path = tmp_path / "test.toml"
+    path.write_text(PROTOCOL)
+    return path
+
+
+def test_packaged_protocols():
+    cpu, paper = load_protocol("cpu"), load_protocol("paper")
+    assert cpu.reductions and not paper.reductions
+    assert cpu.overrides("lc-bc")["critic.backbone"] == "tiny"
+    assert paper.overrides("lc-bc")["critic.backbone"] == "smollm2-135m"
+    with pytest.raises(ValueError, match="unknown protocol 'gpu9'"):
+        load_protocol("gpu9")
+
+
+def test_runs_write_records_and_resume(tiny_root, tmp_path, protocol_file):
+    out = str(tmp_path / "bench")
+    jobs = make_jobs(
+        ["boxclose"],
+        ["bc", "lc-bc-reward"],
+        range(2),
+        str(protocol_file),
+        out,
+        str(tiny_root),
+        {"device": "cpu"},
+    )
+    # the protocol name inside the file names the records folder
+    assert len(jobs) == 4
+    run_local(jobs, workers=1)
+    records = load_records(out, str(protocol_file))
+    assert len(records) == 4
+    record = records[0]
+    assert {
+        "config",
+        "versions",
+        "git_commit",
+        "datasets",
+        "episodes",
+        "history",
+        "wall_time_s",
+    } <= set(record)
+    assert len(record["episodes"]) == 2 and len(record["datasets"]["general"]["sha256"]) == 64
+    assert any("success" in row for row in record["history"])
+    assert (
+        make_jobs(
+            ["boxclose"],
+            ["bc", "lc-bc-reward"],
+            range(2),
+            str(protocol_file),
+            out,
+            str(tiny_root),
+            {"device": "cpu"},
+        )
+        == []
+    )
+    for fmt, marker in (("md", "**"), ("csv", "boxclose_mean"), ("tex", "\\textbf")):
+        from lcgym_algos.bench import summarise
+
+        assert marker in render(summarise(records), fmt)
+    paths = plot(records, tmp_path / "plots")
+    assert all(p.exists() and p.stat().st_size > 0 for p in paths) and len(paths) == 2
+
+
+def test_cli_table_and_errors(tiny_root, tmp_path, protocol_file, capsys):
+    out = tmp_path / "bench"
+    assert (
+        bench_main(
+            [
+                "run",
+                "--tasks",
+                "boxclose",
+                "--algos",
+                "bc",
+                "--seeds",
+                "1",
+                "--protocol",
+                str(protocol_file),
+                "--root",
+                str(tiny_root),
+                "--out",
+                str(out),
+                "--workers",
+                "1",
+                "device='cpu'",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    assert bench_main(["table", "--protocol", str(protocol_file), "--out", str(out)]) == 0
+    assert "| bc |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        bench_main(
+            [
+                "run",
+                "--algos",
+                "nope",
+                "--root",
+                str(tiny_root),
+                "--out",
+                str(out),
+                "--tasks",
+                "boxclose",
+                "--protocol",
+                str(protocol_file),
+            ]
+        )
+    assert "unknown algorithm 'nope'" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed")
+def test_two_tiny_jobs_on_a_local_ray_instance(tiny_root, tmp_path, protocol_file):
+    out = str(tmp_path / "ray")
+    jobs = make_jobs(
+        ["boxclose"], ["bc"], range(2), str(protocol_file), out, str(tiny_root), {"device": "cpu"}
+    )
+    records = run_ray(jobs)
+    assert sorted(r["seed"] for r in records) == [0, 1]
+    assert len(list((tmp_path / "ray").rglob("seed*.json"))) == 2
+    assert json.loads(next((tmp_path / "ray").rglob("seed0.json")).read_text())["algo"] == "bc"
