@@ -187,3 +187,14 @@ def test_relative_root_is_accepted(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     ids, _ = build(tiny(), root="relative/minari", progress=False)
     assert (tmp_path / "relative" / "minari" / ids["general"] / "data").is_dir()
+
+
+def test_relabelling_a_stored_dataset_reproduces_its_labels(minari_root):
+    from lcgym.core.templates import Style
+    from lcgym.data.relabel import relabel
+
+    build(tiny(), progress=False)
+    episodes = load_episodes("lcgym/boxclose/general-v0")
+    assert relabel("boxclose", episodes) == [e.labels for e in episodes]
+    only_a = relabel("boxclose", episodes[:1], Style.make("A"))[0]
+    assert all(text.startswith("The action is") for text in only_a)
