@@ -34,6 +34,15 @@ def timed(fn, *args) -> float:
     return time.perf_counter() - start
 
 
+def _drive(env: gym.Env, actions: np.ndarray, horizon: int) -> None:
+    """Step ``env`` through ``actions``, resetting at episode ends and every ``horizon`` steps."""
+    env.reset(seed=0)
+    for i, action in enumerate(actions):
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated or (i + 1) % horizon == 0:
+            env.reset(seed=i)
+
+
 def labelling(tasks: list[str], steps: int, rounds: int) -> list[str]:
     rows = ["| task | raw steps/s | labelled steps/s | ratio |", "|---|---:|---:|---:|"]
     for name in tasks:
@@ -43,17 +52,10 @@ def labelling(tasks: list[str], steps: int, rounds: int) -> list[str]:
         rng = np.random.default_rng(0)
         actions = rng.uniform(space.low, space.high, size=(steps, task.act_dim)).astype(np.float32)
 
-        def run(env: gym.Env) -> None:
-            env.reset(seed=0)
-            for i, action in enumerate(actions):
-                _, _, terminated, truncated, _ = env.step(action)
-                if terminated or truncated or (i + 1) % task.horizon == 0:
-                    env.reset(seed=i)
-
         t_raw = t_lab = 0.0
         for _ in range(rounds):
-            t_raw += timed(run, raw)
-            t_lab += timed(run, labelled)
+            t_raw += timed(_drive, raw, actions, task.horizon)
+            t_lab += timed(_drive, labelled, actions, task.horizon)
         n = steps * rounds
         rows.append(f"| {name} | {n / t_raw:.0f} | {n / t_lab:.0f} | {t_raw / t_lab:.2f} |")
     return rows
@@ -190,7 +192,10 @@ def dp(task: str, root: str, steps: int, episodes: int) -> list[str]:
         learner.config.sampler, learner.config.sample_steps = sampler, sample_steps
         learner.predict(obs)
         reps = 20
-        ms = 1000 * timed(lambda: [learner.predict(obs) for _ in range(reps)]) / reps
+        start = time.perf_counter()
+        for _ in range(reps):
+            learner.predict(obs)
+        ms = 1000 * (time.perf_counter() - start) / reps
         success = success_rate(evaluate(learner, episodes=episodes))
         rows.append(f"| {sampler} | {sample_steps} | {ms:.1f} | {100 * success:.0f}% |")
     return rows
