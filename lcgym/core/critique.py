@@ -67,6 +67,15 @@ class AxisSlot:
     def classes(self) -> tuple[str, ...]:
         return ("absent", self.positive[0], self.negative[0])
 
+    def match(self, fragment: str) -> int:
+        """Class of a rendered fragment of this slot (0 if it is not one)."""
+        if not any(fragment.endswith(f" {w}.") for pool in DEGREE_WORDS for w in pool):
+            return 0
+        for value, words in ((1, self.positive), (2, self.negative)):
+            if any(f" {word} " in f" {fragment} " for word in words):
+                return value
+        return 0
+
     def phrase(self, value: int, magnitude: float, rng: np.random.Generator) -> str:
         words = self.positive if value == 1 else self.negative
         direction = pick(words, rng)
@@ -89,6 +98,14 @@ class PhraseSlot:
     @property
     def classes(self) -> tuple[str, ...]:
         return ("absent", *self.names)
+
+    def match(self, fragment: str) -> int:
+        """Class of a rendered fragment of this slot (0 if it is not one)."""
+        lowered = fragment[:1].lower() + fragment[1:]
+        for value, pool in enumerate(self.pools, start=1):
+            if any(lowered == p[:1].lower() + p[1:] for p in pool):
+                return value
+        return 0
 
     def phrase(self, value: int, magnitude: float, rng: np.random.Generator) -> str:
         del magnitude
@@ -197,6 +214,37 @@ class LabelSchema:
             kind = self.connectives.before_guidance(critique.optimal, index)
             fragments.append(Fragment("M", text, kind))
         return fragments
+
+    def parse(self, text: str) -> np.ndarray:
+        """Codes of a label text rendered in the default style (inverse of :meth:`render`).
+
+        Sentences are split at ". "; the first is matched against the stage pools, the second
+        (after its connective) against the <A> pools, each further one against the guidance
+        slots. Unrecognised parts give ``-1`` for stage/optimal and leave a slot absent, so the
+        result can score generated critiques component by component.
+        """
+        sentences = [s.strip() for s in text.strip().split(". ") if s.strip()]
+        sentences = [s if s.endswith(".") else s + "." for s in sentences]
+        codes = np.zeros(len(self.heads), dtype=np.int64)
+        codes[:2] = -1
+        if not sentences:
+            return codes
+        for index, stage in enumerate(self.stages):
+            if sentences[0] in stage.sentences:
+                codes[0] = index
+        rest = [s.split(", ", 1)[1] if ", " in s else s for s in sentences[1:]]
+        if rest:
+            if rest[0] in self.good_action:
+                codes[1] = 1
+            elif rest[0] in self.bad_action:
+                codes[1] = 0
+        for fragment in rest[1:]:
+            for column, slot in enumerate(self.slots, start=2):
+                value = slot.match(fragment)
+                if value:
+                    codes[column] = value
+                    break
+        return codes
 
     def render(
         self, critique: Critique, rng: np.random.Generator, style: Style = DEFAULT_STYLE

@@ -79,6 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--ray-address", help="existing Ray cluster (default: start a local one)")
     p.add_argument("--root", help="Minari datasets folder")
     p.add_argument("--out", default="runs/bench")
+    p.add_argument("--critics", help="shared folder of trained critics (default <out>/critics)")
     p.add_argument("overrides", nargs="*", help="extra config overrides key=value for every run")
     p.set_defaults(func=_run)
     for name, func in (("table", _table), ("plot", _plot)):

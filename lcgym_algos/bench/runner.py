@@ -77,6 +77,7 @@ class Job:
     out: str
     root: str | None = None
     extra: tuple[tuple[str, Any], ...] = ()
+    critics: str | None = None
 
     @property
     def record_path(self) -> Path:
@@ -133,7 +134,8 @@ def _critic_path(job: Job, critic_config: Any) -> Path:
     payload = json.dumps(dataclasses.asdict(critic_config), sort_keys=True)
     key = hashlib.sha256(payload.encode()).hexdigest()[:10]
     name = load_protocol(job.protocol).name
-    return Path(job.out) / "critics" / name / job.task / f"seed{job.seed}-{key}.pt"
+    base = Path(job.critics) if job.critics else Path(job.out) / "critics"
+    return base / name / job.task / f"seed{job.seed}-{key}.pt"
 
 
 def run_job(job: Job) -> dict[str, Any]:
@@ -213,7 +215,7 @@ def make_jobs(
             raise ValueError(f"unknown algorithm {algo!r}; available: {', '.join(known)}")
     frozen = tuple(sorted((extra or {}).items()))
     jobs = [
-        Job(get_task(t).name, a, s, protocol, out, root, frozen)
+        Job(get_task(t).name, a, s, protocol, out, root, frozen, critics)
         for s in seeds
         for t in tasks
         for a in algos

@@ -119,7 +119,7 @@ def load_pretrained(backbone: str) -> tuple[nn.Module, Any]:
             model.save_pretrained(cached)
             tokenizer.save_pretrained(cached)
         backbone = str(cached)
-    model = AutoModelForCausalLM.from_pretrained(backbone, torch_dtype=torch.float32)
+    model = AutoModelForCausalLM.from_pretrained(backbone, dtype=torch.float32)
     tokenizer = AutoTokenizer.from_pretrained(backbone)
     return model, tokenizer
 

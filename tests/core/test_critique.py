@@ -61,3 +61,19 @@ def test_invalid_critiques_are_rejected():
         SWEEP_SCHEMA.critique(stage=0, optimal=True, guidance=[Guidance("x", 3)])
     with pytest.raises(KeyError, match="no guidance slot"):
         SWEEP_SCHEMA.critique(stage=0, optimal=True, guidance=[Guidance("w", 1)])
+
+
+@pytest.mark.parametrize("schema", [SWEEP_SCHEMA, BOXCLOSE_SCHEMA])
+def test_parse_inverts_render(schema):
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        stage = int(rng.integers(len(schema.stages)))
+        guidance = [
+            Guidance(slot.name, int(rng.integers(1, len(slot.classes))), float(rng.uniform(0, 0.1)))
+            for slot in schema.slots
+            if rng.random() < 0.5
+        ]
+        critique = schema.critique(stage, bool(rng.random() < 0.5), guidance).with_text(rng)
+        np.testing.assert_array_equal(schema.parse(critique.text), critique.codes)
+    codes = schema.parse("Something else entirely.")
+    assert codes[0] == -1 and codes[1] == -1 and not codes[2:].any()
