@@ -205,8 +205,12 @@ def make_jobs(
     out: str,
     root: str | None = None,
     extra: dict[str, Any] | None = None,
+    critics: str | None = None,
 ) -> list[Job]:
-    """Seed-major job list; runs whose record exists are dropped."""
+    """Seed-major job list; runs whose record exists are dropped.
+
+    ``critics``: folder of trained critics shared across runs (default ``<out>/critics``).
+    """
     from lcgym_algos.base import available_learners
 
     known = available_learners()
