@@ -23,7 +23,7 @@ import torch
 
 import lcgym
 from lcgym.data import load_episodes
-from lcgym.data.collection import _datasets_path, datasets_root
+from lcgym.data.collection import datasets_root, use_datasets_root
 from lcgym.data.relabel import relabel
 from lcgym_algos import evaluate, load_task_data, make_learner, success_rate
 
@@ -65,7 +65,7 @@ def relabelling(tasks: list[str], root: str, episodes: int) -> list[str]:
     rows = ["| task | episodes | labels | labels/s |", "|---|---:|---:|---:|"]
     for name in tasks:
         task = lcgym.get_task(name)
-        with _datasets_path(datasets_root(root)):
+        with use_datasets_root(datasets_root(root)):
             eps = load_episodes(task.dataset_id("general"))[:episodes]
         labels = sum(e.steps for e in eps)
         seconds = timed(relabel, name, eps)

@@ -55,10 +55,10 @@ def _cmd_show(args: argparse.Namespace) -> int:
     import minari
 
     from lcgym.data.card import LabelStats
-    from lcgym.data.collection import _datasets_path, datasets_root
+    from lcgym.data.collection import datasets_root, use_datasets_root
     from lcgym.data.episodes import load_episodes
 
-    with _datasets_path(datasets_root(args.root)):
+    with use_datasets_root(datasets_root(args.root)):
         dataset = minari.load_dataset(args.dataset)
         episodes = load_episodes(dataset)
     meta = dataset.storage.metadata

@@ -127,11 +127,11 @@ def load_task_data(
     """Load ``lcgym/<task>/<kind>-v0`` from Minari into tensors."""
     import minari
 
-    from lcgym.data.collection import _datasets_path, datasets_root
+    from lcgym.data.collection import datasets_root, use_datasets_root
 
     spec = get_task(task)
     dataset_id = spec.dataset_id(kind)
-    with _datasets_path(datasets_root(root)):
+    with use_datasets_root(datasets_root(root)):
         try:
             dataset = minari.load_dataset(dataset_id)
         except FileNotFoundError as err:

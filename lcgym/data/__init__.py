@@ -8,6 +8,7 @@ from lcgym.data.collection import (
     collect,
     collect_episode,
     datasets_root,
+    use_datasets_root,
     write_datasets,
 )
 from lcgym.data.episodes import INFO_FIELDS, Episode, MissingLabelsError, load_episodes
@@ -29,5 +30,6 @@ __all__ = [
     "load_episodes",
     "load_recipe",
     "render_card",
+    "use_datasets_root",
     "write_datasets",
 ]

@@ -136,7 +136,8 @@ def collect(recipe: Recipe, cache_dir: Path | None = None, progress: bool = True
 
 
 @contextlib.contextmanager
-def _datasets_path(path: Path) -> Iterator[None]:
+def use_datasets_root(path: str | Path) -> Iterator[None]:
+    """Point Minari (``MINARI_DATASETS_PATH``) at ``path`` inside the ``with`` block."""
     previous = os.environ.get("MINARI_DATASETS_PATH")
     os.environ["MINARI_DATASETS_PATH"] = str(path)
     try:
@@ -221,7 +222,7 @@ def write_datasets(
         )
     staging = Path(tempfile.mkdtemp(prefix=".lcgym-staging-", dir=root))
     try:
-        with _datasets_path(staging):
+        with use_datasets_root(staging):
             for kind, dataset_id in ids.items():
                 _create(dataset_id, recipe, kind, parts[kind])
         for dataset_id in ids.values():

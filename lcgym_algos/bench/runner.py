@@ -8,6 +8,7 @@ skipped, so ``lcgym-bench run`` resumes where it stopped.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -95,8 +96,10 @@ def versions() -> dict[str, str]:
     return found
 
 
+@functools.cache
 def git_commit() -> str:
-    """HEAD of the source tree, with ``+dirty`` when it has uncommitted changes."""
+    """HEAD of the source tree when first asked (a run asks at its start), ``+dirty`` if the
+    tree had uncommitted changes."""
     here = Path(__file__).resolve().parent
 
     def git(*args: str) -> str:
@@ -147,6 +150,7 @@ def run_job(job: Job) -> dict[str, Any]:
     torch.set_num_threads(1)
     if job.record_path.exists():
         return json.loads(job.record_path.read_text())
+    commit = git_commit()
     protocol = load_protocol(job.protocol)
     started = time.perf_counter()
     overrides = {**protocol.overrides(job.algo), **dict(job.extra)}
@@ -177,7 +181,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "protocol": protocol.name,
         "config": learner.config.to_dict(),
         "versions": versions(),
-        "git_commit": git_commit(),
+        "git_commit": commit,
         "datasets": {
             kind: {
                 "id": spec.dataset_id(kind),

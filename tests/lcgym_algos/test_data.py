@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from lcgym.data import load_episodes
-from lcgym.data.collection import _datasets_path
+from lcgym.data.collection import use_datasets_root
 from lcgym_algos.data import Normalizer, TransitionData, load_task_data
 
 
@@ -40,7 +40,7 @@ def test_clear_errors(tiny_root, tiny_data):
 
 
 def test_other_task_data_is_rejected(tiny_root):
-    with _datasets_path(tiny_root):
+    with use_datasets_root(tiny_root):
         eps = load_episodes("lcgym/boxclose/expert-v0")
     for ep in eps:
         ep.observations = np.concatenate([ep.observations, ep.observations[:, :1]], axis=1)
