@@ -88,8 +88,12 @@ def _updates_per_second(learner, expert, n: int, rounds: int) -> float:
 
 
 def critique(task: str, root: str, updates: int, rounds: int, smollm2: bool) -> list[str]:
+    """Per-update throughput; D_E is cut to 512 transitions (the one-off cache pass over D_E is
+    not part of an update) and the captioner is barely trained (speed does not depend on it)."""
     expert = load_task_data(task, "expert", root)
+    expert = expert.subset(torch.arange(len(expert)) < 512)
     general = load_task_data(task, "general", root)
+    general = general.subset(torch.arange(len(general)) < 2048)
     rows = [
         "| captioner | BC upd/s | LC-BC cached upd/s | LC-BC recomputed upd/s | "
         "cached ÷ recomputed | LC-BC ÷ BC |",

@@ -225,8 +225,12 @@ class Captioner(Critic):
     # ------------------------------------------------------------------ sequences
     def targets(self, data: TransitionData) -> Targets:
         """Label token ids + <eos>, right-padded: ``ids`` (N, L) and ``mask`` (N, L)."""
+        return self.encode(data.labels)
+
+    def encode(self, labels: list[str]) -> Targets:
+        """Token ids + <eos> of label strings, right-padded, with their mask."""
         encoded = self.tokenizer(
-            data.labels,
+            list(labels),
             add_special_tokens=False,
             truncation=True,
             max_length=self.config.max_tokens,
@@ -261,19 +265,7 @@ class Captioner(Critic):
 
     def nll(self, obs: torch.Tensor, action: torch.Tensor, labels: list[str]) -> torch.Tensor:
         """ℓ_CE of given label strings for normalized (s, a); differentiable in ``action``."""
-        data = TransitionData(
-            task="",
-            obs=obs,
-            action=action,
-            next_obs=obs,
-            labels=list(labels),
-            codes=torch.zeros(len(labels), 1, dtype=torch.long),
-            reward=torch.zeros(len(labels)),
-            is_expert=torch.zeros(len(labels), dtype=torch.bool),
-            episode=torch.zeros(len(labels), dtype=torch.long),
-        )
-        device = obs.device
-        targets = {k: v.to(device) for k, v in self.targets(data).items()}
+        targets = {k: v.to(obs.device) for k, v in self.encode(labels).items()}
         return self.loss(obs, action, targets)
 
     @torch.no_grad()
