@@ -21,7 +21,15 @@ from lcgym.core.critique import Critique, LabelSchema
 
 
 class Expert(Protocol):
-    """π_E: maps the (unwrapped) base env's current state to the expert action."""
+    """π_E: maps the (unwrapped) base env's current state to the expert action.
+
+    Optional methods the wrapper calls when present:
+
+    * ``reset(env, seed)`` at every episode start (stateful experts, e.g. waypoint planners);
+    * ``label_features(env) -> dict[str, np.ndarray]``: expert quantities the labeler needs
+      (e.g. the current waypoint); they are added to ``info`` on reset and every step with
+      fixed keys and shapes, so datasets store them and stored data can be relabelled.
+    """
 
     def __call__(self, env: gym.Env) -> np.ndarray: ...
 
@@ -29,9 +37,10 @@ class Expert(Protocol):
 class Labeler(Protocol):
     """μ_g without the text: judges one transition into a structured :class:`Critique`.
 
-    ``label`` receives s_t, a_t, s_{t+1}, the base env's step info and the expert action
-    computed at s_t (label-rules §1.1). State that must persist within an episode (e.g. an
-    object's position at reset) is captured in ``reset``.
+    ``label`` receives s_t, a_t, s_{t+1}, the step info (base env info + the expert's label
+    features at s_{t+1}), the expert action computed at s_t and the one computed at s_{t+1}
+    (label-rules §1.1). State that must persist within an episode (e.g. an object's position at
+    reset) is captured in ``reset``.
     """
 
     schema: LabelSchema
@@ -45,6 +54,7 @@ class Labeler(Protocol):
         next_obs: np.ndarray,
         info: dict[str, Any],
         expert_action: np.ndarray,
+        next_expert_action: np.ndarray,
     ) -> Critique: ...
 
 

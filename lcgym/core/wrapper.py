@@ -75,16 +75,23 @@ class LanguageLabelWrapper(gym.Wrapper, RecordConstructorArgs):
     def _expert(self) -> np.ndarray:
         return np.asarray(self.expert(self.env.unwrapped), dtype=np.float32)
 
+    def _features(self) -> dict[str, Any]:
+        features = getattr(self.expert, "label_features", None)
+        return dict(features(self.env.unwrapped)) if features is not None else {}
+
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
         if seed is not None:
             self._rng = language_rng(seed)
+        expert_reset = getattr(self.expert, "reset", None)
+        if expert_reset is not None:
+            expert_reset(self.env.unwrapped, seed)
         self.labeler.reset(obs, info)
         self._obs = obs
         self._expert_action = self._expert()
-        info = dict(info)
+        info = {**info, **self._features()}
         info.update(
             critique="",
             critique_codes=self._no_codes.copy(),
@@ -98,11 +105,14 @@ class LanguageLabelWrapper(gym.Wrapper, RecordConstructorArgs):
             raise gym.error.ResetNeeded("call reset() before step()")
         action = self.task.check_action(action)
         obs, reward, terminated, truncated, info = self.env.step(action)
-        critique = self.labeler.label(self._obs, action, obs, info, self._expert_action)
+        next_expert = self._expert()
+        info = {**info, **self._features()}
+        critique = self.labeler.label(
+            self._obs, action, obs, info, self._expert_action, next_expert
+        )
         critique = critique.with_text(self._rng, self.style)
         self._obs = obs
-        self._expert_action = self._expert()
-        info = dict(info)
+        self._expert_action = next_expert
         info.update(
             critique=critique.text,
             critique_codes=critique.codes,

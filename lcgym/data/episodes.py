@@ -14,6 +14,8 @@ success             bool       the task's success flag after the step
 behaviour           int64      index into the dataset's behaviour table (metadata)
 is_expert           bool       the episode belongs to the expert dataset D_E
 ==================  =========  ===========================================================
+
+Tasks whose expert reports label features (e.g. Maze's ``expert_waypoint``) store those too.
 """
 
 from __future__ import annotations
@@ -88,10 +90,15 @@ class Episode:
 
 
 def stack_infos(infos: list[dict[str, Any]]) -> dict[str, Any]:
-    """Per-step info dicts → one array per :data:`INFO_FIELDS` key (strings stay a list)."""
+    """Per-step info dicts → one array per key (strings stay a list).
+
+    :data:`INFO_FIELDS` get their fixed dtypes; any other key (an expert's label features)
+    keeps the dtype numpy infers.
+    """
     stacked: dict[str, Any] = {}
-    for key, dtype in INFO_FIELDS.items():
+    for key in infos[0]:
         values = [info[key] for info in infos]
+        dtype = INFO_FIELDS.get(key)
         stacked[key] = [str(v) for v in values] if dtype is str else np.asarray(values, dtype=dtype)
     return stacked
 
@@ -126,9 +133,13 @@ def from_minari_episode(data: Any, dataset_id: str = "dataset", seed: int = -1) 
             "build a labelled dataset with `lcgym build <task>`"
         )
     decoded = {
-        key: _decode_text(infos[key]) if dtype is str else np.asarray(infos[key], dtype=dtype)
-        for key, dtype in INFO_FIELDS.items()
+        key: _decode_text(value) if INFO_FIELDS.get(key) is str else np.asarray(value)
+        for key, value in infos.items()
+        if not isinstance(value, dict)
     }
+    for key, dtype in INFO_FIELDS.items():
+        if dtype is not str:
+            decoded[key] = decoded[key].astype(dtype)
     return Episode(
         seed=int(seed),
         behaviour=int(decoded["behaviour"][0]),

@@ -15,7 +15,7 @@ import numpy as np
 from lcgym.core.task import get_task
 from lcgym.core.templates import Style
 from lcgym.core.wrapper import language_rng
-from lcgym.data.episodes import Episode
+from lcgym.data.episodes import INFO_FIELDS, Episode
 
 
 def relabel_episode(task: str, episode: Episode, style: Style | None = None) -> list[str]:
@@ -25,15 +25,21 @@ def relabel_episode(task: str, episode: Episode, style: Style | None = None) -> 
     rng = language_rng(episode.seed)
     style = style or Style()
     infos = episode.infos
-    labeler.reset(episode.observations[0], {"success": bool(infos["success"][0])})
+    extra = [k for k in infos if k not in INFO_FIELDS]
+
+    def info_at(t: int) -> dict:
+        return {"success": bool(infos["success"][t]), **{k: np.asarray(infos[k][t]) for k in extra}}
+
+    labeler.reset(episode.observations[0], info_at(0))
     texts = []
     for t in range(episode.steps):
         critique = labeler.label(
             episode.observations[t],
             np.asarray(episode.actions[t], dtype=np.float64),
             episode.observations[t + 1],
-            {"success": bool(infos["success"][t + 1])},
+            info_at(t + 1),
             np.asarray(infos["expert_action"][t]),
+            np.asarray(infos["expert_action"][t + 1]),
         )
         texts.append(critique.with_text(rng, style).text)
     return texts

@@ -358,7 +358,9 @@ class MetaWorldLabeler(ABC):
         next_obs: np.ndarray,
         info: dict[str, Any],
         expert_action: np.ndarray,
+        next_expert_action: np.ndarray | None = None,
     ) -> Critique:
+        """Judge (s_t, a_t, s_{t+1}) against π_E(s_t); π_E(s_{t+1}) is not used here."""
         target = np.asarray(expert_action[:3], dtype=np.float64)
         after = np.linalg.norm(target - next_obs[:3])
         optimal = after <= np.linalg.norm(target - obs[:3]) or after < self.reach_tolerance

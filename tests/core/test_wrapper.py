@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import lcgym  # noqa: F401  (registers the ids)
+import lcgym
 from lcgym.core.wrapper import LanguageLabelWrapper
 
-ENV_IDS = ["lcgym/Sweep-v0", "lcgym/BoxClose-v0"]
+ENV_IDS = ["lcgym/Sweep-v0", "lcgym/BoxClose-v0", "lcgym/Maze-v0"]
 INFO_TYPES = {
     "critique": str,
     "critique_codes": np.ndarray,
@@ -45,7 +45,7 @@ def test_make_returns_the_labelled_env(env_id):
     while not isinstance(wrapper, LanguageLabelWrapper):
         wrapper = wrapper.env
     assert env.spec.entry_point == "lcgym.core.wrapper:make_labelled_env"
-    assert env.spec.max_episode_steps == 30
+    assert env.spec.max_episode_steps == lcgym.get_task(env_id).horizon
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)

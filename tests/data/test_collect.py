@@ -198,3 +198,19 @@ def test_relabelling_a_stored_dataset_reproduces_its_labels(minari_root):
     assert relabel("boxclose", episodes) == [e.labels for e in episodes]
     only_a = relabel("boxclose", episodes[:1], Style.make("A"))[0]
     assert all(text.startswith("The action is") for text in only_a)
+
+
+def test_maze_round_trip_keeps_the_expert_waypoint_and_relabels_exactly(minari_root):
+    pytest.importorskip("gymnasium_robotics")
+    from lcgym.data.relabel import relabel
+
+    recipe = Recipe(
+        task="maze",
+        seed=2,
+        expert_episodes=1,
+        mixture=(MixtureEntry(Behaviour("random", "random"), steps=30),),
+    )
+    build(recipe, progress=False)
+    episodes = load_episodes("lcgym/maze/general-v0")
+    assert episodes[0].infos["expert_waypoint"].shape == (episodes[0].steps + 1, 2)
+    assert relabel("maze", episodes) == [e.labels for e in episodes]
