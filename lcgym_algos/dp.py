@@ -166,14 +166,13 @@ class ConditionalUnet1D(nn.Module):
             [ResidualBlock(dims[-1], dims[-1], cond, kernel, groups) for _ in range(2)]
         )
         self.up = nn.ModuleList()
-        for i, (cin, cout) in enumerate(reversed(pairs[1:])):
-            last = i == len(pairs) - 2
+        for cin, cout in reversed(pairs[1:]):
             self.up.append(
                 nn.ModuleList(
                     [
                         ResidualBlock(2 * cout, cin, cond, kernel, groups),
                         ResidualBlock(cin, cin, cond, kernel, groups),
-                        nn.ConvTranspose1d(cin, cin, 4, 2, 1) if not last else nn.Identity(),
+                        nn.ConvTranspose1d(cin, cin, 4, 2, 1),
                     ]
                 )
             )
@@ -182,6 +181,7 @@ class ConditionalUnet1D(nn.Module):
         )
 
     def forward(self, x: torch.Tensor, k: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """ε̂ for noisy sequences x (B, T_p, A), steps k (B,), conditions cond (B, C)."""
         h = x.transpose(1, 2)
         c = torch.cat([self.step_embedding(k), cond], dim=-1)
         skips = []
@@ -300,6 +300,8 @@ class DPLearner(Learner):
         noise = torch.randn(x0.shape, generator=self.generator).to(self.device)
         xk = self.schedule.add_noise(x0, noise, k)
         eps = self.model(xk, k, obs.flatten(1))
+        if eps.shape != noise.shape:
+            raise RuntimeError(f"noise prediction {tuple(eps.shape)} != noise {tuple(noise.shape)}")
         dp = ((eps - noise) ** 2).mean()
         losses = {"loss": dp, "dp": dp}
         if self.critique is not None:

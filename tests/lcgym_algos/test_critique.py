@@ -92,3 +92,13 @@ def test_omega_and_one_step_reconstruction():
     noise = torch.randn((3, 4, 2), generator=generator)
     xk = schedule.add_noise(x0, noise, k)
     torch.testing.assert_close(schedule.reconstruct(xk, noise, k), x0, atol=1e-4, rtol=1e-4)
+
+
+@pytest.mark.parametrize(("dims", "horizon"), [((16, 32), 2), ((16, 32, 64), 4), ((8, 16, 32), 8)])
+def test_unet_predicts_noise_of_the_input_shape(dims, horizon):
+    from lcgym_algos.dp import ConditionalUnet1D
+
+    net = ConditionalUnet1D(act_dim=3, cond_dim=5, dims=dims, groups=8)
+    x = torch.zeros(4, horizon, 3)
+    out = net(x, torch.tensor([0, 1, 2, 3]), torch.zeros(4, 5))
+    assert out.shape == x.shape
