@@ -22,7 +22,7 @@ def run(task_name: str, episodes: int, variant: str) -> dict[str, float]:
     task = lcgym.get_task(task_name)
     env = gym.make(task.env_id)
     if variant == "scripted" and task.name == "sweep":
-        env.set_wrapper_attr("expert", SweepExpert(hold_grasp=False))
+        env.set_wrapper_attr("expert", SweepExpert(grab_height=0.15))
     successes, lengths, good = [], [], []
     for i in range(episodes):
         _, info = env.reset(seed=EVAL_SEED_OFFSET + i)

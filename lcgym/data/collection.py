@@ -80,9 +80,18 @@ def collect_episode(
     )
 
 
+def code_digest() -> str:
+    """Hash of lcgym's own source files: any change to envs, experts or labels changes it."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(lcgym.__file__).parent.rglob("*.py")):
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
 def recipe_hash(recipe: Recipe) -> str:
-    """Short content hash of a recipe (and the lcgym version), naming its build cache."""
-    payload = json.dumps({"recipe": recipe.to_dict(), "lcgym": lcgym.__version__}, sort_keys=True)
+    """Short hash of a recipe and the lcgym source, naming its build cache (a cache written by
+    other code is never reused)."""
+    payload = json.dumps({"recipe": recipe.to_dict(), "code": code_digest()}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:12]
 
 
@@ -172,6 +181,7 @@ def _metadata(recipe: Recipe, kind: str, episodes: list[Episode]) -> dict[str, A
         ),
         "lcgym": {
             "version": lcgym.__version__,
+            "code": code_digest(),
             "task": task.name,
             "kind": kind,
             "recipe": recipe.to_dict(),

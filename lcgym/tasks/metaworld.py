@@ -17,12 +17,12 @@ Deliberate deviations from the reference generator, each measured or argued in
   hand's coordinate decreased), with a 1 mm dead-band against simulator jitter.
 * **Lid captured at reset.** BoxClose's "lid has moved" test compares with the lid position
   of the current episode's (settled) reset, not of the wrapper's first-ever step.
-* **Sweep grasp hold.** MetaWorld's scripted sweep policy was written for per-step deltas;
+* **Sweep grab height.** MetaWorld's scripted sweep policy was written for per-step deltas;
   executed as absolute targets it starts sweeping before the gripper has closed on the cube
   (66/100 successes, ``python bench/expert_success.py --variant scripted --tasks sweep``).
-  The expert adds one waypoint rule: at the cube with the gripper still open (opening > 0.8)
-  it holds the hand above the cube with the policy's grab effort until the gripper has
-  closed. Everything else is the scripted policy's ``_desired_pos`` / ``_grab_effort``.
+  The expert closes the gripper already during the last descent: the script's grab-height
+  threshold 0.15 becomes 0.18 (0.17–0.19 all give 100/100; 0.2 closes the gripper at the
+  initial pose when the cube starts under the hand). Everything else is the scripted policy.
 """
 
 from __future__ import annotations
@@ -177,35 +177,28 @@ def _policy_view(env: MetaWorldTaskEnv) -> dict[str, np.ndarray]:
 
 
 class SweepExpert:
-    """MetaWorld's ``SawyerSweepV3Policy`` waypoint + grab, plus the grasp-hold rule.
+    """MetaWorld's ``SawyerSweepV3Policy`` waypoint + grab, closing the gripper on the way down.
 
-    Args:
-        hold_grasp: apply the grasp-hold rule (see module docstring); ``False`` is the
-            unmodified scripted policy.
-        hold_opening: gripper opening above which the gripper still counts as open.
+    The waypoints are the scripted policy's ``_desired_pos``. The grab effort follows its
+    ``_grab_effort`` rule (0.7 when the hand is over the cube, the cube is left of x = 0.4 and
+    the hand is within ``grab_height`` of the cube's height, else −1) with ``grab_height``
+    raised from the script's 0.15 to 0.18, so the fingers close during the last descent step.
+    The expert stays a function of the 9-D observation. ``grab_height=0.15`` is the unmodified
+    script.
     """
 
-    def __init__(self, hold_grasp: bool = True, hold_opening: float = 0.8) -> None:
+    def __init__(self, grab_height: float = 0.18) -> None:
         self.policy = _mw_modules()[1].SawyerSweepV3Policy
-        self.hold_grasp, self.hold_opening = hold_grasp, hold_opening
+        self.grab_height = grab_height
 
     def __call__(self, env: gym.Env) -> np.ndarray:
         view = _policy_view(env)
-        o_d = {
-            "hand_pos": view["hand_pos"],
-            "cube_pos": view["obj_pos"],
-            "goal_pos": view["goal_pos"],
-        }
+        hand, cube = view["hand_pos"], view["obj_pos"]
+        o_d = {"hand_pos": hand, "cube_pos": cube, "goal_pos": view["goal_pos"]}
         target = np.asarray(self.policy._desired_pos(o_d), dtype=np.float64)
-        grab = float(self.policy._grab_effort(o_d))
-        grasp_point = o_d["cube_pos"] + np.array([0.0, 0.0, 0.015])
-        at_cube = (
-            o_d["hand_pos"][0] < 0.2
-            and np.linalg.norm(o_d["hand_pos"][:2] - grasp_point[:2]) <= 0.04
-            and abs(o_d["hand_pos"][2] - grasp_point[2]) <= 0.04
-        )
-        if self.hold_grasp and at_cube and env.gripper_opening > self.hold_opening:
-            target = np.array([*grasp_point[:2], o_d["hand_pos"][2]])
+        over_cube = np.linalg.norm(hand[:2] - cube[:2]) <= 0.04
+        near = over_cube and abs(hand[2] - cube[2]) <= self.grab_height
+        grab = 0.7 if near and cube[0] < 0.4 else -1.0
         return np.append(target, grab).astype(np.float32)
 
 
