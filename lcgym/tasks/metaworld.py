@@ -305,8 +305,7 @@ class MetaWorldLabeler(ABC):
     """<A>, gripper clause and axis guidance shared by Sweep and BoxClose (label-rules §4).
 
     * <A> bad iff ‖e − p₁‖ > ‖e − p₀‖ and ‖e − p₁‖ ≥ ``reach_tolerance``, with e the expert
-      target at s_t (the reference has no tolerance: a gripper closing at a hold waypoint
-      nudges the hand by a few mm and the expert's own step was labelled bad).
+      target at s_t (the reference has no tolerance; see docs/labels.md, deviation 4).
     * gripper: e_grab > 0.5 and a_grab < 0.5 → close; e_grab < 0.5 and a_grab > 0.5 → open.
     * axis i: mentioned iff |e_i − p₁ᵢ| > |e_i − p₀ᵢ| and |e_i − p₁ᵢ| ≥ ``axis_dead_band``;
       direction from the sign of r = e − p₁, degree from |r_i|.
