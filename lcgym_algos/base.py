@@ -168,7 +168,8 @@ def make_learner(name: str, **overrides: Any) -> Learner:
     return _REGISTRY[name][0](config, name=name)
 
 
-def _check_batch(name: str, *tensors: torch.Tensor) -> None:
+def check_batch(name: str, *tensors: torch.Tensor) -> None:
+    """Raise ``FloatingPointError`` if a training batch holds NaN or inf."""
     for tensor in tensors:
         if not torch.isfinite(tensor).all():
             raise FloatingPointError(f"{name}: NaN or inf in a training batch")
@@ -251,7 +252,7 @@ class Learner(ABC):
         assert self.normalizer is not None
         obs = self.normalizer.obs(data.obs[index].to(self.device))
         action = self.normalizer.action(data.action[index].to(self.device))
-        _check_batch(self.name, obs, action)
+        check_batch(self.name, obs, action)
         return {"obs": obs, "action": action}
 
     def fit(

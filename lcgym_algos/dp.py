@@ -18,7 +18,7 @@ import math
 import torch
 from torch import nn
 
-from lcgym_algos.base import Learner, LearnerConfig
+from lcgym_algos.base import Learner, LearnerConfig, check_batch
 from lcgym_algos.critique import critique_loss
 from lcgym_algos.data import TransitionData
 from lcgym_algos.evaluation import PlanningSession
@@ -289,8 +289,7 @@ class DPLearner(Learner):
         assert self.normalizer is not None
         obs = self.normalizer.obs(data.obs[obs_rows[index]].to(self.device))
         actions = self.normalizer.action(data.action[act_rows[index]].to(self.device))
-        if not (torch.isfinite(obs).all() and torch.isfinite(actions).all()):
-            raise FloatingPointError(f"{self.name}: NaN or inf in a training batch")
+        check_batch(self.name, obs, actions)
         return {"obs": obs, "actions": actions}
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
