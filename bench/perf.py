@@ -188,7 +188,9 @@ def loop(task: str, root: str, steps: int, rounds: int) -> list[str]:
 def dp(task: str, root: str, steps: int, episodes: int) -> list[str]:
     expert = load_task_data(task, "expert", root)
     general = load_task_data(task, "general", root)
-    learner = make_learner("dp", task=task, device="cpu", dims=(64, 128, 256), steps=steps)
+    learner = make_learner(
+        "dp", task=task, device="cpu", dims=(32, 64, 128), batch_size=64, steps=steps
+    )
     learner.fit(expert, general, progress=False)
     obs = expert.obs[:1].numpy()
     rows = ["| sampler | denoising steps | ms / action | success |", "|---|---:|---:|---:|"]
