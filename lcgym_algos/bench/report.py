@@ -89,7 +89,8 @@ def render(summary: dict[str, dict[str, Cell]], fmt: str) -> str:
         if algo not in summary[task]:
             return "–"
         c = summary[task][algo]
-        text = f"{c.mean:.1f} ± {c.std:.1f}" if fmt != "tex" else f"{c.mean:.1f} $\\pm$ {c.std:.1f}"
+        pm = " ± " if fmt != "tex" else " $\\pm$ "
+        text = f"{c.mean:.1f}{pm}{c.std:.1f} (n={c.seeds})"
         rank = ranks[task][algo]
         if fmt == "md":
             return f"**{text}**" if rank == 0 else f"<u>{text}</u>" if rank == 1 else text
