@@ -32,7 +32,7 @@ import torch
 from tqdm.auto import tqdm
 
 from lcgym.core.task import get_task
-from lcgym_algos.critics import Critic, make_critic
+from lcgym_algos.critics import Critic, critic_from_state, critic_state, make_critic
 from lcgym_algos.critique import CritiqueTerm
 from lcgym_algos.data import Normalizer, TransitionData
 
@@ -380,10 +380,7 @@ class Learner(ABC):
             "normalizer": self.normalizer.state_dict(),
         }
         if self.critic is not None:
-            state["critic"] = {
-                "weights": self.critic.state_dict(),
-                "extra": self.critic.extra_state(),
-            }
+            state["critic"] = critic_state(self.critic)
         return state
 
     def save(self, directory: str | Path) -> Path:
@@ -410,12 +407,9 @@ class Learner(ABC):
         for key, module in self.modules().items():
             module.load_state_dict(state["modules"][key])
         if "critic" in state and self.config.critic is not None:
-            critic = make_critic(
-                self.config.critic, self.task.name, [], self.generator, state["critic"]["extra"]
+            self.critic = critic_from_state(
+                self.config.critic, self.task.name, state["critic"], self.device
             )
-            critic.load_state_dict(state["critic"]["weights"])
-            self.critic = critic.to(self.device)
-            self.critic.freeze()
 
     def _checkpoint(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)

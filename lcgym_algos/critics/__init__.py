@@ -45,12 +45,28 @@ def make_critic(
     raise ValueError(f"unknown critic config {type(config).__name__}")
 
 
+def critic_state(critic: Critic) -> dict[str, Any]:
+    """Weights and extra state (e.g. a tokenizer) of a trained critic."""
+    return {"weights": critic.state_dict(), "extra": critic.extra_state()}
+
+
+def critic_from_state(
+    config: CriticConfig, task: str, state: dict[str, Any], device: torch.device | str = "cpu"
+) -> Critic:
+    """A frozen critic rebuilt for ``config`` from :func:`critic_state`."""
+    critic = make_critic(config, task, [], torch.Generator().manual_seed(0), state["extra"])
+    critic.load_state_dict(state["weights"])
+    critic.to(device)
+    critic.freeze()
+    return critic
+
+
 def save_critic(critic: Critic, path: str | Path) -> None:
-    """Write a trained critic's weights and extra state (atomic)."""
+    """Write a trained critic's state to ``path`` (atomic)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    torch.save({"weights": critic.state_dict(), "extra": critic.extra_state()}, tmp)
+    torch.save(critic_state(critic), tmp)
     tmp.replace(path)
 
 
@@ -59,11 +75,7 @@ def load_critic(
 ) -> Critic:
     """A frozen critic from :func:`save_critic`, rebuilt for ``config``."""
     state = torch.load(path, map_location=device, weights_only=False)
-    critic = make_critic(config, task, [], torch.Generator().manual_seed(0), state["extra"])
-    critic.load_state_dict(state["weights"])
-    critic.to(device)
-    critic.freeze()
-    return critic
+    return critic_from_state(config, task, state, device)
 
 
 def critic_config(kind: str, **fields: Any) -> CriticConfig:
@@ -87,6 +99,8 @@ __all__ = [
     "RewardCritic",
     "Targets",
     "critic_config",
+    "critic_from_state",
+    "critic_state",
     "load_critic",
     "make_critic",
     "save_critic",
