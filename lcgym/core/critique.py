@@ -35,6 +35,7 @@ from lcgym.core.templates import (
     Style,
     assemble,
     degree_bucket,
+    lower_first,
     pick,
 )
 
@@ -166,11 +167,19 @@ class LabelSchema:
     connectives: ConnectiveRule = ConnectiveRule()
     good_action: tuple[str, ...] = GOOD_ACTION
     bad_action: tuple[str, ...] = BAD_ACTION
+    override_slots: tuple[str, ...] = ()
+    """Guidance slots whose phrase replaces <T> and the other <M> items when they fire: the
+    label becomes ``A + C + phrase`` (Parking's crash label, label-rules §3). They are not
+    classifier heads: such a label is coded as its stage, <A> bad and every <M> head absent
+    (label-rules §10)."""
 
     def __post_init__(self) -> None:
         names = [s.name for s in self.slots]
         if len(set(names)) != len(names) or {"stage", "optimal"} & set(names):
             raise ValueError(f"slot names must be unique and not 'stage'/'optimal': {names}")
+        unknown = set(self.override_slots) - set(names)
+        if unknown:
+            raise ValueError(f"override slots {sorted(unknown)} are not guidance slots")
 
     @property
     def heads(self) -> tuple[Head, ...]:
@@ -178,8 +187,13 @@ class LabelSchema:
         return (
             Head("stage", "T", tuple(s.name for s in self.stages)),
             Head("optimal", "A", ("bad", "good")),
-            *(Head(s.name, "M", s.classes) for s in self.slots),
+            *(Head(s.name, "M", s.classes) for s in self.head_slots),
         )
+
+    @property
+    def head_slots(self) -> tuple[Slot, ...]:
+        """The guidance slots that are classifier heads (all but the override slots)."""
+        return tuple(s for s in self.slots if s.name not in self.override_slots)
 
     def slot(self, name: str) -> Slot:
         for slot in self.slots:
@@ -200,15 +214,25 @@ class LabelSchema:
         return Critique(schema=self, stage=stage, optimal=bool(optimal), guidance=items)
 
     def fragments(self, critique: Critique, rng: np.random.Generator) -> list[Fragment]:
-        """The T, A and M fragments of a critique, with their connective pools."""
-        fragments = [
-            Fragment("T", pick(self.stages[critique.stage].sentences, rng)),
+        """The T, A and M fragments of a critique, with their connective pools.
+
+        When an override slot fires, only the A fragment and that slot's phrase are kept.
+        """
+        overrides = [g for g in critique.guidance if g.slot in self.override_slots]
+        fragments = []
+        if not overrides:
+            fragments.append(Fragment("T", pick(self.stages[critique.stage].sentences, rng)))
+        fragments.append(
             Fragment(
                 "A",
                 pick(self.good_action if critique.optimal else self.bad_action, rng),
                 self.connectives.before_action(critique.optimal),
-            ),
-        ]
+            )
+        )
+        if overrides:
+            item = overrides[0]
+            text = self.slot(item.slot).phrase(item.value, item.magnitude, rng)
+            return [*fragments, Fragment("M", text, self.connectives.before_guidance(False, 0))]
         for index, item in enumerate(critique.guidance):
             text = self.slot(item.slot).phrase(item.value, item.magnitude, rng)
             kind = self.connectives.before_guidance(critique.optimal, index)
@@ -220,7 +244,8 @@ class LabelSchema:
 
         Sentences are split at ". "; the first is matched against the stage pools, the second
         (after its connective) against the <A> pools, each further one against the guidance
-        slots. Unrecognised parts give ``-1`` for stage/optimal and leave a slot absent, so the
+        slots; a label that opens with <A> (an override slot fired) has stage ``-1``.
+        Unrecognised parts give ``-1`` for stage/optimal and leave a slot absent, so the
         result can score generated critiques component by component.
         """
         sentences = [s.strip() for s in text.strip().split(". ") if s.strip()]
@@ -233,13 +258,16 @@ class LabelSchema:
             if sentences[0] in stage.sentences:
                 codes[0] = index
         rest = [s.split(", ", 1)[1] if ", " in s else s for s in sentences[1:]]
+        first = lower_first(sentences[0])
+        if first in self.good_action or first in self.bad_action:  # an override label (no <T>)
+            rest = [first, *rest]
         if rest:
             if rest[0] in self.good_action:
                 codes[1] = 1
             elif rest[0] in self.bad_action:
                 codes[1] = 0
         for fragment in rest[1:]:
-            for column, slot in enumerate(self.slots, start=2):
+            for column, slot in enumerate(self.head_slots, start=2):
                 value = slot.match(fragment)
                 if value:
                     codes[column] = value
@@ -276,7 +304,7 @@ class Critique:
         """Class index per head (int64, shape ``(len(schema.heads),)``); slot 0 = absent."""
         values = {g.slot: g.value for g in self.guidance}
         codes = [self.stage, int(self.optimal)]
-        codes += [values.get(slot.name, 0) for slot in self.schema.slots]
+        codes += [values.get(slot.name, 0) for slot in self.schema.head_slots]
         return np.asarray(codes, dtype=np.int64)
 
     @property

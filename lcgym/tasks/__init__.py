@@ -1,5 +1,5 @@
 """Task modules; importing this package registers every task and its Gymnasium id."""
 
-from lcgym.tasks import maze, metaworld
+from lcgym.tasks import maze, metaworld, parking
 
-__all__ = ["maze", "metaworld"]
+__all__ = ["maze", "metaworld", "parking"]

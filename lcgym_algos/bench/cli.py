@@ -33,7 +33,14 @@ def _run(args: argparse.Namespace) -> int:
     for task in tasks:
         ensure_datasets(task, protocol.dataset_scale, args.root)
     jobs = make_jobs(
-        tasks, args.algos.split(","), range(args.seeds), args.protocol, args.out, args.root, extra
+        tasks,
+        args.algos.split(","),
+        range(args.seeds),
+        args.protocol,
+        args.out,
+        args.root,
+        extra,
+        critics=args.critics,
     )
     print(f"{len(jobs)} runs to do under protocol {protocol.name!r}", flush=True)
     if args.executor == "ray":

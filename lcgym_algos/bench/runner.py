@@ -157,10 +157,11 @@ def run_job(job: Job) -> dict[str, Any]:
     learner = make_learner(job.algo, task=job.task, seed=job.seed, **overrides)
     expert = load_task_data(job.task, "expert", job.root)
     general = load_task_data(job.task, "general", job.root)
-    critic_file = None
+    critic_file, critic_reused = None, False
     if learner.config.critic is not None:
         critic_file = _critic_path(job, learner.config.critic)
-        if critic_file.exists():
+        critic_reused = critic_file.exists()
+        if critic_reused:
             learner.critic = load_critic(
                 learner.config.critic, job.task, critic_file, learner.device
             )
@@ -192,6 +193,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "episodes": [dataclasses.asdict(r) for r in records],
         "success": success_rate(records),
         "history": learner.history,
+        "critic": {"file": str(critic_file), "reused": critic_reused} if critic_file else None,
         "wall_time_s": time.perf_counter() - started,
     }
     job.record_path.parent.mkdir(parents=True, exist_ok=True)

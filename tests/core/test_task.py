@@ -13,7 +13,8 @@ def test_task_names_are_normalised(name):
 
 
 def test_unknown_task_id_names_the_registered_tasks():
-    with pytest.raises(UnknownTaskError, match=r"unknown task 'hammerr'.*boxclose, maze, sweep"):
+    registered = "boxclose, maze, parking, sweep"
+    with pytest.raises(UnknownTaskError, match=rf"unknown task 'hammerr'.*{registered}"):
         get_task("hammerr")
 
 

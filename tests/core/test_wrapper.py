@@ -6,7 +6,7 @@ from gymnasium.utils.env_checker import check_env
 import lcgym
 from lcgym.core.wrapper import LanguageLabelWrapper
 
-ENV_IDS = ["lcgym/Sweep-v0", "lcgym/BoxClose-v0", "lcgym/Maze-v0"]
+ENV_IDS = ["lcgym/Sweep-v0", "lcgym/BoxClose-v0", "lcgym/Maze-v0", "lcgym/Parking-v0"]
 INFO_TYPES = {
     "critique": str,
     "critique_codes": np.ndarray,

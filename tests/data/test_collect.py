@@ -214,3 +214,21 @@ def test_maze_round_trip_keeps_the_expert_waypoint_and_relabels_exactly(minari_r
     episodes = load_episodes("lcgym/maze/general-v0")
     assert episodes[0].infos["expert_waypoint"].shape == (episodes[0].steps + 1, 2)
     assert relabel("maze", episodes) == [e.labels for e in episodes]
+
+
+def test_parking_round_trip_keeps_crash_flags_and_relabels_exactly(minari_root):
+    pytest.importorskip("highway_env")
+    from lcgym.data.relabel import relabel
+
+    recipe = Recipe(
+        task="parking",
+        seed=3,
+        expert_episodes=2,
+        mixture=(MixtureEntry(Behaviour("random", "random"), steps=100),),
+    )
+    build(recipe, progress=False)
+    episodes = load_episodes("lcgym/parking/general-v0")
+    assert episodes[0].observations.shape[1] == 18
+    assert episodes[0].infos["crashed"].dtype == bool
+    assert relabel("parking", episodes) == [e.labels for e in episodes]
+    assert sum(e.steps for e in episodes if e.is_expert) < sum(e.steps for e in episodes)

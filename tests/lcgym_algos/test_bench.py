@@ -98,9 +98,11 @@ def test_cli_table_and_errors(tiny_root, tmp_path, protocol_file, capsys):
                 "--tasks",
                 "boxclose",
                 "--algos",
-                "bc",
+                "bc,lc-bc-reward",
                 "--seeds",
                 "1",
+                "--critics",
+                str(tmp_path / "shared"),
                 "--protocol",
                 str(protocol_file),
                 "--root",
@@ -115,6 +117,7 @@ def test_cli_table_and_errors(tiny_root, tmp_path, protocol_file, capsys):
         == 0
     )
     capsys.readouterr()
+    assert len(list((tmp_path / "shared").rglob("seed0-*.pt"))) == 1  # --critics is honoured
     assert bench_main(["table", "--protocol", str(protocol_file), "--out", str(out)]) == 0
     assert "| bc |" in capsys.readouterr().out
     with pytest.raises(SystemExit):
