@@ -81,7 +81,7 @@ def evaluate(expert: ParkingExpert, episodes: int, horizon: int) -> dict[str, fl
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--timesteps", type=int, default=60_000)
+    parser.add_argument("--timesteps", type=int, default=80_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--horizon", type=int, default=80, help="training episode limit")
     parser.add_argument("--net", type=int, nargs="+", default=[256, 256])

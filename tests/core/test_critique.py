@@ -77,3 +77,23 @@ def test_parse_inverts_render(schema):
         np.testing.assert_array_equal(schema.parse(critique.text), critique.codes)
     codes = schema.parse("Something else entirely.")
     assert codes[0] == -1 and codes[1] == -1 and not codes[2:].any()
+
+
+def test_override_slot_replaces_t_and_m_and_is_not_a_head():
+    from lcgym.core.critique import LabelSchema, PhraseSlot, Stage
+
+    stop = PhraseSlot("stop", ("stop",), (("stop now.",),))
+    alarm = PhraseSlot("alarm", ("alarm",), (("something broke.",),))
+    schema = LabelSchema(
+        "toy", (Stage("go", ("Go on.",)),), (stop, alarm), override_slots=("alarm",)
+    )
+    assert [h.name for h in schema.heads] == ["stage", "optimal", "stop"]
+    normal = schema.critique(0, True, [Guidance("stop", 1)]).with_text(np.random.default_rng(0))
+    assert normal.text.startswith("Go on.") and normal.text.endswith("stop now.")
+    broken = schema.critique(0, False, [Guidance("alarm", 1), Guidance("stop", 1)])
+    text = broken.with_text(np.random.default_rng(0)).text
+    assert text.startswith("The action is") and text.endswith("something broke.")
+    assert "Go on." not in text and "stop now." not in text
+    np.testing.assert_array_equal(broken.codes, [0, 0, 1])
+    with pytest.raises(ValueError, match="override slots"):
+        LabelSchema("toy", (Stage("go", ("Go on.",)),), (stop,), override_slots=("nope",))

@@ -149,3 +149,26 @@ def test_two_tiny_jobs_on_a_local_ray_instance(tiny_root, tmp_path, protocol_fil
     assert sorted(r["seed"] for r in records) == [0, 1]
     assert len(list((tmp_path / "ray").rglob("seed*.json"))) == 2
     assert json.loads(next((tmp_path / "ray").rglob("seed0.json")).read_text())["algo"] == "bc"
+
+
+def test_the_bench_accepts_maze_and_parking(tmp_path, protocol_file):
+    pytest.importorskip("highway_env")
+    from lcgym.data import Behaviour, MixtureEntry, Recipe, build
+    from lcgym_algos.base import make_config
+
+    assert make_config("bc", task="parking").lr == 1e-4
+    assert make_config("lc-bc-classifier", task="parking").lr == 1e-2
+    assert make_config("bc", task="maze").activation == "tanh"
+    root = tmp_path / "minari"
+    recipe = Recipe(
+        task="parking",
+        seed=1,
+        expert_episodes=2,
+        mixture=(MixtureEntry(Behaviour("random", "random"), steps=40),),
+    )
+    build(recipe, root=root, progress=False)
+    out = str(tmp_path / "bench")
+    jobs = make_jobs(["parking"], ["bc"], range(1), str(protocol_file), out, str(root))
+    assert len(make_jobs(["maze"], ["bc", "dp"], range(2), str(protocol_file), out)) == 4
+    (record,) = run_local(jobs, workers=1)
+    assert record["task"] == "parking" and len(record["episodes"]) == 2

@@ -1,0 +1,110 @@
+"""λ sensitivity of the language-critique methods: success vs the L_LC weight (paper's grid).
+
+    python bench/lambda_grid.py --tasks boxclose --algos lc-bc --seeds 1 \
+        --root data/minari --critics docs/results/bench/critics --write docs/results/lambda.md
+
+Each weight's runs go to ``<out>/lc_weight=<w>/`` (one JSON record per run, resumable, as
+``lcgym-bench run``); critics come from the shared ``--critics`` folder, so every weight of a
+(task, seed) scores against the same trained critic. Records of the main benchmark
+(``--bench``) whose ``lc_weight`` is on the grid are reused instead of rerun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections import defaultdict
+from pathlib import Path
+
+from lcgym_algos.bench import load_records, make_jobs, run_local
+
+GRID = (1.0, 1e-1, 1e-2, 1e-3, 1e-4)
+
+
+def weight_dir(out: Path, weight: float) -> Path:
+    return out / f"lc_weight={weight:g}"
+
+
+def collect(out: Path, bench: Path, protocol: str, grid: tuple[float, ...]) -> list[dict]:
+    """Every record on the grid: the grid's own folders plus matching main-benchmark runs."""
+    records = [r for w in grid for r in load_records(weight_dir(out, w), protocol)]
+    records += [r for r in load_records(bench, protocol) if r["config"].get("lc_weight") in grid]
+    return records
+
+
+def table(records: list[dict], grid: tuple[float, ...]) -> str:
+    """Markdown: one row per (task, algo), success mean ± std (n seeds) per λ."""
+    cells: dict[tuple[str, str], dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
+    seen: set[tuple[str, str, int, float]] = set()
+    for r in records:
+        key = (r["task"], r["algo"], r["seed"], r["config"]["lc_weight"])
+        if key not in seen:
+            seen.add(key)
+            cells[(r["task"], r["algo"])][r["config"]["lc_weight"]].append(100 * r["success"])
+    lines = [
+        "| task | algo | " + " | ".join(f"λ = {w:g}" for w in grid) + " |",
+        "|---|---|" + "---:|" * len(grid),
+    ]
+    for (task, algo), by_weight in sorted(cells.items()):
+        row = []
+        for w in grid:
+            values = by_weight.get(w, [])
+            if not values:
+                row.append("–")
+                continue
+            mean = sum(values) / len(values)
+            std = math.sqrt(sum((v - mean) ** 2 for v in values) / len(values))
+            row.append(f"{mean:.0f} ± {std:.0f} (n={len(values)})")
+        lines.append(f"| {task} | {algo} | " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tasks", default="boxclose")
+    parser.add_argument("--algos", default="lc-bc")
+    parser.add_argument("--weights", default=",".join(f"{w:g}" for w in GRID))
+    parser.add_argument("--seeds", type=int, default=1)
+    parser.add_argument("--protocol", default="cpu")
+    parser.add_argument("--root", help="Minari datasets folder")
+    parser.add_argument("--out", type=Path, default=Path("docs/results/lambda"))
+    parser.add_argument("--bench", type=Path, default=Path("docs/results/bench"))
+    parser.add_argument("--critics", default="docs/results/bench/critics")
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--table-only", action="store_true")
+    parser.add_argument("--write", type=Path, help="also write the Markdown table here")
+    args = parser.parse_args()
+    grid = tuple(float(w) for w in args.weights.split(","))
+    tasks, algos = args.tasks.split(","), args.algos.split(",")
+    if not args.table_only:
+        done = {
+            (r["task"], r["algo"], r["seed"], r["config"]["lc_weight"])
+            for r in collect(args.out, args.bench, args.protocol, grid)
+        }
+        for weight in grid:
+            jobs = make_jobs(
+                tasks,
+                algos,
+                range(args.seeds),
+                args.protocol,
+                str(weight_dir(args.out, weight)),
+                args.root,
+                {"lc_weight": weight},
+                critics=args.critics,
+            )
+            jobs = [j for j in jobs if (j.task, j.algo, j.seed, weight) not in done]
+            print(f"λ = {weight:g}: {len(jobs)} runs to do", flush=True)
+            run_local(jobs, args.workers)
+    records = [
+        r
+        for r in collect(args.out, args.bench, args.protocol, grid)
+        if r["task"] in tasks and r["algo"] in algos
+    ]
+    text = table(records, grid)
+    if args.write:
+        args.write.write_text(text)
+    print(text, end="")
+
+
+if __name__ == "__main__":
+    main()
