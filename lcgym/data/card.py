@@ -55,6 +55,18 @@ def _sample(episodes: list[Episode], good: bool) -> str:
     return "–"
 
 
+def _event_keys(episodes: list[Episode]) -> list[str]:
+    """Task-specific boolean info keys (e.g. Parking's ``crashed``)."""
+    if not episodes:
+        return []
+    infos = episodes[0].infos
+    return sorted(
+        k
+        for k, v in infos.items()
+        if k not in ("success", "is_expert") and np.asarray(v).dtype == bool
+    )
+
+
 def render_card(recipe: Recipe, episodes: list[Episode], command: str) -> str:
     """Markdown card of one build (D_E = expert episodes, D_G = all episodes)."""
     task = get_task(recipe.task)
@@ -101,6 +113,11 @@ def render_card(recipe: Recipe, episodes: list[Episode], command: str) -> str:
             f"| <T> stage `{name}` | {_pct(stats['D_E'].stage_shares.get(name, 0.0))} | "
             f"{_pct(stats['D_G'].stage_shares.get(name, 0.0))} |"
         )
+    for key in _event_keys(episodes):
+        shares = [
+            np.mean([e.infos[key].any() for e in eps]) if eps else 0.0 for eps in (expert, episodes)
+        ]
+        lines.append(f"| episodes with `{key}` | {_pct(shares[0])} | {_pct(shares[1])} |")
     lines += ["", "Most common <M> guidance (share of steps where the slot fires):", ""]
     lines += ["| slot: class | D_E | D_G |", "|---|---:|---:|"]
     for key, share in list(stats["D_G"].guidance_shares.items())[:10]:
