@@ -162,8 +162,18 @@ def plot(records: list[dict], out_dir: str | Path) -> list[Path]:
             capsize=3,
             color=["tab:blue" if family(a) == "bc" else "tab:orange" for a in algos],
         )
+        for x, cell in enumerate(cells):
+            ax.annotate(
+                f"n={cell.seeds}" if cell else "not run",
+                (x, (cell.mean + cell.std) if cell else 0),
+                textcoords="offset points",
+                xytext=(0, 3),
+                ha="center",
+                fontsize=6,
+                rotation=90 if cell is None else 0,
+            )
         ax.set_xticks(range(len(algos)), algos, rotation=45, ha="right")
-        ax.set_ylim(0, 100)
+        ax.set_ylim(0, 110)
         ax.set_title(task)
         ax.set_ylabel("success (%)")
     fig.tight_layout()
