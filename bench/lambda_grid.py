@@ -32,6 +32,25 @@ def collect(out: Path, bench: Path, protocol: str, grid: tuple[float, ...]) -> l
     return records
 
 
+def lc_share(record: dict) -> float:
+    """Mean over logged updates of λ·L_LC ÷ the total loss (how much of the objective L_LC is)."""
+    weight = record["config"]["lc_weight"]
+    rows = [r for r in record["history"] if "lc" in r and r.get("loss")]
+    return sum(weight * r["lc"] / r["loss"] for r in rows) / len(rows) if rows else float("nan")
+
+
+def share_table(records: list[dict]) -> str:
+    """Markdown: per (task, algo, λ), the mean share of λ·L_LC in the objective over seeds."""
+    shares: dict[tuple[str, str, float], list[float]] = defaultdict(list)
+    for r in records:
+        shares[(r["task"], r["algo"], r["config"]["lc_weight"])].append(lc_share(r))
+    lines = ["| task | algo | λ | seeds | λ·L_LC ÷ loss |", "|---|---|---:|---:|---:|"]
+    for (task, algo, weight), values in sorted(shares.items()):
+        mean = sum(values) / len(values)
+        lines.append(f"| {task} | {algo} | {weight:g} | {len(values)} | {100 * mean:.2f}% |")
+    return "\n".join(lines) + "\n"
+
+
 def table(records: list[dict], grid: tuple[float, ...]) -> str:
     """Markdown: one row per (task, algo), success mean ± std (n seeds) per λ."""
     cells: dict[tuple[str, str], dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
@@ -100,7 +119,8 @@ def main() -> None:
         for r in collect(args.out, args.bench, args.protocol, grid)
         if r["task"] in tasks and r["algo"] in algos
     ]
-    text = table(records, grid)
+    unique = {(r["task"], r["algo"], r["seed"], r["config"]["lc_weight"]): r for r in records}
+    text = table(records, grid) + "\n" + share_table(list(unique.values()))
     if args.write:
         args.write.write_text(text)
     print(text, end="")

@@ -140,6 +140,15 @@ def _apply_overrides(config: Any, overrides: dict[str, Any]) -> Any:
     return config
 
 
+CRITIC_STREAM = 0xC217
+"""Spawn key of the critic's random stream (separate from the policy's)."""
+
+
+def critic_seed(seed: int) -> int:
+    """Seed of the critic generator of a learner seeded with ``seed``."""
+    return int(np.random.SeedSequence([int(seed), CRITIC_STREAM]).generate_state(1)[0])
+
+
 def make_config(name: str, **overrides: Any) -> LearnerConfig:
     """The default config of a registered learner with ``overrides`` applied."""
     if name not in available_learners():
@@ -186,6 +195,7 @@ class Learner(ABC):
         self.task = get_task(config.task)
         self.device = resolve_device(config.device)
         self.generator = torch.Generator().manual_seed(config.seed)
+        self.critic_generator = torch.Generator().manual_seed(critic_seed(config.seed))
         self.normalizer: Normalizer | None = None
         self.critic: Critic | None = None
         self.critique: CritiqueTerm | None = None
@@ -214,13 +224,18 @@ class Learner(ABC):
         """Normalized actions (B, A) for normalized observations (B, O)."""
 
     def train_critic(self, general: TransitionData, progress: bool) -> None:
-        """Train the configured critic on D_G and freeze it."""
+        """Train the configured critic on D_G and freeze it.
+
+        The critic draws from its own generator, so the policy's initialisation and batch order
+        are the same whether the critic is trained here or loaded (and the same as the
+        critic-free learner of the same family and seed: paired comparisons).
+        """
         assert self.normalizer is not None and self.config.critic is not None
         self.critic = make_critic(
-            self.config.critic, self.task.name, general.labels, self.generator
+            self.config.critic, self.task.name, general.labels, self.critic_generator
         )
         self.critic.to(self.device)
-        self.critic.fit(general, self.normalizer, self.generator, progress)
+        self.critic.fit(general, self.normalizer, self.critic_generator, progress)
         self.critic.freeze()
 
     # ------------------------------------------------------------------ API

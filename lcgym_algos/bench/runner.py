@@ -133,8 +133,16 @@ def ensure_datasets(task: str, scale: float, root: str | None) -> None:
     build(recipe if scale == 1.0 else recipe.scaled(scale), root=base, overwrite=True)
 
 
+CRITIC_CACHE_VERSION = 2
+"""Bumped when the same critic config would train a different critic (v2: the critic's own
+random stream); cached critics of other versions are never reused."""
+
+
 def _critic_path(job: Job, critic_config: Any) -> Path:
-    payload = json.dumps(dataclasses.asdict(critic_config), sort_keys=True)
+    payload = json.dumps(
+        {"config": dataclasses.asdict(critic_config), "version": CRITIC_CACHE_VERSION},
+        sort_keys=True,
+    )
     key = hashlib.sha256(payload.encode()).hexdigest()[:10]
     name = load_protocol(job.protocol).name
     base = Path(job.critics) if job.critics else Path(job.out) / "critics"
