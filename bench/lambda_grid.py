@@ -7,6 +7,10 @@ Each weight's runs go to ``<out>/lc_weight=<w>/`` (one JSON record per run, resu
 ``lcgym-bench run``); critics come from the shared ``--critics`` folder, so every weight of a
 (task, seed) scores against the same trained critic. Records of the main benchmark
 (``--bench``) whose ``lc_weight`` is on the grid are reused instead of rerun.
+
+The critic has its own random stream, so for one seed every weight shares the policy's
+initialisation and batch order with the critic-free learner (BC for LC-BC-*, DP for LC-DP-*):
+that learner's record of the same seed is the λ = 0 column (a paired design).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from lcgym_algos.bench import load_records, make_jobs, run_local
+from lcgym_algos.bench.report import family
 
 GRID = (1.0, 1e-1, 1e-2, 1e-3, 1e-4)
 
@@ -51,6 +56,19 @@ def share_table(records: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def paired_baseline(records: list[dict], bench: Path, protocol: str) -> list[dict]:
+    """The critic-free learner's records of the same (task, seed), relabelled as λ = 0."""
+    wanted = {(r["task"], r["algo"], r["seed"]) for r in records}
+    base = {(r["task"], r["algo"], r["seed"]): r for r in load_records(bench, protocol)}
+    paired = []
+    for task, algo, seed in sorted(wanted):
+        record = base.get((task, family(algo), seed))
+        if record is not None:
+            config = {**record["config"], "lc_weight": 0.0}
+            paired.append({**record, "algo": algo, "config": config})
+    return paired
+
+
 def table(records: list[dict], grid: tuple[float, ...]) -> str:
     """Markdown: one row per (task, algo), success mean ± std (n seeds) per λ."""
     cells: dict[tuple[str, str], dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
@@ -61,7 +79,9 @@ def table(records: list[dict], grid: tuple[float, ...]) -> str:
             seen.add(key)
             cells[(r["task"], r["algo"])][r["config"]["lc_weight"]].append(100 * r["success"])
     lines = [
-        "| task | algo | " + " | ".join(f"λ = {w:g}" for w in grid) + " |",
+        "| task | algo | "
+        + " | ".join("λ = 0 (no critic)" if w == 0 else f"λ = {w:g}" for w in grid)
+        + " |",
         "|---|---|" + "---:|" * len(grid),
     ]
     for (task, algo), by_weight in sorted(cells.items()):
@@ -120,7 +140,8 @@ def main() -> None:
         if r["task"] in tasks and r["algo"] in algos
     ]
     unique = {(r["task"], r["algo"], r["seed"], r["config"]["lc_weight"]): r for r in records}
-    text = table(records, grid) + "\n" + share_table(list(unique.values()))
+    baseline = paired_baseline(records, args.bench, args.protocol)
+    text = table(baseline + records, (0.0, *grid)) + "\n" + share_table(list(unique.values()))
     if args.write:
         args.write.write_text(text)
     print(text, end="")

@@ -1,0 +1,107 @@
+"""How much does the critique term steer the policy? Gradient norms of λ·L_LC vs L_BC.
+
+    python bench/lc_gradients.py --tasks boxclose,sweep --algos lc-bc-reward,lc-bc-classifier \
+        --root data/minari --critics docs/results/bench/critics
+
+Trains each (task, algo) under the CPU protocol with seed 0 and, every ``--every`` updates,
+measures on 8 fixed D_E batches the policy-gradient norms ‖∇L_BC‖ and ‖λ ∇L_LC‖, their ratio,
+the cosine between the two gradients and the share of batches where the hinge
+[L(π) − L(π_E)]_+ is active. The critic is loaded from ``--critics`` when the benchmark already
+trained it (same file the benchmark would use), otherwise trained here.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import torch
+
+from lcgym_algos import load_task_data, make_learner
+from lcgym_algos.bench.runner import Job, _critic_path, load_protocol
+from lcgym_algos.critics import load_critic
+
+
+def policy_grad(learner, loss: torch.Tensor) -> torch.Tensor:
+    params = [p for p in learner.policy.parameters() if p.requires_grad]
+    grads = torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
+    return torch.cat(
+        [
+            (g if g is not None else torch.zeros_like(p)).flatten()
+            for g, p in zip(grads, params, strict=True)
+        ]
+    )
+
+
+def measure(learner, batches: list[dict]) -> dict[str, float]:
+    """Mean gradient statistics over fixed batches."""
+    rows = []
+    for batch in batches:
+        losses = learner.update(batch)
+        g_bc = policy_grad(learner, losses["bc"])
+        g_lc = policy_grad(learner, learner.config.lc_weight * losses["lc"])
+        n_bc, n_lc = float(g_bc.norm()), float(g_lc.norm())
+        cosine = float(g_bc @ g_lc) / (n_bc * n_lc) if n_lc > 0 else 0.0
+        rows.append((n_bc, n_lc, cosine, float(losses["lc"] > 0)))
+    n = len(rows)
+    return {
+        "bc_norm": sum(r[0] for r in rows) / n,
+        "lc_norm": sum(r[1] for r in rows) / n,
+        "ratio": sum(r[1] / r[0] for r in rows) / n,
+        "cosine": sum(r[2] for r in rows) / n,
+        "active": sum(r[3] for r in rows) / n,
+    }
+
+
+def run(task: str, algo: str, args: argparse.Namespace) -> list[str]:
+    protocol = load_protocol(args.protocol)
+    learner = make_learner(algo, task=task, seed=0, device="cpu", **protocol.overrides(algo))
+    expert = load_task_data(task, "expert", args.root)
+    general = load_task_data(task, "general", args.root)
+    job = Job(task, algo, 0, args.protocol, "unused", args.root, (), args.critics)
+    critic_file = _critic_path(job, learner.config.critic)
+    if critic_file.exists():
+        learner.critic = load_critic(learner.config.critic, task, critic_file, learner.device)
+    learner.fit(expert, general, steps=1, progress=False)
+    stream = learner._batches(expert)
+    fixed = [next(stream) for _ in range(8)]
+    rows = []
+    total = int(learner.config.steps)
+    for step in range(0, total + 1, args.every):
+        if step > learner.step:
+            learner.fit(expert, general, steps=step, progress=False)
+        stats = measure(learner, fixed)
+        rows.append(
+            f"| {task} | {algo} | {learner.config.lc_weight:g} | {learner.step} | "
+            f"{stats['bc_norm']:.3g} | {stats['lc_norm']:.3g} | {stats['ratio']:.2e} | "
+            f"{stats['cosine']:+.2f} | {100 * stats['active']:.0f}% |"
+        )
+        print(rows[-1], flush=True)
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--tasks", default="boxclose,sweep")
+    parser.add_argument("--algos", default="lc-bc-reward,lc-bc-classifier")
+    parser.add_argument("--protocol", default="cpu")
+    parser.add_argument("--root", default="data/minari")
+    parser.add_argument("--critics", default="docs/results/bench/critics")
+    parser.add_argument("--every", type=int, default=1000)
+    parser.add_argument("--write", type=Path)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    header = [
+        "| task | algo | λ | update | ‖∇L_BC‖ | ‖λ∇L_LC‖ | ratio | cosine | hinge active |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    print("\n".join(header), flush=True)
+    rows = [
+        r for t in args.tasks.split(",") for a in args.algos.split(",") for r in run(t, a, args)
+    ]
+    if args.write:
+        args.write.write_text("\n".join(header + rows) + "\n")
+
+
+if __name__ == "__main__":
+    main()
