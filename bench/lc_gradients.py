@@ -55,7 +55,8 @@ def measure(learner, batches: list[dict]) -> dict[str, float]:
 
 def run(task: str, algo: str, args: argparse.Namespace) -> list[str]:
     protocol = load_protocol(args.protocol)
-    learner = make_learner(algo, task=task, seed=0, device="cpu", **protocol.overrides(algo))
+    overrides = protocol.overrides(algo) | ({"steps": args.steps} if args.steps else {})
+    learner = make_learner(algo, task=task, seed=0, device="cpu", **overrides)
     expert = load_task_data(task, "expert", args.root)
     general = load_task_data(task, "general", args.root)
     job = Job(task, algo, 0, args.protocol, "unused", args.root, (), args.critics)
@@ -88,6 +89,7 @@ def main() -> None:
     parser.add_argument("--root", default="data/minari")
     parser.add_argument("--critics", default="docs/results/bench/critics")
     parser.add_argument("--every", type=int, default=1000)
+    parser.add_argument("--steps", type=int, help="train this long (default: the protocol's)")
     parser.add_argument("--write", type=Path)
     args = parser.parse_args()
     torch.set_num_threads(1)
