@@ -69,6 +69,29 @@ def paired_baseline(records: list[dict], bench: Path, protocol: str) -> list[dic
     return paired
 
 
+def paired_table(records: list[dict], baseline: list[dict]) -> str:
+    """Markdown: per (task, algo, λ), the per-seed success difference to λ = 0 (same seed)."""
+    base = {(r["task"], r["algo"], r["seed"]): 100 * r["success"] for r in baseline}
+    diffs: dict[tuple[str, str, float], list[float]] = defaultdict(list)
+    for r in records:
+        key = (r["task"], r["algo"], r["seed"])
+        if key in base:
+            diffs[(r["task"], r["algo"], r["config"]["lc_weight"])].append(
+                100 * r["success"] - base[key]
+            )
+    lines = [
+        "| task | algo | λ | seeds | mean Δ vs λ = 0 (points) | seeds better / worse |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for (task, algo, weight), values in sorted(diffs.items()):
+        better, worse = sum(v > 0 for v in values), sum(v < 0 for v in values)
+        lines.append(
+            f"| {task} | {algo} | {weight:g} | {len(values)} | "
+            f"{sum(values) / len(values):+.1f} | {better} / {worse} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def table(records: list[dict], grid: tuple[float, ...]) -> str:
     """Markdown: one row per (task, algo), success mean ± std (n seeds) per λ."""
     cells: dict[tuple[str, str], dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
@@ -141,7 +164,14 @@ def main() -> None:
     ]
     unique = {(r["task"], r["algo"], r["seed"], r["config"]["lc_weight"]): r for r in records}
     baseline = paired_baseline(records, args.bench, args.protocol)
-    text = table(baseline + records, (0.0, *grid)) + "\n" + share_table(list(unique.values()))
+    records = list(unique.values())
+    text = "\n".join(
+        [
+            table(baseline + records, (0.0, *grid)),
+            paired_table(records, baseline),
+            share_table(records),
+        ]
+    )
     if args.write:
         args.write.write_text(text)
     print(text, end="")
