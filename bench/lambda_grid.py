@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections import defaultdict
+from itertools import pairwise
 from pathlib import Path
 
 from lcgym_algos.bench import load_records, make_jobs, run_local
@@ -89,6 +90,24 @@ def paired_table(records: list[dict], baseline: list[dict]) -> str:
             f"| {task} | {algo} | {weight:g} | {len(values)} | "
             f"{sum(values) / len(values):+.1f} | {better} / {worse} |"
         )
+    return "\n".join(lines) + "\n"
+
+
+def swing_table(records: list[dict]) -> str:
+    """Markdown: mean |Δ success| between consecutive periodic evaluations of the same run."""
+    swings: dict[tuple[str, str, float], list[float]] = defaultdict(list)
+    for r in records:
+        curve = [100 * h["success"] for h in r["history"] if "success" in h]
+        key = (r["task"], r["algo"], r["config"]["lc_weight"])
+        swings[key] += [abs(b - a) for a, b in pairwise(curve)]
+    lines = [
+        "| task | algo | λ | evaluation pairs | mean \\|Δ success\\| between evaluations |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for (task, algo, weight), values in sorted(swings.items()):
+        if values:
+            mean = sum(values) / len(values)
+            lines.append(f"| {task} | {algo} | {weight:g} | {len(values)} | {mean:.1f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -170,6 +189,7 @@ def main() -> None:
             table(baseline + records, (0.0, *grid)),
             paired_table(records, baseline),
             share_table(records),
+            swing_table(baseline + records),
         ]
     )
     if args.write:
