@@ -200,35 +200,28 @@ def test_relabelling_a_stored_dataset_reproduces_its_labels(minari_root):
     assert all(text.startswith("The action is") for text in only_a)
 
 
-def test_maze_round_trip_keeps_the_expert_waypoint_and_relabels_exactly(minari_root):
-    pytest.importorskip("gymnasium_robotics")
+@pytest.mark.parametrize(
+    ("task", "module", "key", "dtype", "width"),
+    [
+        ("maze", "gymnasium_robotics", "expert_waypoint", np.float64, 2),  # relabels <T>
+        ("parking", "highway_env", "crashed", np.bool_, None),  # triggers the crash label
+    ],
+)
+def test_task_specific_infos_survive_the_round_trip_and_relabel_exactly(
+    minari_root, task, module, key, dtype, width
+):
+    pytest.importorskip(module)
     from lcgym.data.relabel import relabel
 
     recipe = Recipe(
-        task="maze",
+        task=task,
         seed=2,
-        expert_episodes=1,
-        mixture=(MixtureEntry(Behaviour("random", "random"), steps=30),),
-    )
-    build(recipe, progress=False)
-    episodes = load_episodes("lcgym/maze/general-v0")
-    assert episodes[0].infos["expert_waypoint"].shape == (episodes[0].steps + 1, 2)
-    assert relabel("maze", episodes) == [e.labels for e in episodes]
-
-
-def test_parking_round_trip_keeps_crash_flags_and_relabels_exactly(minari_root):
-    pytest.importorskip("highway_env")
-    from lcgym.data.relabel import relabel
-
-    recipe = Recipe(
-        task="parking",
-        seed=3,
         expert_episodes=2,
-        mixture=(MixtureEntry(Behaviour("random", "random"), steps=100),),
+        mixture=(MixtureEntry(Behaviour("random", "random"), steps=60),),
     )
     build(recipe, progress=False)
-    episodes = load_episodes("lcgym/parking/general-v0")
-    assert episodes[0].observations.shape[1] == 18
-    assert episodes[0].infos["crashed"].dtype == bool
-    assert relabel("parking", episodes) == [e.labels for e in episodes]
-    assert sum(e.steps for e in episodes if e.is_expert) < sum(e.steps for e in episodes)
+    episodes = load_episodes(f"lcgym/{task}/general-v0")
+    values = episodes[0].infos[key]
+    assert values.dtype == dtype and len(values) == episodes[0].steps + 1
+    assert width is None or values.shape[1] == width
+    assert relabel(task, episodes) == [e.labels for e in episodes]

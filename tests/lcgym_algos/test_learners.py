@@ -134,45 +134,24 @@ def test_third_party_learner_via_entry_point(monkeypatch):
 
 def test_critic_stream_is_separate_so_runs_are_paired_and_cache_independent(tiny_data):
     expert, general = tiny_data
-    shared = {"hidden": (32, 32), "lr": 1e-3, "batch_size": 32}
-    bc = make_learner("bc", task="boxclose", device="cpu", steps=20, **shared)
-    bc.fit(expert, general, progress=False)
+    shared = {"task": "boxclose", "device": "cpu", "steps": 20, "hidden": (32, 32), "lr": 1e-3}
+    shared |= {"batch_size": 32}
     critic = {"critic.hidden": (16,), "critic.steps": 10}
-    silent = make_learner(
-        "lc-bc-classifier",
-        task="boxclose",
-        device="cpu",
-        steps=20,
-        lc_weight=0.0,
-        **shared,
-        **critic,
-    )
-    silent.fit(expert, general, progress=False)
-    # λ = 0: the same policy as BC of the same seed (init and batches untouched by the critic)
-    for a, b in zip(bc.policy.parameters(), silent.policy.parameters(), strict=True):
-        torch.testing.assert_close(a, b)
-    fresh = make_learner(
-        "lc-bc-classifier",
-        task="boxclose",
-        device="cpu",
-        steps=20,
-        lc_weight=0.5,
-        **shared,
-        **critic,
-    )
-    fresh.fit(expert, general, progress=False)
-    cached = make_learner(
-        "lc-bc-classifier",
-        task="boxclose",
-        device="cpu",
-        steps=20,
-        lc_weight=0.5,
-        **shared,
-        **critic,
-    )
-    cached.critic = silent.critic  # trained identically from the critic stream
-    cached.fit(expert, general, progress=False)
-    for a, b in zip(fresh.policy.parameters(), cached.policy.parameters(), strict=True):
-        torch.testing.assert_close(a, b)
-    pairs = zip(bc.policy.parameters(), fresh.policy.parameters(), strict=True)
-    assert not all(torch.equal(a, b) for a, b in pairs)  # λ > 0 does change the policy
+
+    def trained(name, critic_from=None, **extra):
+        learner = make_learner(name, **shared, **extra)
+        learner.critic = critic_from
+        learner.fit(expert, general, progress=False)
+        return learner
+
+    def same_policy(a, b):
+        pairs = zip(a.policy.parameters(), b.policy.parameters(), strict=True)
+        return all(torch.equal(x, y) for x, y in pairs)
+
+    bc = trained("bc")
+    silent = trained("lc-bc-classifier", lc_weight=0.0, **critic)
+    assert same_policy(bc, silent)  # λ = 0: BC of the same seed (init and batches untouched)
+    fresh = trained("lc-bc-classifier", lc_weight=0.5, **critic)
+    cached = trained("lc-bc-classifier", critic_from=silent.critic, lc_weight=0.5, **critic)
+    assert same_policy(fresh, cached)  # a loaded critic gives the same run as a trained one
+    assert not same_policy(bc, fresh)  # λ > 0 does change the policy

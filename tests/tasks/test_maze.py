@@ -2,13 +2,13 @@
 
 import math
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
 import lcgym  # noqa: F401
 from lcgym.core.templates import NEGATIVE, POSITIVE
 from lcgym.tasks.maze import DIRECTIONS, MazeLabeler, bfs_path
+from tests.tasks.rollouts import expert_success, random_action_codes
 
 pytest.importorskip("gymnasium_robotics")
 
@@ -97,22 +97,5 @@ def test_bfs_path_goes_around_walls():
 
 
 def test_expert_succeeds_and_random_labels_are_mostly_bad():
-    env = gym.make("lcgym/Maze-v0")
-    successes = []
-    for seed in range(10):
-        _, info = env.reset(seed=10_000 + seed)
-        done = False
-        while not done:
-            _, _, terminated, truncated, info = env.step(info["expert_action"])
-            done = terminated or truncated
-        successes.append(info["success"])
-    assert np.mean(successes) >= 0.9
-    env.action_space.seed(0)
-    env.reset(seed=1)
-    good = []
-    for _ in range(200):
-        _, _, terminated, truncated, info = env.step(env.action_space.sample())
-        good.append(info["critique_codes"][1])
-        if terminated or truncated:
-            env.reset()
-    assert np.mean(good) < 0.3
+    assert expert_success("lcgym/Maze-v0", range(10_000, 10_010)) >= 0.9
+    assert random_action_codes("lcgym/Maze-v0", 200)[:, 1].mean() < 0.3

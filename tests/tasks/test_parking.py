@@ -13,6 +13,7 @@ from lcgym.tasks.parking import (
     ParkingTaskEnv,
     angle_difference,
 )
+from tests.tasks.rollouts import expert_success, random_action_codes
 
 pytest.importorskip("highway_env")
 
@@ -172,26 +173,5 @@ def test_exported_actor_matches_stable_baselines3(tmp_path):
 
 
 def test_committed_expert_parks_and_random_labels_are_mostly_bad():
-    import gymnasium as gym
-
-    import lcgym  # noqa: F401
-
-    env = gym.make("lcgym/Parking-v0")
-    successes = []
-    for seed in range(10):
-        _, info = env.reset(seed=20_000 + seed)
-        done = False
-        while not done:
-            _, _, terminated, truncated, info = env.step(info["expert_action"])
-            done = terminated or truncated
-        successes.append(info["success"])
-    assert np.mean(successes) >= 0.8
-    env.action_space.seed(0)
-    env.reset(seed=1)
-    good = []
-    for _ in range(200):
-        _, _, terminated, truncated, info = env.step(env.action_space.sample())
-        good.append(info["critique_codes"][1])
-        if terminated or truncated:
-            env.reset()
-    assert np.mean(good) < 0.5
+    assert expert_success("lcgym/Parking-v0", range(20_000, 20_010)) >= 0.8
+    assert random_action_codes("lcgym/Parking-v0", 200)[:, 1].mean() < 0.5
