@@ -31,11 +31,17 @@ def weight_dir(out: Path, weight: float) -> Path:
     return out / f"lc_weight={weight:g}"
 
 
+def run_key(record: dict) -> tuple[str, str, int, float]:
+    """(task, algo, seed, λ) of a record."""
+    return record["task"], record["algo"], record["seed"], record["config"]["lc_weight"]
+
+
 def collect(out: Path, bench: Path, protocol: str, grid: tuple[float, ...]) -> list[dict]:
-    """Every record on the grid: the grid's own folders plus matching main-benchmark runs."""
+    """Every record on the grid, once per run: the grid's own folders plus matching
+    main-benchmark runs."""
     records = [r for w in grid for r in load_records(weight_dir(out, w), protocol)]
     records += [r for r in load_records(bench, protocol) if r["config"].get("lc_weight") in grid]
-    return records
+    return list({run_key(r): r for r in records}.values())
 
 
 def lc_share(record: dict) -> float:
@@ -114,12 +120,8 @@ def swing_table(records: list[dict]) -> str:
 def table(records: list[dict], grid: tuple[float, ...]) -> str:
     """Markdown: one row per (task, algo), success mean ± std (n seeds) per λ."""
     cells: dict[tuple[str, str], dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
-    seen: set[tuple[str, str, int, float]] = set()
     for r in records:
-        key = (r["task"], r["algo"], r["seed"], r["config"]["lc_weight"])
-        if key not in seen:
-            seen.add(key)
-            cells[(r["task"], r["algo"])][r["config"]["lc_weight"]].append(100 * r["success"])
+        cells[(r["task"], r["algo"])][r["config"]["lc_weight"]].append(100 * r["success"])
     lines = [
         "| task | algo | "
         + " | ".join("λ = 0 (no critic)" if w == 0 else f"λ = {w:g}" for w in grid)
@@ -158,10 +160,7 @@ def main() -> None:
     grid = tuple(float(w) for w in args.weights.split(","))
     tasks, algos = args.tasks.split(","), args.algos.split(",")
     if not args.table_only:
-        done = {
-            (r["task"], r["algo"], r["seed"], r["config"]["lc_weight"])
-            for r in collect(args.out, args.bench, args.protocol, grid)
-        }
+        done = {run_key(r) for r in collect(args.out, args.bench, args.protocol, grid)}
         for weight in grid:
             jobs = make_jobs(
                 tasks,
@@ -181,9 +180,7 @@ def main() -> None:
         for r in collect(args.out, args.bench, args.protocol, grid)
         if r["task"] in tasks and r["algo"] in algos
     ]
-    unique = {(r["task"], r["algo"], r["seed"], r["config"]["lc_weight"]): r for r in records}
     baseline = paired_baseline(records, args.bench, args.protocol)
-    records = list(unique.values())
     text = "\n".join(
         [
             table(baseline + records, (0.0, *grid)),

@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 from lcgym_algos import load_task_data, make_learner
-from lcgym_algos.bench.runner import Job, _critic_path, load_protocol
+from lcgym_algos.bench.runner import Job, critic_path, load_protocol
 from lcgym_algos.critics import load_critic
 
 
@@ -60,7 +60,7 @@ def run(task: str, algo: str, args: argparse.Namespace) -> list[str]:
     expert = load_task_data(task, "expert", args.root)
     general = load_task_data(task, "general", args.root)
     job = Job(task, algo, 0, args.protocol, "unused", args.root, (), args.critics)
-    critic_file = _critic_path(job, learner.config.critic)
+    critic_file = critic_path(job, learner.config.critic)
     if critic_file.exists():
         learner.critic = load_critic(learner.config.critic, task, critic_file, learner.device)
     learner.fit(expert, general, steps=1, progress=False)

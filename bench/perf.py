@@ -9,6 +9,7 @@ Parts:
              LC-BC ÷ BC per update, tiny captioner (and smollm2-135m with --smollm2)
 * loop:      BC ``fit`` steps/s ÷ a minimal hand-written torch loop (same MLP, batches); goal ≥ 0.9
 * dp:        DP action latency, DDPM (100 steps) vs DDIM (10 steps), with each one's success
+* parking-obs: Parking base env with lcgym's numpy observation ÷ highway-env's pandas path
 Prints Markdown; one torch thread throughout.
 """
 
@@ -41,6 +42,26 @@ def _drive(env: gym.Env, actions: np.ndarray, horizon: int) -> None:
         _, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated or (i + 1) % horizon == 0:
             env.reset(seed=i)
+
+
+def parking_observation(steps: int, rounds: int) -> list[str]:
+    """Parking base-env steps/s, numpy observation vs highway-env's pandas path."""
+    from lcgym.tasks.parking import ParkingTaskEnv
+
+    envs = {flag: ParkingTaskEnv(numpy_observation=flag) for flag in (True, False)}
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(steps, 2)).astype(np.float32)
+    seconds = {True: 0.0, False: 0.0}
+    for _ in range(rounds):
+        for flag, env in envs.items():
+            seconds[flag] += timed(_drive, env, actions, 80)
+    rate = {flag: steps * rounds / s for flag, s in seconds.items()}
+    return [
+        "| observation | steps/s |",
+        "|---|---:|",
+        f"| highway-env (pandas) | {rate[False]:.0f} |",
+        f"| lcgym (numpy) | {rate[True]:.0f} |",
+        f"| ratio | {rate[True] / rate[False]:.2f} |",
+    ]
 
 
 def labelling(tasks: list[str], steps: int, rounds: int) -> list[str]:
@@ -228,6 +249,7 @@ def main() -> None:
         "critique": lambda: critique(tasks[-1], args.root, 20, args.rounds, args.smollm2),
         "loop": lambda: loop(tasks[-1], args.root, 500, args.rounds),
         "dp": lambda: dp(tasks[-1], args.root, args.dp_steps, args.episodes),
+        "parking-obs": lambda: parking_observation(300, args.rounds),
     }
     for part in parts:
         print(f"\n### {part}\n")

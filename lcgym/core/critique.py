@@ -229,11 +229,7 @@ class LabelSchema:
                 self.connectives.before_action(critique.optimal),
             )
         )
-        if overrides:
-            item = overrides[0]
-            text = self.slot(item.slot).phrase(item.value, item.magnitude, rng)
-            return [*fragments, Fragment("M", text, self.connectives.before_guidance(False, 0))]
-        for index, item in enumerate(critique.guidance):
+        for index, item in enumerate(overrides[:1] or critique.guidance):
             text = self.slot(item.slot).phrase(item.value, item.magnitude, rng)
             kind = self.connectives.before_guidance(critique.optimal, index)
             fragments.append(Fragment("M", text, kind))

@@ -91,16 +91,15 @@ def parking_env_class() -> type:
             self.numpy_observation = numpy_observation
             super().__init__(render_mode=render_mode)
 
+        def _numpy_observer(self, config: dict[str, Any]) -> NumpyGoalObservation:
+            return NumpyGoalObservation(self, **{k: v for k, v in config.items() if k != "type"})
+
         def define_spaces(self) -> None:
             super().define_spaces()
             if self.numpy_observation:
-                config = self.config["observation"]
-                self.observation_type = NumpyGoalObservation(
-                    self, **{k: v for k, v in config.items() if k != "type"}
-                )
-                parking = self.PARKING_OBS["observation"]
-                self.observation_type_parking = NumpyGoalObservation(
-                    self, **{k: v for k, v in parking.items() if k != "type"}
+                self.observation_type = self._numpy_observer(self.config["observation"])
+                self.observation_type_parking = self._numpy_observer(
+                    self.PARKING_OBS["observation"]
                 )
                 self.observation_space = self.observation_type.space()
 
@@ -327,15 +326,16 @@ class ParkingLabeler:
         throttle, steer = float(expert[0]), float(expert[1])
         velocity = obs[2:4]
         if float(np.linalg.norm(velocity)) < MIN_SPEED:  # stationary: follow the throttle sign
-            forward, backward = throttle > THRESHOLD, throttle < -THRESHOLD
+            moving_forward = throttle > 0
         else:
             psi = math.atan2(float(velocity[1]), float(velocity[0]))
-            forward = angle_difference(psi, heading(obs[4:6])) < math.pi / 2
-            forward, backward = (
-                forward and throttle > THRESHOLD,
-                not forward and throttle < -THRESHOLD,
-            )
-        items = [Guidance("forward" if forward else "backward" if backward else "slow", 1)]
+            moving_forward = angle_difference(psi, heading(obs[4:6])) < math.pi / 2
+        if moving_forward and throttle > THRESHOLD:
+            items = [Guidance("forward", 1)]
+        elif not moving_forward and throttle < -THRESHOLD:
+            items = [Guidance("backward", 1)]
+        else:
+            items = [Guidance("slow", 1)]
         if steer > THRESHOLD:
             items.append(Guidance("right", 1))
         elif steer < -THRESHOLD:

@@ -138,7 +138,8 @@ CRITIC_CACHE_VERSION = 2
 random stream); cached critics of other versions are never reused."""
 
 
-def _critic_path(job: Job, critic_config: Any) -> Path:
+def critic_path(job: Job, critic_config: Any) -> Path:
+    """Where the trained critic of a job lives in the shared cache (keyed by its config)."""
     payload = json.dumps(
         {"config": dataclasses.asdict(critic_config), "version": CRITIC_CACHE_VERSION},
         sort_keys=True,
@@ -167,7 +168,7 @@ def run_job(job: Job) -> dict[str, Any]:
     general = load_task_data(job.task, "general", job.root)
     critic_file, critic_reused = None, False
     if learner.config.critic is not None:
-        critic_file = _critic_path(job, learner.config.critic)
+        critic_file = critic_path(job, learner.config.critic)
         critic_reused = critic_file.exists()
         if critic_reused:
             learner.critic = load_critic(
