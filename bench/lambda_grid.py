@@ -21,6 +21,8 @@ from collections import defaultdict
 from itertools import pairwise
 from pathlib import Path
 
+import scipy.stats
+
 from lcgym_algos.bench import load_records, make_jobs, run_local
 from lcgym_algos.bench.report import family
 
@@ -87,16 +89,28 @@ def paired_table(records: list[dict], baseline: list[dict]) -> str:
                 100 * r["success"] - base[key]
             )
     lines = [
-        "| task | algo | λ | seeds | mean Δ vs λ = 0 (points) | seeds better / worse |",
-        "|---|---|---:|---:|---:|---:|",
+        "| task | algo | λ | seeds | mean Δ vs λ = 0 (points) | 95% CI (paired t) "
+        "| seeds better / worse |",
+        "|---|---|---:|---:|---:|---:|---:|",
     ]
     for (task, algo, weight), values in sorted(diffs.items()):
         better, worse = sum(v > 0 for v in values), sum(v < 0 for v in values)
         lines.append(
             f"| {task} | {algo} | {weight:g} | {len(values)} | "
-            f"{sum(values) / len(values):+.1f} | {better} / {worse} |"
+            f"{sum(values) / len(values):+.1f} | {paired_interval(values)} | {better} / {worse} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def paired_interval(differences: list[float]) -> str:
+    """95% t-interval of the mean paired difference; "–" below two seeds."""
+    n = len(differences)
+    if n < 2:
+        return "–"
+    mean = sum(differences) / n
+    sd = math.sqrt(sum((d - mean) ** 2 for d in differences) / (n - 1))
+    half = scipy.stats.t.ppf(0.975, n - 1) * sd / math.sqrt(n)
+    return f"[{mean - half:+.1f}, {mean + half:+.1f}]"
 
 
 def swing_table(records: list[dict]) -> str:
