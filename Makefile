@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml Makefile
 setup: $(STAMP)
 
 demo: setup
-	$(BIN)/lcgym-demo
+	$(BIN)/lcgym demo --root data/minari-demo
 
 lint: setup
 	$(BIN)/ruff check .

@@ -1,20 +1,82 @@
-"""``lcgym list | build | show | demo``: the command line of the environment/data package."""
+"""``lcgym``: one command line for tasks, datasets, learners and benchmarks.
+
+  lcgym list                                     registered tasks, local datasets
+  lcgym build --task boxclose [--scale 0.05]     collect lcgym/<task>/{expert,general}-v0
+  lcgym show lcgym/boxclose/general-v0           summarise a dataset
+  lcgym relabel SRC --components TA --to DST     re-label a dataset into a new id
+  lcgym play --task boxclose --seed 3            roll out the expert (or --model) with critiques
+  lcgym train --task boxclose --algo lc-bc       train a learner (--print-config: show config)
+  lcgym eval --model runs/.../model              evaluate a saved learner
+  lcgym bench run | table | plot                 the benchmark harness
+  lcgym demo [--data-only]                       the main job on a small default
+
+Datasets folder (--root): the flag, else $MINARI_DATASETS_PATH, else data/minari.
+Bad input exits with one error line and code 2.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from lcgym.core.task import get_task, list_tasks
 
+DEFAULT_ROOT = "data/minari"
+ROOT_HELP = "Minari datasets folder (default: $MINARI_DATASETS_PATH if set, else data/minari)"
+COMPONENTS = "TAM"
+_ALGOS_COMMANDS = {
+    "train": "train a learner on a task's datasets (or --print-config)",
+    "eval": "evaluate a saved learner on held-out episodes",
+    "bench": "benchmark harness: run | table | plot",
+    "demo": "the main job: small BoxClose datasets, BC vs LC-BC (--data-only: data table)",
+}
+BAD_INPUT = (KeyError, ValueError, OSError, ImportError)
+"""Exceptions that mean bad input: reported as one line with exit code 2."""
+
+
+def resolve_root(root: str | None) -> str:
+    """The one ``--root`` rule: the flag, else ``$MINARI_DATASETS_PATH``, else ``data/minari``."""
+    return root or os.environ.get("MINARI_DATASETS_PATH") or DEFAULT_ROOT
+
+
+def add_root_argument(parser: argparse.ArgumentParser) -> None:
+    """``--root`` with the shared default (resolved by :func:`run_command`)."""
+    parser.add_argument("--root", help=ROOT_HELP)
+
+
+def show_progress(quiet: bool = False) -> bool:
+    """Progress bars only on a terminal (a log file gets none) and unless ``--quiet``."""
+    return not quiet and sys.stderr.isatty()
+
+
+def run_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    """Resolve ``--root``, run ``args.func``; bad input → one error line, exit code 2."""
+    if hasattr(args, "root"):
+        args.root = resolve_root(args.root)
+    try:
+        return int(args.func(args))
+    except BAD_INPUT as err:
+        message = err.args[0] if isinstance(err, KeyError) and err.args else err
+        parser.exit(2, f"{parser.prog}: error: {message}\n")
+
+
+def _task_argument(args: argparse.Namespace) -> str:
+    """The task from a positional ``task`` or ``--task`` (one of them, not two different)."""
+    positional, flag = getattr(args, "task_positional", None), args.task
+    if positional and flag and get_task(positional).name != get_task(flag).name:
+        raise ValueError(f"two tasks given: {positional!r} and --task {flag!r}")
+    task = flag or positional
+    if not task:
+        raise ValueError("no task given (e.g. --task boxclose)")
+    return get_task(task).name
+
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from lcgym.data.collection import datasets_root
-
-    root = datasets_root(args.root)
+    root = Path(args.root)
     print(f"{'task':<10} {'env id':<22} {'obs':>4} {'act':>4} {'horizon':>7}  local datasets")
     for task in list_tasks():
         local = [k for k in ("expert", "general") if (root / task.dataset_id(k)).exists()]
@@ -30,14 +92,17 @@ def _cmd_build(args: argparse.Namespace) -> int:
     from lcgym.data.collection import build
     from lcgym.data.recipe import load_recipe
 
-    recipe = load_recipe(args.recipe or args.task)
-    if get_task(args.task).name != recipe.task:
-        raise ValueError(f"recipe {args.recipe} is for task {recipe.task!r}, not {args.task!r}")
+    task = _task_argument(args)
+    recipe = load_recipe(args.recipe or task)
+    if recipe.task != task:
+        raise ValueError(f"recipe {args.recipe} is for task {recipe.task!r}, not {task!r}")
     if args.seed is not None:
         recipe = recipe.with_seed(args.seed)
     if args.scale != 1.0:
         recipe = recipe.scaled(args.scale)
-    ids, episodes = build(recipe, root=args.root, overwrite=args.overwrite, progress=not args.quiet)
+    ids, episodes = build(
+        recipe, root=args.root, overwrite=args.overwrite, progress=show_progress(args.quiet)
+    )
     command = "lcgym " + " ".join(shlex.quote(a) for a in args.argv)
     card = render_card(recipe, episodes, command)
     if args.card:
@@ -55,10 +120,10 @@ def _cmd_show(args: argparse.Namespace) -> int:
     import minari
 
     from lcgym.data.card import LabelStats
-    from lcgym.data.collection import datasets_root, use_datasets_root
+    from lcgym.data.collection import use_datasets_root
     from lcgym.data.episodes import load_episodes
 
-    with use_datasets_root(datasets_root(args.root)):
+    with use_datasets_root(Path(args.root).resolve()):
         dataset = minari.load_dataset(args.dataset)
         episodes = load_episodes(dataset)
     meta = dataset.storage.metadata
@@ -77,45 +142,119 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_demo(args: argparse.Namespace) -> int:
-    from lcgym.data.card import LabelStats
-    from lcgym.data.collection import build
-    from lcgym.data.recipe import load_recipe
+def _cmd_relabel(args: argparse.Namespace) -> int:
+    from lcgym.data.relabel import relabel_dataset
 
-    rows = []
-    for name in args.tasks.split(","):
-        recipe = load_recipe(name).scaled(args.scale)
-        _, episodes = build(recipe, root=args.root, overwrite=True, progress=not args.quiet)
-        task = get_task(name)
-        for index, behaviour in enumerate(recipe.behaviours):
-            own = [e for e in episodes if e.behaviour == index]
-            stats = LabelStats.of(task, own)
-            success = sum(e.success for e in own) / len(own)
-            rows.append(
-                (task.title, behaviour.name, len(own), stats.steps, success, stats.good_share)
-            )
-    header = ("task", "behaviour", "episodes", "steps", "success", "good <A>")
-    print("\n{:<9} {:<13} {:>8} {:>6} {:>8} {:>9}".format(*header))
-    for title, behaviour, n_eps, steps, success, good in rows:
-        cells = (title, behaviour, n_eps, steps, f"{100 * success:.1f}%", f"{100 * good:.1f}%")
-        print("{:<9} {:<13} {:>8} {:>6} {:>8} {:>9}".format(*cells))
+    if not args.components or set(args.components) - set(COMPONENTS):
+        raise ValueError(
+            f"--components {args.components!r}: use a non-empty subset of {COMPONENTS!r}"
+        )
+    if args.to == args.dataset:
+        raise ValueError(f"--to {args.to!r} is the source dataset; choose a new id")
+    written = relabel_dataset(
+        args.dataset, args.to, components=args.components, verbose=args.verbose, root=args.root
+    )
+    print(f"wrote {written}")
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lcgym", description=__doc__)
+def _format_action(action: Sequence[float]) -> str:
+    return "[" + " ".join(f"{float(a):+.2f}" for a in action) + "]"
+
+
+def _cmd_play(args: argparse.Namespace) -> int:
+    import gymnasium as gym
+    import numpy as np
+
+    import lcgym  # noqa: F401  (registers the env ids)
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    act: Callable[[np.ndarray, dict], np.ndarray]
+    if args.model:
+        import torch
+
+        from lcgym_algos import load_learner
+
+        torch.set_num_threads(1)
+        learner = load_learner(args.model, device="cpu")
+        if args.task and get_task(args.task).name != learner.task.name:
+            raise ValueError(f"{args.model} is a {learner.task.name} model, not {args.task}")
+        task, who = learner.task, f"{learner.name} ({args.model})"
+
+        def act(obs: np.ndarray, info: dict) -> np.ndarray:
+            return learner.predict(obs)
+    else:
+        task, who = get_task(_task_argument(args)), "expert"
+
+        def act(obs: np.ndarray, info: dict) -> np.ndarray:
+            return np.asarray(info["expert_action"])
+
+    env = gym.make(task.env_id)
+    try:
+        for episode in range(args.episodes):
+            seed = args.seed + episode
+            if args.model:
+                torch.manual_seed(seed)
+            obs, info = env.reset(seed=seed)
+            print(f"{task.title} episode {episode} (seed {seed}), actions by {who}")
+            print(f"{'t':>3}  {'action':<{8 * task.act_dim}} {'<A>':<4}  critique")
+            t, done = 0, False
+            while not done:
+                action = act(obs, info)
+                obs, _, terminated, truncated, info = env.step(action)
+                good = "good" if int(info["critique_codes"][1]) == 1 else "bad"
+                print(
+                    f"{t:>3}  {_format_action(action):<{8 * task.act_dim}} {good:<4}  "
+                    f"{info['critique']}"
+                )
+                t, done = t + 1, terminated or truncated
+            print(f"success: {bool(info['success'])} after {t} steps")
+    finally:
+        env.close()
+    return 0
+
+
+def _algos_parser(sub: argparse._SubParsersAction, name: str) -> None:
+    """Add a learner-side subcommand (its module is imported only when it is the one run)."""
+    p = sub.add_parser(name, help=_ALGOS_COMMANDS[name], description=_ALGOS_COMMANDS[name])
+    if name == "train":
+        from lcgym_algos.cli import add_train_arguments
+
+        add_train_arguments(p)
+    elif name == "eval":
+        from lcgym_algos.cli import add_eval_arguments
+
+        add_eval_arguments(p)
+    elif name == "bench":
+        from lcgym_algos.bench.cli import add_bench_commands
+
+        add_bench_commands(p)
+    else:
+        from lcgym_algos.demo import add_demo_arguments
+
+        add_demo_arguments(p)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``lcgym`` parser; ``command`` names the subcommand that needs its full arguments
+    (the learner-side ones import torch, so the others get a placeholder)."""
+    parser = argparse.ArgumentParser(
+        prog="lcgym", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("list", help="registered tasks and which datasets exist locally")
-    p.add_argument("--root", help="Minari datasets folder (default: $MINARI_DATASETS_PATH)")
+    add_root_argument(p)
     p.set_defaults(func=_cmd_list)
 
     p = sub.add_parser("build", help="collect and write lcgym/<task>/{expert,general}-v0")
-    p.add_argument("task")
+    p.add_argument("task_positional", nargs="?", metavar="task", help="task (or --task)")
+    p.add_argument("--task", help="task name, e.g. boxclose")
     p.add_argument("--recipe", help="recipe TOML (default: the task's packaged recipe)")
     p.add_argument("--scale", type=float, default=1.0, help="multiply every episode/step budget")
     p.add_argument("--seed", type=int, help="override the recipe's seed")
-    p.add_argument("--root", help="Minari datasets folder (default: $MINARI_DATASETS_PATH)")
+    add_root_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     p.add_argument("--card", help="also write the dataset card (Markdown) to this path")
     p.add_argument("--quiet", action="store_true", help="no progress bars, no card on stdout")
@@ -123,29 +262,41 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("show", help="summarise a labelled Minari dataset")
     p.add_argument("dataset", help="e.g. lcgym/boxclose/general-v0")
-    p.add_argument("--root", help="Minari datasets folder (default: $MINARI_DATASETS_PATH)")
+    add_root_argument(p)
     p.add_argument("--labels", type=int, default=5, help="labels of the first episode to print")
     p.set_defaults(func=_cmd_show)
 
-    p = sub.add_parser("demo", help="build small datasets and print per-behaviour results")
-    p.add_argument("--tasks", default="boxclose,sweep")
-    p.add_argument("--scale", type=float, default=0.02)
-    p.add_argument("--root", default="data/minari")
-    p.add_argument("--quiet", action="store_true")
-    p.set_defaults(func=_cmd_demo)
+    p = sub.add_parser("relabel", help="re-label a dataset with other label settings, new id")
+    p.add_argument("dataset", help="source dataset, e.g. lcgym/boxclose/general-v0")
+    p.add_argument("--to", required=True, help="new dataset id, e.g. lcgym/boxclose/general-TA-v0")
+    p.add_argument("--components", default=COMPONENTS, help="label components kept (default TAM)")
+    p.add_argument("--verbose", action="store_true", help="paraphrased (verbose) label text")
+    add_root_argument(p)
+    p.set_defaults(func=_cmd_relabel)
+
+    p = sub.add_parser("play", help="roll out the expert or a saved model, print each critique")
+    p.add_argument("--task", help="task of the expert (default with --model: the model's)")
+    p.add_argument("--model", help="folder written by Learner.save (default: the expert)")
+    p.add_argument("--seed", type=int, default=0, help="env seed of the first episode")
+    p.add_argument("--episodes", type=int, default=1, help="episodes (seeds seed, seed+1, ...)")
+    p.set_defaults(func=_cmd_play)
+
+    for name, text in _ALGOS_COMMANDS.items():
+        if name == command:
+            _algos_parser(sub, name)
+        else:
+            sub.add_parser(name, help=text, add_help=False)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; bad input (unknown task, existing dataset, bad recipe) exits with code 2."""
+    """Run ``lcgym``; bad input (unknown task, existing dataset, bad recipe) exits with code 2."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
+    command = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(command)
     args = parser.parse_args(argv)
     args.argv = argv
-    try:
-        return int(args.func(args))
-    except (KeyError, ValueError, FileExistsError, FileNotFoundError, ImportError) as err:
-        parser.exit(2, f"lcgym: error: {err}\n")
+    return run_command(parser, args)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
-"""``lcgym-train`` and ``lcgym-eval``.
+"""``lcgym train`` and ``lcgym eval`` (also installed as ``lcgym-train`` and ``lcgym-eval``).
 
-lcgym-train --task boxclose --algo lc-bc --seed 0 [--config file.toml] [key=value ...]
-lcgym-eval --model runs/boxclose/lc-bc/seed0/model --episodes 50
+lcgym train --task boxclose --algo lc-bc --seed 0 [--protocol cpu] [--config f.toml] [k=v ...]
+lcgym train --task boxclose --algo lc-bc --print-config
+lcgym eval --model runs/boxclose/lc-bc/seed0/model --episodes 50
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import torch
+from lcgym.cli import add_root_argument, run_command, show_progress
 
 
 def _value(text: str) -> Any:
@@ -36,75 +37,141 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     return overrides
 
 
+def _flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"critic": {"steps": 5}}`` → ``{"critic.steps": 5}``."""
+    flat: dict[str, Any] = {}
+    for key, value in table.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
 def _config_file(path: str | None) -> dict[str, Any]:
-    if path is None:
-        return {}
-    from lcgym_algos.base import _flatten
-
-    return _flatten(tomllib.loads(Path(path).read_text()))
+    return {} if path is None else _flatten(tomllib.loads(Path(path).read_text()))
 
 
-def train_main(argv: Sequence[str] | None = None) -> int:
+def config_layers(args: argparse.Namespace) -> list[tuple[str, dict[str, Any]]]:
+    """The user's config layers in order: protocol, config file, command line."""
+    layers: list[tuple[str, dict[str, Any]]] = []
+    if args.protocol:
+        from lcgym_algos.bench.runner import load_protocol
+
+        layers.append(("protocol", load_protocol(args.protocol).overrides(args.algo)))
+    layers.append(("config file", _config_file(args.config)))
+    command_line = parse_overrides(args.overrides)
+    if args.seed is not None:
+        command_line = {"seed": args.seed, **command_line}
+    layers.append(("command line", command_line))
+    return layers
+
+
+def add_train_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``lcgym train`` / ``lcgym-train``."""
+    parser.add_argument("--task", help="task name, e.g. boxclose (required to train)")
+    parser.add_argument("--algo", required=True, help="learner, e.g. bc, lc-bc")
+    parser.add_argument("--seed", type=int, help="learner seed (default: the config's, 0)")
+    parser.add_argument("--protocol", help="apply a bench protocol's overrides (cpu, paper, TOML)")
+    parser.add_argument("--config", help="TOML file of config overrides")
+    add_root_argument(parser)
+    parser.add_argument("--out", help="run folder (default runs/<task>/<algo>/seed<seed>)")
+    parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes (0: none)")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument(
+        "--print-config",
+        action="store_true",
+        help="print the resolved config and the layer that set each value, then exit",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.add_argument("overrides", nargs="*", help="config overrides key=value")
+    parser.set_defaults(func=train)
+
+
+def train(args: argparse.Namespace) -> int:
+    """Train (or, with ``--print-config``, show the config of) one learner."""
+    import torch
+
     from lcgym_algos import TrainLogger, load_task_data, make_evaluator, make_learner
 
-    parser = argparse.ArgumentParser(prog="lcgym-train", description=__doc__)
-    parser.add_argument("--task", required=True)
-    parser.add_argument("--algo", required=True)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--config", help="TOML file of config overrides")
-    parser.add_argument("--root", help="Minari datasets folder")
-    parser.add_argument("--out", help="run folder (default runs/<task>/<algo>/seed<seed>)")
-    parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
-    parser.add_argument("overrides", nargs="*", help="config overrides key=value")
-    args = parser.parse_args(argv)
+    layers = config_layers(args)
+    if args.print_config:
+        from lcgym_algos.config import format_config, resolve_config
+
+        config, sources = resolve_config(args.algo, task=args.task, layers=layers)
+        print(format_config(config, sources))
+        return 0
+    if not args.task:
+        raise ValueError("--task is required to train (e.g. --task boxclose)")
     torch.set_num_threads(args.threads)
-    try:
-        overrides = {**_config_file(args.config), **parse_overrides(args.overrides)}
-        learner = make_learner(args.algo, task=args.task, seed=args.seed, **overrides)
-        expert = load_task_data(learner.task, "expert", args.root)
-        general = load_task_data(learner.task, "general", args.root)
-    except (KeyError, ValueError, FileNotFoundError, ImportError) as err:
-        parser.exit(2, f"lcgym-train: error: {err}\n")
-    out = Path(args.out or f"runs/{learner.task.name}/{args.algo}/seed{args.seed}")
+    overrides = {k: v for _, layer in layers for k, v in layer.items()}
+    learner = make_learner(args.algo, task=args.task, **overrides)
+    expert = load_task_data(learner.task, "expert", args.root)
+    general = load_task_data(learner.task, "general", args.root)
+    out = Path(args.out or f"runs/{learner.task.name}/{args.algo}/seed{learner.config.seed}")
     logger = TrainLogger(out)
     evaluator = make_evaluator(args.episodes) if args.episodes > 0 else None
-    learner.fit(expert, general, evaluator=evaluator, logger=logger, checkpoint_dir=out)
+    learner.fit(
+        expert,
+        general,
+        evaluator=evaluator,
+        logger=logger,
+        checkpoint_dir=out,
+        progress=show_progress(args.quiet),
+    )
     logger.close()
     learner.save(out / "model")
     print(json.dumps({"model": str(out / "model"), **learner.history[-1]}))
     return 0
 
 
-def eval_main(argv: Sequence[str] | None = None) -> int:
+def add_eval_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``lcgym eval`` / ``lcgym-eval``."""
+    parser.add_argument("--model", required=True, help="folder written by Learner.save")
+    parser.add_argument("--episodes", type=int, default=50, help="held-out episodes")
+    parser.add_argument("--envs", type=int, default=10, help="envs stepped in lockstep")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--records", help="write per-episode records (JSON) here")
+    parser.set_defaults(func=evaluate_model)
+
+
+def evaluate_model(args: argparse.Namespace) -> int:
+    """Evaluate a saved learner; prints one JSON line."""
+    import torch
+
     from lcgym_algos import evaluate, load_learner, success_rate
 
-    parser = argparse.ArgumentParser(prog="lcgym-eval", description=__doc__)
-    parser.add_argument("--model", required=True, help="folder written by Learner.save")
-    parser.add_argument("--episodes", type=int, default=50)
-    parser.add_argument("--envs", type=int, default=10, help="envs stepped in lockstep")
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--records", help="write per-episode records (JSON) here")
-    args = parser.parse_args(argv)
+    if args.episodes < 1 or args.envs < 1:
+        raise ValueError("--episodes and --envs must be at least 1")
     torch.set_num_threads(args.threads)
-    try:
-        learner = load_learner(args.model)
-    except (ValueError, FileNotFoundError, KeyError) as err:
-        parser.exit(2, f"lcgym-eval: error: {err}\n")
+    learner = load_learner(args.model)
     records = evaluate(learner, episodes=args.episodes, n_envs=args.envs)
     if args.records:
         Path(args.records).write_text(json.dumps([r.__dict__ for r in records], indent=1))
-    print(
-        json.dumps(
-            {
-                "algorithm": learner.name,
-                "task": learner.task.name,
-                "episodes": len(records),
-                "success": success_rate(records),
-            }
-        )
-    )
+    summary = {
+        "algorithm": learner.name,
+        "task": learner.task.name,
+        "episodes": len(records),
+        "success": success_rate(records),
+    }
+    print(json.dumps(summary))
     return 0
+
+
+def _alias(prog: str, add: Any, argv: Sequence[str] | None) -> int:
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__)
+    add(parser)
+    return run_command(parser, parser.parse_args(argv))
+
+
+def train_main(argv: Sequence[str] | None = None) -> int:
+    """``lcgym-train``: the same as ``lcgym train``."""
+    return _alias("lcgym-train", add_train_arguments, argv)
+
+
+def eval_main(argv: Sequence[str] | None = None) -> int:
+    """``lcgym-eval``: the same as ``lcgym eval``."""
+    return _alias("lcgym-eval", add_eval_arguments, argv)
 
 
 if __name__ == "__main__":

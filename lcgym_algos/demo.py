@@ -1,21 +1,25 @@
 """The main job on a small default: build BoxClose datasets, train BC and LC-BC, evaluate.
 
-    lcgym-demo [--scale 0.05] [--episodes 20] [--root data/minari-demo]
+    lcgym demo [--tasks boxclose] [--scale 0.05] [--episodes 20] [--root DIR] [--overwrite]
+    lcgym demo --data-only [--tasks boxclose,sweep]   # datasets + per-behaviour table only
 
-CPU-sized settings (every reduction from the paper's protocol is listed in ``DEMO``): 5% of
-the dataset recipe, 1000 policy updates, a ``tiny`` captioner trained for 300 + 300 updates.
+(``lcgym-demo`` is the same command.) CPU-sized settings (every reduction from the paper's
+protocol is listed in ``DEMO``): 5% of the dataset recipe, 1000 policy updates, a ``tiny``
+captioner trained for 300 + 300 updates. The demo builds its small datasets in ``--root``;
+datasets there that another recipe built (e.g. full-size ones) are replaced only with
+``--overwrite``, while its own earlier datasets are reused.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
-import numpy as np
-import torch
-
-from lcgym.data import build, load_recipe
-from lcgym_algos import evaluate, load_task_data, make_learner, success_rate
+from lcgym.cli import add_root_argument, run_command, show_progress
 
 DEMO = {
     "bc": {"steps": 1000},
@@ -35,40 +39,139 @@ DEMO = {
 }
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="lcgym-demo", description=__doc__)
-    parser.add_argument("--task", default="boxclose")
-    parser.add_argument("--scale", type=float, default=0.05)
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--root", default="data/minari-demo")
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
-    torch.set_num_threads(1)
-    build(load_recipe(args.task).scaled(args.scale), root=args.root, overwrite=True)
-    expert = load_task_data(args.task, "expert", args.root)
-    general = load_task_data(args.task, "general", args.root)
+def _canonical(data: Any) -> str:
+    return json.dumps(data, sort_keys=True, default=list)
+
+
+def demo_datasets(
+    task: str, scale: float, root: str, overwrite: bool = False, progress: bool = False
+) -> list[Any]:
+    """The task's recipe × ``scale`` as datasets in ``root``: reused when this recipe and this
+    code built them, rebuilt when only the code changed; episodes of D_G are returned."""
+    import minari
+
+    from lcgym.core.task import get_task
+    from lcgym.data import build, load_episodes, load_recipe, use_datasets_root
+    from lcgym.data.collection import code_digest
+
+    spec = get_task(task)
+    recipe = load_recipe(spec.name).scaled(scale)
+    base = Path(root).resolve()
+    general = spec.dataset_id("general")
+    if not overwrite and (base / general).exists():
+        with use_datasets_root(base):
+            dataset = minari.load_dataset(general)
+        meta = dataset.storage.metadata.get("lcgym", {})
+        if _canonical(meta.get("recipe")) != _canonical(recipe.to_dict()):
+            raise FileExistsError(
+                f"{general} under {base} was built from another recipe; the demo replaces it "
+                "only with --overwrite (or give another --root)"
+            )
+        if meta.get("code") == code_digest():
+            with use_datasets_root(base):
+                return load_episodes(general)
+        overwrite = True
+    _, episodes = build(recipe, root=base, overwrite=overwrite, progress=progress)
+    return episodes
+
+
+def data_table(
+    tasks: Sequence[str], scale: float, root: str, overwrite: bool, progress: bool
+) -> str:
+    """Per-behaviour episodes, steps, success and good-<A> share of each task's demo datasets."""
+    from lcgym.core.task import get_task
+    from lcgym.data import LabelStats, load_recipe
+
     rows = []
-    for name, overrides in DEMO.items():
-        started = time.perf_counter()
-        learner = make_learner(name, task=args.task, seed=args.seed, device="cpu", **overrides)
-        learner.fit(expert, general)
-        records = evaluate(learner, episodes=args.episodes)
-        rows.append(
-            (
-                name,
-                success_rate(records),
-                np.mean([r.length for r in records]),
-                time.perf_counter() - started,
+    for name in tasks:
+        task = get_task(name)
+        episodes = demo_datasets(task.name, scale, root, overwrite, progress)
+        for index, behaviour in enumerate(load_recipe(task.name).behaviours):
+            own = [e for e in episodes if e.behaviour == index]
+            if not own:
+                continue
+            stats = LabelStats.of(task, own)
+            success = sum(e.success for e in own) / len(own)
+            rows.append(
+                (task.title, behaviour.name, len(own), stats.steps, success, stats.good_share)
+            )
+    line = "{:<9} {:<13} {:>8} {:>6} {:>8} {:>9}"
+    lines = ["", line.format("task", "behaviour", "episodes", "steps", "success", "good <A>")]
+    for title, behaviour, n_eps, steps, success, good in rows:
+        lines.append(
+            line.format(
+                title, behaviour, n_eps, steps, f"{100 * success:.1f}%", f"{100 * good:.1f}%"
             )
         )
-    print(
-        f"\n{args.task}: D_E {len(expert)} steps, D_G {len(general)} steps, "
-        f"{args.episodes} evaluation episodes (seeds 10^9 ...)"
-    )
-    print(f"{'algorithm':<10} {'success':>8} {'mean length':>12} {'train+eval s':>13}")
-    for name, success, length, seconds in rows:
-        print(f"{name:<10} {100 * success:>7.1f}% {length:>12.1f} {seconds:>13.0f}")
+    return "\n".join(lines)
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    """``lcgym demo``: the main job (or ``--data-only``: the per-behaviour data table)."""
+    tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+    if not tasks:
+        raise ValueError("--tasks is empty")
+    if args.scale <= 0 or args.episodes < 1:
+        raise ValueError("--scale must be positive and --episodes at least 1")
+    progress = show_progress(args.quiet)
+    if args.data_only:
+        print(data_table(tasks, args.scale, args.root, args.overwrite, progress))
+        return 0
+    import numpy as np
+    import torch
+
+    from lcgym_algos import evaluate, load_task_data, make_learner, success_rate
+
+    torch.set_num_threads(1)
+    for task in tasks:
+        demo_datasets(task, args.scale, args.root, args.overwrite, progress)
+        expert = load_task_data(task, "expert", args.root)
+        general = load_task_data(task, "general", args.root)
+        rows = []
+        for name, overrides in DEMO.items():
+            started = time.perf_counter()
+            learner = make_learner(name, task=task, seed=args.seed, device="cpu", **overrides)
+            learner.fit(expert, general, progress=progress)
+            records = evaluate(learner, episodes=args.episodes)
+            seconds = time.perf_counter() - started
+            length = float(np.mean([r.length for r in records]))
+            rows.append((name, success_rate(records), length, seconds))
+        print(
+            f"\n{learner.task.name}: D_E {len(expert)} steps, D_G {len(general)} steps, "
+            f"{args.episodes} evaluation episodes (seeds 10^9 ...)"
+        )
+        print(f"{'algorithm':<10} {'success':>8} {'mean length':>12} {'train+eval s':>13}")
+        for name, success, length, seconds in rows:
+            print(f"{name:<10} {100 * success:>7.1f}% {length:>12.1f} {seconds:>13.0f}")
     return 0
+
+
+def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``lcgym demo`` / ``lcgym-demo``."""
+    parser.add_argument(
+        "--tasks", "--task", default="boxclose", help="comma list of tasks (default boxclose)"
+    )
+    parser.add_argument("--scale", type=float, default=0.05, help="dataset recipe scale")
+    parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
+    add_root_argument(parser)
+    parser.add_argument("--seed", type=int, default=0, help="learner seed")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace datasets another recipe built"
+    )
+    parser.add_argument(
+        "--data-only", action="store_true", help="build the datasets, print the data table only"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.set_defaults(func=run_demo)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``lcgym-demo``: the same as ``lcgym demo``."""
+    parser = argparse.ArgumentParser(
+        prog="lcgym-demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    add_demo_arguments(parser)
+    return run_command(parser, parser.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 import pytest
 
-from lcgym.cli import main
+from lcgym.cli import DEFAULT_ROOT, main, resolve_root
 
 RECIPE = """
 task = "sweep"
@@ -11,6 +11,29 @@ name = "random"
 kind = "random"
 steps = 5
 """
+
+
+def _exit_code(argv, capsys):
+    """Run ``lcgym argv`` expecting bad input: (exit code, stderr)."""
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    return exit_info.value.code, capsys.readouterr().err
+
+
+@pytest.fixture
+def tiny_sweep(tmp_path, minari_root):
+    recipe = tmp_path / "tiny.toml"
+    recipe.write_text(RECIPE)
+    assert main(["build", "--task", "sweep", "--recipe", str(recipe), "--quiet"]) == 0
+    return recipe
+
+
+def test_root_default_rule(monkeypatch, tmp_path):
+    monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)
+    assert resolve_root(None) == DEFAULT_ROOT == "data/minari"
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    assert resolve_root(None) == str(tmp_path)
+    assert resolve_root("elsewhere") == "elsewhere"
 
 
 def test_list_shows_the_registered_tasks(capsys, minari_root):
@@ -28,14 +51,88 @@ def test_build_and_show_a_recipe_file(tmp_path, capsys, minari_root):
     assert "| 1 | random | random |" in card.read_text()
     assert main(["show", "lcgym/sweep/general-v0", "--labels", "1"]) == 0
     assert "good <A>" in capsys.readouterr().out
-    with pytest.raises(SystemExit) as exit_info:
-        main(["build", "sweep", "--recipe", str(recipe), "--quiet"])
-    assert exit_info.value.code == 2
-    assert "--overwrite" in capsys.readouterr().err
+    assert main(["list"]) == 0
+    assert "expert, general" in capsys.readouterr().out
+    code, err = _exit_code(["build", "--task", "sweep", "--recipe", str(recipe), "--quiet"], capsys)
+    assert code == 2 and "--overwrite" in err
 
 
-def test_unknown_task_is_a_clear_cli_error(capsys):
-    with pytest.raises(SystemExit) as exit_info:
-        main(["build", "hammerr"])
-    assert exit_info.value.code == 2
-    assert "unknown task 'hammerr'" in capsys.readouterr().err
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["build", "hammerr"], "unknown task 'hammerr'"),
+        (["build"], "no task given"),
+        (["build", "sweep", "--task", "boxclose"], "two tasks given"),
+        (["show", "lcgym/nope/general-v0"], "lcgym: error:"),
+    ],
+)
+def test_bad_build_and_show_input_is_one_error_line(argv, message, capsys, minari_root):
+    code, err = _exit_code(argv, capsys)
+    assert code == 2 and message in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_relabel_writes_a_new_dataset(tiny_sweep, capsys):
+    target = "lcgym/sweep/general-TA-v0"
+    argv = ["relabel", "lcgym/sweep/general-v0", "--components", "TA", "--verbose"]
+    assert main([*argv, "--to", target]) == 0
+    assert target in capsys.readouterr().out
+    assert main(["show", target, "--labels", "3"]) == 0
+    assert "episodes" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--components", "TX", "--to", "lcgym/sweep/x-v0"], "--components 'TX'"),
+        (["--to", "lcgym/sweep/general-v0"], "is the source dataset"),
+    ],
+)
+def test_bad_relabel_input(argv, message, capsys, minari_root):
+    code, err = _exit_code(["relabel", "lcgym/sweep/general-v0", *argv], capsys)
+    assert code == 2 and message in err
+
+
+def test_relabel_needs_a_target(capsys):
+    code, err = _exit_code(["relabel", "lcgym/sweep/general-v0"], capsys)
+    assert code == 2 and "--to" in err
+
+
+def test_play_prints_every_critique_deterministically(capsys):
+    assert main(["play", "--task", "boxclose", "--seed", "3", "--episodes", "2"]) == 0
+    first = capsys.readouterr().out
+    assert "episode 0 (seed 3)" in first and "episode 1 (seed 4)" in first
+    assert "good" in first and first.count("success: ") == 2
+    steps = [line for line in first.splitlines() if line.strip().startswith("0  [")]
+    assert len(steps) == 2
+    assert main(["play", "--task", "boxclose", "--seed", "3", "--episodes", "2"]) == 0
+    assert capsys.readouterr().out == first
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["play"], "no task given"),
+        (["play", "--task", "hammerr"], "unknown task 'hammerr'"),
+        (["play", "--task", "sweep", "--episodes", "0"], "--episodes must be at least 1"),
+        (["play", "--model", "no/such/model"], "no saved learner"),
+    ],
+)
+def test_bad_play_input(argv, message, capsys):
+    code, err = _exit_code(argv, capsys)
+    assert code == 2 and message in err
+
+
+def test_demo_data_only_table(tmp_path, capsys):
+    root = tmp_path / "demo"
+    argv = ["demo", "--data-only", "--tasks", "sweep", "--scale", "0.001", "--root", str(root)]
+    assert main(argv) == 0
+    table = capsys.readouterr().out
+    assert "behaviour" in table and "Sweep" in table and "expert" in table
+    assert main(argv) == 0  # its own datasets are reused
+    assert capsys.readouterr().out == table
+
+
+def test_demo_keeps_datasets_of_another_recipe(tiny_sweep, capsys):
+    code, err = _exit_code(["demo", "--data-only", "--tasks", "sweep"], capsys)
+    assert code == 2 and "--overwrite" in err

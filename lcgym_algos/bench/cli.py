@@ -1,8 +1,8 @@
-"""``lcgym-bench run | table | plot``.
+"""``lcgym bench run | table | plot`` (also installed as ``lcgym-bench``).
 
-lcgym-bench run --tasks boxclose,sweep --algos bc,lc-bc --seeds 5 --protocol cpu
-lcgym-bench table --protocol cpu --format md
-lcgym-bench plot --protocol cpu --out docs/results
+lcgym bench run --tasks boxclose,sweep --algos bc,lc-bc --num-seeds 5 --protocol cpu
+lcgym bench table --protocol cpu --format md
+lcgym bench plot --protocol cpu --dest docs/results
 """
 
 from __future__ import annotations
@@ -11,39 +11,56 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from lcgym_algos.bench.report import load_records, plot, render, summarise
-from lcgym_algos.bench.runner import (
-    ensure_datasets,
-    load_protocol,
-    make_jobs,
-    run_local,
-    run_ray,
-)
+from lcgym.cli import add_root_argument, run_command
 
-ALL = "bc,lc-bc,lc-bc-reward,lc-bc-classifier,dp,lc-dp,lc-dp-reward,lc-dp-classifier"
+
+class _DeprecatedSeeds(argparse.Action):
+    """``--seeds N``: the old name of ``--num-seeds N`` (still accepted, with a warning)."""
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
+        print(f"{parser.prog}: warning: --seeds is deprecated; use --num-seeds", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def _names(text: str | None, default: list[str], what: str) -> list[str]:
+    if text is None:
+        return default
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise ValueError(f"--{what} is empty")
+    return names
 
 
 def _run(args: argparse.Namespace) -> int:
+    from lcgym.core.task import list_tasks
+    from lcgym_algos import available_learners
+    from lcgym_algos.bench.runner import ensure_datasets, load_protocol, make_jobs, run_local
     from lcgym_algos.cli import parse_overrides
 
+    if args.num_seeds < 1:
+        raise ValueError(f"--num-seeds must be at least 1, got {args.num_seeds}")
     protocol = load_protocol(args.protocol)
-    tasks = args.tasks.split(",")
+    tasks = _names(args.tasks, [t.name for t in list_tasks()], "tasks")
+    algos = _names(args.algos, available_learners(), "algos")
     extra = parse_overrides(args.overrides)
-    for task in tasks:
-        ensure_datasets(task, protocol.dataset_scale, args.root)
     jobs = make_jobs(
         tasks,
-        args.algos.split(","),
-        range(args.seeds),
+        algos,
+        range(args.num_seeds),
         args.protocol,
         args.out,
         args.root,
         extra,
         critics=args.critics,
     )
+    for task in tasks:
+        ensure_datasets(task, protocol.dataset_scale, args.root)
     print(f"{len(jobs)} runs to do under protocol {protocol.name!r}", flush=True)
     if args.executor == "ray":
+        from lcgym_algos.bench.runner import run_ray
+
         run_ray(jobs, args.ray_address)
     else:
         run_local(jobs, args.workers)
@@ -51,6 +68,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _table(args: argparse.Namespace) -> int:
+    from lcgym_algos.bench.report import load_records, render, summarise
+
     records = load_records(args.out, args.protocol)
     if not records:
         raise ValueError(f"no records of protocol {args.protocol!r} under {args.out}")
@@ -62,48 +81,63 @@ def _table(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
+    from lcgym_algos.bench.report import load_records, plot
+
     records = load_records(args.out, args.protocol)
+    if not records:
+        raise ValueError(f"no records of protocol {args.protocol!r} under {args.out}")
     for path in plot(records, args.dest):
         print(path)
     return 0
 
 
+def add_bench_commands(parser: argparse.ArgumentParser) -> None:
+    """The ``run``, ``table`` and ``plot`` subcommands of ``lcgym bench`` / ``lcgym-bench``."""
+    sub = parser.add_subparsers(dest="bench_command", required=True)
+    p = sub.add_parser("run", help="train + evaluate every (task, algo, seed); resumable")
+    p.add_argument("--tasks", help="comma list (default: every registered task)")
+    p.add_argument("--algos", help="comma list (default: every registered learner)")
+    p.add_argument("--num-seeds", type=int, default=5, help="seeds 0 .. N-1 (default 5)")
+    p.add_argument(
+        "--seeds",
+        dest="num_seeds",
+        type=int,
+        action=_DeprecatedSeeds,
+        help="deprecated alias of --num-seeds",
+    )
+    p.add_argument("--protocol", default="cpu", help="cpu, paper or a protocol TOML")
+    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--workers", type=int, help="local processes (default: CPU cores)")
+    p.add_argument("--ray-address", help="existing Ray cluster (default: start a local one)")
+    add_root_argument(p)
+    p.add_argument("--out", default="runs/bench", help="bench folder (records, critics)")
+    p.add_argument("--critics", help="shared folder of trained critics (default <out>/critics)")
+    p.add_argument("overrides", nargs="*", help="extra config overrides key=value for every run")
+    p.set_defaults(func=_run)
+    for name, func, text in (
+        ("table", _table, "summary table of the records"),
+        ("plot", _plot, "plots of the records"),
+    ):
+        p = sub.add_parser(name, help=text)
+        p.add_argument("--protocol", default="cpu", help="cpu, paper or a protocol TOML")
+        p.add_argument("--out", default="runs/bench", help="bench folder to read")
+        if name == "table":
+            p.add_argument("--format", choices=("md", "csv", "tex"), default="md")
+            p.add_argument("--write", help="also write the table to this file")
+        else:
+            p.add_argument("--dest", default="docs/results", help="folder for the plots")
+        p.set_defaults(func=func)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """``lcgym-bench``: the same as ``lcgym bench``."""
     parser = argparse.ArgumentParser(
         prog="lcgym-bench",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("run", help="train + evaluate every (task, algo, seed); resumable")
-    p.add_argument("--tasks", default="boxclose,sweep")
-    p.add_argument("--algos", default=ALL)
-    p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--episodes", type=int, help="(set in the protocol file)")
-    p.add_argument("--protocol", default="cpu", help="cpu, paper or a protocol TOML")
-    p.add_argument("--executor", choices=("local", "ray"), default="local")
-    p.add_argument("--workers", type=int, help="local processes (default: CPU cores)")
-    p.add_argument("--ray-address", help="existing Ray cluster (default: start a local one)")
-    p.add_argument("--root", help="Minari datasets folder")
-    p.add_argument("--out", default="runs/bench")
-    p.add_argument("--critics", help="shared folder of trained critics (default <out>/critics)")
-    p.add_argument("overrides", nargs="*", help="extra config overrides key=value for every run")
-    p.set_defaults(func=_run)
-    for name, func in (("table", _table), ("plot", _plot)):
-        p = sub.add_parser(name)
-        p.add_argument("--protocol", default="cpu")
-        p.add_argument("--out", default="runs/bench")
-        if name == "table":
-            p.add_argument("--format", choices=("md", "csv", "tex"), default="md")
-            p.add_argument("--write", help="also write the table to this file")
-        else:
-            p.add_argument("--dest", default="docs/results")
-        p.set_defaults(func=func)
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except (KeyError, ValueError, FileNotFoundError, ImportError) as err:
-        parser.exit(2, f"lcgym-bench: error: {err}\n")
+    add_bench_commands(parser)
+    return run_command(parser, parser.parse_args(argv))
 
 
 if __name__ == "__main__":

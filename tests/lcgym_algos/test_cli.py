@@ -2,7 +2,19 @@ import json
 
 import pytest
 
+from lcgym.cli import main as lcgym_main
+from lcgym_algos import available_learners
+from lcgym_algos import demo as demo_module
+from lcgym_algos.bench.cli import main as bench_main
 from lcgym_algos.cli import eval_main, parse_overrides, train_main
+from lcgym_algos.demo import main as demo_main
+
+
+def _bad(run, argv, capsys):
+    """Run a CLI expecting bad input: (exit code, stderr)."""
+    with pytest.raises(SystemExit) as exit_info:
+        run(argv)
+    return exit_info.value.code, capsys.readouterr().err
 
 
 def test_parse_overrides():
@@ -16,44 +28,131 @@ def test_parse_overrides():
         parse_overrides(["steps"])
 
 
-def test_train_then_eval(tiny_root, tmp_path, capsys):
+def test_train_eval_play(tiny_root, tmp_path, capsys):
     out = tmp_path / "run"
     config = tmp_path / "bc.toml"
     config.write_text("hidden = [16]\nlog_every = 5\n")
-    code = train_main(
-        [
-            "--task",
-            "boxclose",
-            "--algo",
-            "bc",
-            "--root",
-            str(tiny_root),
-            "--out",
-            str(out),
-            "--episodes",
-            "2",
-            "--config",
-            str(config),
-            "steps=10",
-            "device='cpu'",
-        ]
-    )
-    assert code == 0
+    argv = ["--task", "boxclose", "--algo", "bc", "--root", str(tiny_root), "--out", str(out)]
+    extra = ["--episodes", "2", "--config", str(config), "steps=10", "device='cpu'"]
+    assert lcgym_main(["train", *argv, *extra]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["step"] == 10 and 0.0 <= summary["success"] <= 1.0
     assert (out / "log.csv").exists() and (out / "model" / "config.json").exists()
+    model = str(out / "model")
     records = tmp_path / "records.json"
-    assert (
-        eval_main(["--model", str(out / "model"), "--episodes", "3", "--records", str(records)])
-        == 0
-    )
+    assert lcgym_main(["eval", "--model", model, "--episodes", "3", "--records", str(records)]) == 0
     result = json.loads(capsys.readouterr().out.strip())
     assert result["episodes"] == 3 and result["algorithm"] == "bc"
     assert len(json.loads(records.read_text())) == 3
+    assert eval_main(["--model", model, "--episodes", "2"]) == 0  # the alias
+    assert json.loads(capsys.readouterr().out.strip())["episodes"] == 2
+    assert lcgym_main(["play", "--model", model, "--seed", "1"]) == 0
+    played = capsys.readouterr().out
+    assert "actions by bc" in played and "success: " in played
+    assert lcgym_main(["play", "--model", model, "--seed", "1"]) == 0
+    assert capsys.readouterr().out == played
+    code, err = _bad(lcgym_main, ["play", "--model", model, "--task", "sweep"], capsys)
+    assert code == 2 and "boxclose model" in err
 
 
-def test_unknown_algorithm_is_a_clear_cli_error(tiny_root, capsys):
-    with pytest.raises(SystemExit) as exit_info:
-        train_main(["--task", "boxclose", "--algo", "nope", "--root", str(tiny_root)])
-    assert exit_info.value.code == 2
-    assert "unknown algorithm 'nope'" in capsys.readouterr().err
+def test_train_alias_writes_a_run(tiny_root, tmp_path, capsys):
+    out = tmp_path / "alias"
+    argv = ["--task", "boxclose", "--algo", "bc", "--seed", "2", "--root", str(tiny_root)]
+    assert train_main([*argv, "--out", str(out), "--episodes", "0", "steps=3", "hidden=(8,)"]) == 0
+    assert json.loads((out / "model" / "config.json").read_text())["config"]["seed"] == 2
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--task", "boxclose", "--algo", "nope"], "unknown algorithm 'nope'"),
+        (["--algo", "bc"], "--task is required"),
+        (["--task", "hammerr", "--algo", "bc"], "unknown task 'hammerr'"),
+        (["--task", "boxclose", "--algo", "bc", "steps"], "not key=value"),
+        (["--task", "boxclose", "--algo", "bc", "--protocol", "gpu9"], "unknown protocol"),
+    ],
+)
+def test_bad_train_input(argv, message, tiny_root, capsys):
+    for run, prefix in ((train_main, []), (lcgym_main, ["train"])):
+        code, err = _bad(run, [*prefix, *argv, "--root", str(tiny_root)], capsys)
+        assert code == 2 and message in err and "Traceback" not in err
+
+
+def test_print_config_names_each_layer(tmp_path, capsys):
+    config = tmp_path / "c.toml"
+    config.write_text("batch_size = 8\n")
+    argv = ["train", "--print-config", "--task", "boxclose", "--algo", "lc-bc", "--protocol", "cpu"]
+    assert lcgym_main([*argv, "--config", str(config), "--seed", "4", "steps=7"]) == 0
+    out = capsys.readouterr().out
+    lines = set(out.splitlines())
+    assert {
+        "batch_size = 8  # config file",
+        "steps = 7  # command line",
+        "seed = 4  # command line",
+        "critic.backbone = 'tiny'  # protocol",
+    } <= lines
+    assert any(line.endswith("# default") for line in lines)
+    assert any(line.endswith("# task file") for line in lines)
+    code, err = _bad(lcgym_main, ["train", "--algo", "nope", "--print-config"], capsys)
+    assert code == 2 and "unknown algorithm 'nope'" in err
+
+
+def test_bad_eval_input(tmp_path, capsys):
+    for run, prefix in ((eval_main, []), (lcgym_main, ["eval"])):
+        code, err = _bad(run, [*prefix, "--model", str(tmp_path)], capsys)
+        assert code == 2 and "no saved learner" in err
+
+
+def test_bench_run_defaults_come_from_the_registries(monkeypatch, tmp_path, capsys):
+    from lcgym import list_tasks
+    from lcgym_algos.bench import runner
+
+    ran = []
+    monkeypatch.setattr(runner, "ensure_datasets", lambda *args: None)
+    monkeypatch.setattr(runner, "run_local", lambda jobs, workers: ran.extend(jobs))
+    out = str(tmp_path / "bench")
+    assert lcgym_main(["bench", "run", "--num-seeds", "1", "--out", out]) == 0
+    assert {job.algo for job in ran} == set(available_learners())
+    assert {job.task for job in ran} == {task.name for task in list_tasks()}
+    ran.clear()
+    assert (
+        bench_main(["run", "--tasks", "sweep", "--algos", "bc", "--seeds", "3", "--out", out]) == 0
+    )
+    assert "--seeds is deprecated" in capsys.readouterr().err
+    assert sorted(job.seed for job in ran) == [0, 1, 2]
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "--algos", "nope", "--tasks", "boxclose"], "unknown algorithm 'nope'"),
+        (["run", "--tasks", "hammerr", "--algos", "bc"], "unknown task 'hammerr'"),
+        (["run", "--num-seeds", "0"], "--num-seeds must be at least 1"),
+        (["run", "--protocol", "gpu9"], "unknown protocol 'gpu9'"),
+        (["table"], "no records"),
+        (["plot"], "no records"),
+    ],
+)
+def test_bad_bench_input(argv, message, tmp_path, capsys):
+    out = ["--out", str(tmp_path / "bench")]
+    for run, prefix in ((bench_main, []), (lcgym_main, ["bench"])):
+        code, err = _bad(run, [*prefix, *argv, *out], capsys)
+        assert code == 2 and message in err and "Traceback" not in err
+
+
+def test_demo_main_job_on_tiny_settings(monkeypatch, tmp_path, capsys):
+    monkeypatch.setattr(demo_module, "DEMO", {"bc": {"steps": 5, "hidden": (8,)}})
+    argv = ["--tasks", "boxclose", "--scale", "0.002", "--episodes", "1", "--root", str(tmp_path)]
+    assert lcgym_main(["demo", *argv]) == 0
+    out = capsys.readouterr().out
+    assert "boxclose: D_E" in out and "bc " in out
+    assert demo_main(argv) == 0  # the alias, reusing the demo's datasets
+    assert "boxclose: D_E" in capsys.readouterr().out
+
+
+def test_bad_demo_input(tiny_root, capsys):
+    for run, prefix in ((demo_main, []), (lcgym_main, ["demo"])):
+        code, err = _bad(run, [*prefix, "--episodes", "0"], capsys)
+        assert code == 2 and "--episodes at least 1" in err
+        code, err = _bad(run, [*prefix, "--root", str(tiny_root)], capsys)
+        assert code == 2 and "another recipe" in err
