@@ -13,7 +13,8 @@ import dataclasses
 import torch
 from torch import nn
 
-from lcgym_algos.base import Learner, LearnerConfig
+from lcgym_algos.base import GradientLearner
+from lcgym_algos.config import LearnerConfig
 from lcgym_algos.critique import critique_loss
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
@@ -21,7 +22,9 @@ from lcgym_algos.nets import mlp
 
 @dataclasses.dataclass
 class BCConfig(LearnerConfig):
-    """BC policy (paper, Sweep/BoxClose: MLP [256, 256] ReLU, batch 128, lr 1e-2, 1001 epochs).
+    """BC policy (paper, Sweep/BoxClose: MLP [256, 256] ReLU, batch 128, 1001 epochs).
+
+    The learning rate is per task (``lcgym_algos/configs/<task>.toml``).
 
     Attributes:
         hidden: hidden layer sizes of π_θ.
@@ -30,10 +33,9 @@ class BCConfig(LearnerConfig):
 
     hidden: tuple[int, ...] = (256, 256)
     activation: str = "relu"
-    lr: float = 1e-2
 
 
-class BCLearner(Learner):
+class BCLearner(GradientLearner):
     """Deterministic MLP policy; with ``config.critic`` it is LC-BC (or -reward/-classifier)."""
 
     config: BCConfig
@@ -53,7 +55,8 @@ class BCLearner(Learner):
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         return self.policy(obs)
 
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def losses(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """L_BC (Eq. L_BC), plus λ L_LC (Eq. L_LC) with a critic."""
         predicted = self.policy(batch["obs"])
         bc = ((predicted - batch["action"]) ** 2).sum(dim=-1).mean()
         losses = {"loss": bc, "bc": bc}

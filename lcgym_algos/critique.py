@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from lcgym_algos.critics.base import Critic, take
-from lcgym_algos.data import Normalizer, TransitionData
+from lcgym_algos.data import Normalizer, TransitionData, normalized_batch
 
 
 def critique_loss(
@@ -57,9 +57,8 @@ class CritiqueTerm:
         return torch.cat(losses)
 
     def _expert_batch(self, index: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        obs = self.normalizer.obs(self.expert.obs[index].to(self.device))
-        action = self.normalizer.action(self.expert.action[index].to(self.device))
-        return obs, action
+        batch = normalized_batch(self.expert, self.normalizer, self.device, index)
+        return batch["obs"], batch["action"]
 
     def expert_loss(self, index: torch.Tensor) -> torch.Tensor:
         """ℓ(s, a^E) of D_E rows ``index`` (B,), constant w.r.t. every trainable parameter."""

@@ -10,7 +10,9 @@ action         (N, A)       a_t
 next_obs       (N, O)       s_{t+1}
 labels         list[N]      label text l_t of (s_t, a_t)
 codes          (N, H)       classifier-head classes of l_t (int64)
-reward         (N,)         label reward r_t
+label_reward   (N,)         reward r_t of the label l_t (the critique's scalar, not the env's)
+terminals      (N,)         s_{t+1} is terminal (the episode's termination flag, bool)
+timeouts       (N,)         the episode was cut after this step (truncation flag, bool)
 is_expert      (N,)         transition of D_E (bool)
 episode        (N,)         episode index in its dataset (int64)
 =============  ===========  ==================================================
@@ -18,6 +20,7 @@ episode        (N,)         episode index in its dataset (int64)
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +43,9 @@ class TransitionData:
     next_obs: torch.Tensor
     labels: list[str]
     codes: torch.Tensor
-    reward: torch.Tensor
+    label_reward: torch.Tensor
+    terminals: torch.Tensor
+    timeouts: torch.Tensor
     is_expert: torch.Tensor
     episode: torch.Tensor
 
@@ -82,10 +87,12 @@ class TransitionData:
             ),
             labels=[text for ep in episodes for text in ep.labels],
             codes=torch.as_tensor(np.concatenate([ep.codes for ep in episodes]), dtype=torch.int64),
-            reward=torch.as_tensor(
+            label_reward=torch.as_tensor(
                 np.concatenate([ep.infos["critique_reward"][1:] for ep in episodes]),
                 dtype=torch.float32,
             ),
+            terminals=torch.as_tensor(np.concatenate([ep.terminations for ep in episodes])),
+            timeouts=torch.as_tensor(np.concatenate([ep.truncations for ep in episodes])),
             is_expert=torch.as_tensor(
                 np.concatenate([np.full(ep.steps, ep.is_expert) for ep in episodes])
             ),
@@ -97,8 +104,8 @@ class TransitionData:
         return data
 
     def check_finite(self) -> None:
-        """Raise if any observation, action or reward is NaN/inf (names the field and row)."""
-        for name in ("obs", "action", "next_obs", "reward"):
+        """Raise if any observation, action or label reward is NaN/inf (names the field and row)."""
+        for name in ("obs", "action", "next_obs", "label_reward"):
             values = getattr(self, name)
             bad = ~torch.isfinite(values.reshape(len(values), -1)).all(dim=1)
             if bad.any():
@@ -108,16 +115,13 @@ class TransitionData:
     def subset(self, mask: torch.Tensor) -> TransitionData:
         """The transitions where ``mask`` is True."""
         index = torch.nonzero(mask).squeeze(1)
+        fields = {
+            f.name: getattr(self, f.name)[index]
+            for f in dataclasses.fields(self)
+            if f.name not in ("task", "labels")
+        }
         return TransitionData(
-            task=self.task,
-            obs=self.obs[index],
-            action=self.action[index],
-            next_obs=self.next_obs[index],
-            labels=[self.labels[i] for i in index.tolist()],
-            codes=self.codes[index],
-            reward=self.reward[index],
-            is_expert=self.is_expert[index],
-            episode=self.episode[index],
+            task=self.task, labels=[self.labels[i] for i in index.tolist()], **fields
         )
 
 
@@ -140,6 +144,38 @@ def load_task_data(
                 f"`lcgym build {spec.name}`"
             ) from err
     return TransitionData.from_episodes(spec, load_episodes(dataset))
+
+
+RL_FIELDS = ("next_obs", "label_reward", "terminals", "timeouts")
+"""Per-transition fields an offline-RL batch carries besides obs and action."""
+
+
+def normalized_batch(
+    data: TransitionData,
+    normalizer: Normalizer,
+    device: torch.device | str,
+    obs_rows: torch.Tensor,
+    action_rows: torch.Tensor | None = None,
+    fields: Sequence[str] = (),
+) -> dict[str, torch.Tensor]:
+    """The one place batches are gathered, moved to ``device`` and normalized.
+
+    ``obs`` and ``action`` of rows ``obs_rows`` (and ``action_rows``, default the same; 2-D
+    rows give sequences), normalized; each of ``fields`` (:data:`RL_FIELDS`) of ``obs_rows``,
+    with ``next_obs`` normalized like ``obs``. Raises ``FloatingPointError`` on NaN or inf.
+    """
+    action_rows = obs_rows if action_rows is None else action_rows
+    batch = {
+        "obs": normalizer.obs(data.obs[obs_rows].to(device)),
+        "action": normalizer.action(data.action[action_rows].to(device)),
+    }
+    for name in fields:
+        value = getattr(data, name)[obs_rows].to(device)
+        batch[name] = normalizer.obs(value) if name == "next_obs" else value
+    for name, tensor in batch.items():
+        if tensor.is_floating_point() and not torch.isfinite(tensor).all():
+            raise FloatingPointError(f"NaN or inf in a training batch ({name!r})")
+    return batch
 
 
 class Normalizer(nn.Module):

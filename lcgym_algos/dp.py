@@ -18,9 +18,10 @@ import math
 import torch
 from torch import nn
 
-from lcgym_algos.base import Learner, LearnerConfig, check_batch
+from lcgym_algos.base import GradientLearner
+from lcgym_algos.config import LearnerConfig
 from lcgym_algos.critique import critique_loss
-from lcgym_algos.data import TransitionData
+from lcgym_algos.data import TransitionData, normalized_batch
 from lcgym_algos.evaluation import PlanningSession
 from lcgym_algos.init import init_weights
 
@@ -199,7 +200,7 @@ class ConditionalUnet1D(nn.Module):
 
 @dataclasses.dataclass
 class DPConfig(LearnerConfig):
-    """Diffusion policy (paper: UNet [256, 512, 1024], batch 256, lr 1e-4, 1001 epochs).
+    """Diffusion policy (paper: UNet [256, 512, 1024], batch 256, 1001 epochs; lr per task).
 
     Attributes:
         dims: UNet channel sizes per level.
@@ -221,7 +222,6 @@ class DPConfig(LearnerConfig):
     sampler: str = "ddim"
     sample_steps: int = 10
     batch_size: int = 256
-    lr: float = 1e-4
 
 
 def sequence_index(episode: torch.Tensor, offsets: range) -> torch.Tensor:
@@ -243,7 +243,7 @@ def sequence_index(episode: torch.Tensor, offsets: range) -> torch.Tensor:
     return torch.where(same, rows, fallback)
 
 
-class DPLearner(Learner):
+class DPLearner(GradientLearner):
     """Diffusion policy; with ``config.critic`` it is LC-DP (or -reward/-classifier)."""
 
     config: DPConfig
@@ -275,8 +275,10 @@ class DPLearner(Learner):
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"model": self.optimizer}
 
-    def batch_tensors(self, data: TransitionData, index: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Observation history (B, T_o, O) and action sequence (B, T_p, A), normalized."""
+    def batch_tensors(
+        self, data: TransitionData, index: torch.Tensor, kind: str = "expert"
+    ) -> dict[str, torch.Tensor]:
+        """Observation history ``obs`` (B, T_o, O) and action sequence ``action`` (B, T_p, A)."""
         key = id(data)
         if key not in self._index_cache:
             self._index_cache = {
@@ -287,13 +289,13 @@ class DPLearner(Learner):
             }
         obs_rows, act_rows = self._index_cache[key]
         assert self.normalizer is not None
-        obs = self.normalizer.obs(data.obs[obs_rows[index]].to(self.device))
-        actions = self.normalizer.action(data.action[act_rows[index]].to(self.device))
-        check_batch(self.name, obs, actions)
-        return {"obs": obs, "actions": actions}
+        return normalized_batch(
+            data, self.normalizer, self.device, obs_rows[index], act_rows[index]
+        )
 
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        obs, x0 = batch["obs"], batch["actions"]
+    def losses(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """L_DP (Eq. L_DP), plus λ L̃_LC on the one-step â⁰ (Eq. L̃_LC) with a critic."""
+        obs, x0 = batch["obs"], batch["action"]
         b = len(x0)
         k = torch.randint(0, self.schedule.steps, (b,), generator=self.generator).to(self.device)
         noise = torch.randn(x0.shape, generator=self.generator).to(self.device)

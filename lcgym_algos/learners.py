@@ -1,56 +1,107 @@
 """Built-in learners by name: {BC, DP} × {none, captioner, reward, classifier}.
 
-Defaults are the paper's (Tables "Model architectures" and "Hyperparameters"); per-task
-values live in ``lcgym_algos/configs/<task>.toml`` and are applied by ``make_config``.
+Presets hold only what the task files (``lcgym_algos/configs/<task>.toml``, applied by
+``make_config`` for every task) do not set: the paper's LC-BC / LC-DP batch of 16 × 8 / 16 × 16
+and the critic kind. ``tiny`` is a config that trains in a test in seconds.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
-from lcgym_algos.base import LearnerConfig, register_learner
 from lcgym_algos.bc import BCConfig, BCLearner
+from lcgym_algos.config import LearnerConfig
 from lcgym_algos.critics import CaptionerConfig, ClassifierConfig, RewardConfig
 from lcgym_algos.dp import DPConfig, DPLearner
+from lcgym_algos.registry import register_learner
+
+TINY_CAPTIONER = {
+    "critic.backbone": "tiny",
+    "critic.tiny_hidden": 32,
+    "critic.tiny_layers": 1,
+    "critic.tiny_heads": 2,
+    "critic.tiny_vocab": 300,
+    "critic.projector_hidden": (32,),
+    "critic.projector_steps": 5,
+    "critic.steps": 5,
+    "critic.batch_size": 32,
+    "critic.projector_batch_size": 32,
+    "critic.projector_grad_accum": 1,
+}
+TINY_BC = {"hidden": (32, 32)}
+TINY_DP = {
+    "dims": (16, 32),
+    "pred_horizon": 2,
+    "diffusion_steps": 20,
+    "sample_steps": 4,
+    "lr": 3e-3,
+    "batch_size": 64,
+}
+TINY_MLP_CRITIC = {"critic.hidden": (32, 32), "critic.steps": 30}
 
 
-def _bc(
-    critic: Callable[[], object] | None = None, **fields: object
+def _preset(
+    cls: type[LearnerConfig], critic: type | None = None, **fields: Any
 ) -> Callable[[], LearnerConfig]:
-    return lambda: BCConfig(critic=critic() if critic else None, **fields)
+    return lambda: cls(critic=critic() if critic else None, **fields)
 
 
-def _dp(
-    critic: Callable[[], object] | None = None, **fields: object
-) -> Callable[[], LearnerConfig]:
-    return lambda: DPConfig(critic=critic() if critic else None, **fields)
+def _register(
+    name: str,
+    learner_cls: type,
+    config_cls: type[LearnerConfig],
+    critic: type | None,
+    order: int,
+    tiny: dict[str, Any],
+    **fields: Any,
+) -> None:
+    family = "BC" if learner_cls is BCLearner else "DP"
+    register_learner(
+        name,
+        learner_cls,
+        _preset(config_cls, critic, **fields),
+        family=family,
+        order=order,
+        tiny=tiny,
+    )
 
 
-register_learner("bc", BCLearner, _bc())
-register_learner(
-    "lc-bc", BCLearner, _bc(CaptionerConfig, lc_weight=1e-2, batch_size=16, grad_accum=8)
+# display order within a family: plain, reward, classifier, captioner (the paper's table)
+_register("bc", BCLearner, BCConfig, None, 0, TINY_BC)
+_register("lc-bc-reward", BCLearner, BCConfig, RewardConfig, 1, {**TINY_BC, **TINY_MLP_CRITIC})
+_register(
+    "lc-bc-classifier", BCLearner, BCConfig, ClassifierConfig, 2, {**TINY_BC, **TINY_MLP_CRITIC}
 )
-register_learner(
-    "lc-bc-reward",
+_register(
+    "lc-bc",
     BCLearner,
-    _bc(lambda: RewardConfig(hidden=(256, 256, 256), epochs=1001), lc_weight=1e-3),
+    BCConfig,
+    CaptionerConfig,
+    3,
+    {**TINY_BC, "batch_size": 16, "grad_accum": 1, **TINY_CAPTIONER},
+    batch_size=16,
+    grad_accum=8,
 )
-register_learner(
-    "lc-bc-classifier",
-    BCLearner,
-    _bc(lambda: ClassifierConfig(hidden=(256, 256), epochs=1000), lc_weight=1e-4),
-)
-register_learner("dp", DPLearner, _dp())
-register_learner(
-    "lc-dp", DPLearner, _dp(CaptionerConfig, lc_weight=1e-3, batch_size=16, grad_accum=16)
-)
-register_learner(
+_register("dp", DPLearner, DPConfig, None, 0, TINY_DP)
+_register(
     "lc-dp-reward",
     DPLearner,
-    _dp(lambda: RewardConfig(hidden=(128, 128), lr=1e-5, epochs=500), lc_weight=1e-2),
+    DPConfig,
+    RewardConfig,
+    1,
+    {**TINY_DP, "lc_weight": 1e-4, "critic.hidden": (32,), "critic.steps": 30},
 )
-register_learner(
-    "lc-dp-classifier",
+_register(
+    "lc-dp-classifier", DPLearner, DPConfig, ClassifierConfig, 2, {**TINY_DP, **TINY_MLP_CRITIC}
+)
+_register(
+    "lc-dp",
     DPLearner,
-    _dp(lambda: ClassifierConfig(hidden=(256, 256), epochs=1000), lc_weight=1e-4),
+    DPConfig,
+    CaptionerConfig,
+    3,
+    {**TINY_DP, "grad_accum": 1, **TINY_CAPTIONER},
+    batch_size=16,
+    grad_accum=16,
 )

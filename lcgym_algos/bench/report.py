@@ -17,20 +17,20 @@ from pathlib import Path
 
 import numpy as np
 
-ORDER = (
-    "bc",
-    "lc-bc-reward",
-    "lc-bc-classifier",
-    "lc-bc",
-    "dp",
-    "lc-dp-reward",
-    "lc-dp-classifier",
-    "lc-dp",
-)
+FAMILY_COLORS = {"bc": "tab:blue", "dp": "tab:orange", "offline-rl": "tab:green"}
+"""Bar colour per family (others grey)."""
 
 
 def family(algo: str) -> str:
-    return "dp" if algo == "dp" or algo.startswith("lc-dp") else "bc"
+    """The registry family of ``algo``, lowercase (``"bc"``, ``"dp"``, ``"offline-rl"``, ...:
+    for BC and DP also the name of the family's critic-free learner); unregistered: ``"other"``.
+    """
+    from lcgym_algos.registry import UnknownLearnerError, family_of
+
+    try:
+        return family_of(algo).lower()
+    except UnknownLearnerError:
+        return "other"
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,7 @@ def summarise(records: list[dict]) -> dict[str, dict[str, Cell]]:
 
 def _ranks(cells: dict[str, Cell]) -> dict[str, int]:
     ranks: dict[str, int] = {}
-    for fam in ("bc", "dp"):
+    for fam in {family(a) for a in cells}:
         members = sorted((a for a in cells if family(a) == fam), key=lambda a: -cells[a].mean)
         for position, algo in enumerate(members):
             ranks[algo] = position
@@ -74,8 +74,11 @@ def _ranks(cells: dict[str, Cell]) -> dict[str, int]:
 
 
 def _algos(summary: dict[str, dict[str, Cell]]) -> list[str]:
+    from lcgym_algos.registry import display_order
+
+    order = display_order()
     present = {a for cells in summary.values() for a in cells}
-    return [a for a in ORDER if a in present] + sorted(present - set(ORDER))
+    return [a for a in order if a in present] + sorted(present - set(order))
 
 
 def render(summary: dict[str, dict[str, Cell]], fmt: str) -> str:
@@ -160,7 +163,7 @@ def plot(records: list[dict], out_dir: str | Path) -> list[Path]:
             [c.mean if c else 0 for c in cells],
             yerr=[c.std if c else 0 for c in cells],
             capsize=3,
-            color=["tab:blue" if family(a) == "bc" else "tab:orange" for a in algos],
+            color=[FAMILY_COLORS.get(family(a), "tab:gray") for a in algos],
         )
         for x, cell in enumerate(cells):
             ax.annotate(

@@ -42,9 +42,10 @@ class Protocol:
     eval_every: int = 0
 
     def overrides(self, algo: str) -> dict[str, Any]:
-        from lcgym_algos.base import _flatten
+        """The protocol's flattened overrides of ``algo`` (``{"critic.epochs": 5, ...}``)."""
+        from lcgym_algos.config import flatten
 
-        return _flatten(self.algos.get(algo, {}))
+        return flatten(self.algos.get(algo, {}))
 
 
 def load_protocol(name_or_path: str) -> Protocol:
@@ -226,7 +227,7 @@ def make_jobs(
 
     ``critics``: folder of trained critics shared across runs (default ``<out>/critics``).
     """
-    from lcgym_algos.base import available_learners
+    from lcgym_algos.registry import available_learners
 
     known = available_learners()
     for algo in algos:

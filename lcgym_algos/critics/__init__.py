@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -14,12 +13,6 @@ from lcgym_algos.critics.captioner import Captioner, CaptionerConfig
 from lcgym_algos.critics.classifier import ClassifierConfig, ClassifierCritic
 from lcgym_algos.critics.reward import RewardConfig, RewardCritic
 from lcgym_algos.init import init_weights
-
-CRITIC_CONFIGS: dict[str, type[CriticConfig]] = {
-    "captioner": CaptionerConfig,
-    "reward": RewardConfig,
-    "classifier": ClassifierConfig,
-}
 
 
 def make_critic(
@@ -37,9 +30,9 @@ def make_critic(
             config, spec.obs_dim, spec.act_dim, labels, generator, extra.get("tokenizer_json")
         )
     if isinstance(config, ClassifierConfig):
-        if not config.classes:
-            config.classes = tuple(len(h.classes) for h in spec.schema.heads)
-        return init_weights(ClassifierCritic(config, spec.obs_dim, spec.act_dim), generator)
+        classes = config.classes or tuple(len(h.classes) for h in spec.schema.heads)
+        critic = ClassifierCritic(config, spec.obs_dim, spec.act_dim, classes)
+        return init_weights(critic, generator)
     if isinstance(config, RewardConfig):
         return init_weights(RewardCritic(config, spec.obs_dim, spec.act_dim), generator)
     raise ValueError(f"unknown critic config {type(config).__name__}")
@@ -78,17 +71,7 @@ def load_critic(
     return critic_from_state(config, task, state, device)
 
 
-def critic_config(kind: str, **fields: Any) -> CriticConfig:
-    """A critic config by kind name."""
-    if kind not in CRITIC_CONFIGS:
-        raise ValueError(f"unknown critic kind {kind!r}; known: {', '.join(CRITIC_CONFIGS)}")
-    cls = CRITIC_CONFIGS[kind]
-    names = {f.name for f in dataclasses.fields(cls)}
-    return cls(**{k: v for k, v in fields.items() if k in names})
-
-
 __all__ = [
-    "CRITIC_CONFIGS",
     "Captioner",
     "CaptionerConfig",
     "ClassifierConfig",
@@ -98,7 +81,6 @@ __all__ = [
     "RewardConfig",
     "RewardCritic",
     "Targets",
-    "critic_config",
     "critic_from_state",
     "critic_state",
     "load_critic",

@@ -7,7 +7,6 @@ The six LC variants are {BC, DP} × {captioner, reward, classifier}: a learner o
 from __future__ import annotations
 
 import dataclasses
-import math
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -15,7 +14,8 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
-from lcgym_algos.data import Normalizer, TransitionData
+from lcgym_algos.data import Normalizer, TransitionData, normalized_batch
+from lcgym_algos.sampling import BatchSampler, epochs_to_steps
 
 Targets = dict[str, torch.Tensor]
 
@@ -38,10 +38,11 @@ class CriticConfig:
     batch_size: int = 256
     lr: float = 1e-4
 
-    def total_steps(self, n: int, batch_size: int | None = None) -> int:
+    def total_steps(self, n: int) -> int:
+        """``steps``, or the updates of ``epochs`` over ``n`` rows of D_G."""
         if self.steps > 0:
             return self.steps
-        return max(1, math.ceil(self.epochs * n / (batch_size or self.batch_size)))
+        return epochs_to_steps(self.epochs, n, self.batch_size)
 
 
 def take(targets: Targets, index: torch.Tensor, device: torch.device) -> Targets:
@@ -107,19 +108,18 @@ class Critic(nn.Module, ABC):
     ) -> list[float]:
         self.train()
         losses: list[float] = []
-        n, size = len(data), min(batch_size, len(data))
-        order, cursor = torch.randperm(n, generator=generator), 0
-        for _ in tqdm(range(steps), desc=f"{self.config.kind} {desc}", disable=not progress):
+        sampler = BatchSampler(len(data), batch_size, generator)
+        bar = tqdm(
+            range(steps), desc=f"{self.config.kind} {desc}", disable=None if progress else True
+        )
+        for _ in bar:
             optimizer.zero_grad(set_to_none=True)
             total = 0.0
             for _ in range(grad_accum):
-                if cursor + size > n:
-                    order, cursor = torch.randperm(n, generator=generator), 0
-                index = order[cursor : cursor + size]
-                cursor += size
-                obs = normalizer.obs(data.obs[index].to(device))
-                action = normalizer.action(data.action[index].to(device))
-                loss = self.loss(obs, action, take(targets, index, device)).mean() / grad_accum
+                index = sampler.next()
+                batch = normalized_batch(data, normalizer, device, index)
+                targets_b = take(targets, index, device)
+                loss = self.loss(batch["obs"], batch["action"], targets_b).mean() / grad_accum
                 loss.backward()
                 total += float(loss.detach())
             optimizer.step()

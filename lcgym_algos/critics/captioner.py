@@ -36,6 +36,7 @@ from lcgym_algos.critics.base import Critic, CriticConfig, Targets
 from lcgym_algos.data import Normalizer, TransitionData
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
+from lcgym_algos.sampling import epochs_to_steps
 
 SMOLLM2_GGUF = "SmolLM2-135M-Instruct.Q4_1.gguf"
 PAD, EOS = "<pad>", "<eos>"
@@ -311,7 +312,7 @@ class Captioner(Critic):
             parameter.requires_grad_(True)
         stage1 = torch.optim.Adam(self.projector.parameters(), lr=config.projector_lr)
         per_update = config.projector_batch_size * config.projector_grad_accum
-        steps1 = config.projector_steps or max(1, round(config.projector_epochs * n / per_update))
+        steps1 = config.projector_steps or epochs_to_steps(config.projector_epochs, n, per_update)
         losses = self._train(
             data,
             normalizer,
@@ -333,8 +334,8 @@ class Captioner(Critic):
                 {"params": self.projector.parameters(), "lr": config.finetune_projector_lr},
             ]
         )
-        steps2 = config.steps or max(
-            1, round(config.epochs * n / (config.batch_size * config.grad_accum))
+        steps2 = config.steps or epochs_to_steps(
+            config.epochs, n, config.batch_size * config.grad_accum
         )
         losses += self._train(
             data,

@@ -20,7 +20,7 @@ class ClassifierConfig(CriticConfig):
     Attributes:
         hidden: shared encoder sizes (the last one feeds every head).
         activation: hidden activation.
-        classes: classes per head (set from the task's label schema).
+        classes: classes per head (empty: those of the task's label schema).
     """
 
     kind: str = "classifier"
@@ -34,15 +34,17 @@ class ClassifierCritic(Critic):
 
     config: ClassifierConfig
 
-    def __init__(self, config: ClassifierConfig, obs_dim: int, act_dim: int) -> None:
+    def __init__(
+        self, config: ClassifierConfig, obs_dim: int, act_dim: int, classes: tuple[int, ...]
+    ) -> None:
         super().__init__(config, obs_dim, act_dim)
-        if not config.classes:
-            raise ValueError("ClassifierConfig.classes must list the classes of every head")
+        if not classes:
+            raise ValueError("a classifier needs the classes of every head")
         *encoder, width = config.hidden
         self.encoder = nn.Sequential(
             mlp(obs_dim + act_dim, encoder, width, config.activation), nn.ReLU()
         )
-        self.heads = nn.ModuleList(nn.Linear(width, c) for c in config.classes)
+        self.heads = nn.ModuleList(nn.Linear(width, c) for c in classes)
 
     def targets(self, data: TransitionData) -> Targets:
         return {"codes": data.codes}

@@ -35,7 +35,7 @@ class RewardCritic(Critic):
         self.net = mlp(obs_dim + act_dim, config.hidden, 1, config.activation)
 
     def targets(self, data: TransitionData) -> Targets:
-        return {"reward": data.reward}
+        return {"reward": data.label_reward}
 
     def predict(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """R_φ(s, a), shape (B,)."""

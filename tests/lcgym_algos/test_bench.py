@@ -154,7 +154,7 @@ def test_two_tiny_jobs_on_a_local_ray_instance(tiny_root, tmp_path, protocol_fil
 def test_the_bench_accepts_maze_and_parking(tmp_path, protocol_file):
     pytest.importorskip("highway_env")
     from lcgym.data import Behaviour, MixtureEntry, Recipe, build
-    from lcgym_algos.base import make_config
+    from lcgym_algos.config import make_config
 
     assert make_config("bc", task="parking").lr == 1e-4
     assert make_config("lc-bc-classifier", task="parking").lr == 1e-2

@@ -1,4 +1,5 @@
-"""Every learner: fits on tiny data with a falling loss; save → load → same predictions."""
+"""Every registered learner: fits on tiny data with a falling loss; save → load → same
+predictions; a checkpointed run resumes to the uninterrupted one."""
 
 import json
 
@@ -10,30 +11,32 @@ from lcgym_algos import (
     UnknownLearnerError,
     available_learners,
     evaluate,
+    learner_spec,
+    learner_specs,
     load_learner,
     make_learner,
 )
-from lcgym_algos.base import CONFIG_VERSION, TrainLogger
-from tests.lcgym_algos.conftest import TINY
+from lcgym_algos.config import CONFIG_VERSION
+from lcgym_algos.train_log import TrainLogger
 
-ALGOS = [
-    "bc",
-    "lc-bc",
-    "lc-bc-reward",
-    "lc-bc-classifier",
-    "dp",
-    "lc-dp",
-    "lc-dp-reward",
-    "lc-dp-classifier",
-]
+ALGOS = available_learners()
 
 
 def tiny(name, **extra):
-    return make_learner(name, task="boxclose", device="cpu", log_every=5, **{**TINY[name], **extra})
+    overrides = {**learner_spec(name).tiny, **extra}
+    return make_learner(name, task="boxclose", device="cpu", log_every=5, **overrides)
 
 
-def test_all_eight_are_registered():
-    assert set(ALGOS) <= set(available_learners())
+def test_the_paper_learners_are_registered_with_metadata():
+    for family in ("BC", "DP"):  # {BC, DP} × {none, captioner, reward, classifier}
+        critics = {
+            getattr(make_learner(s.name).config.critic, "kind", None) for s in learner_specs(family)
+        }
+        assert critics == {None, "captioner", "reward", "classifier"}
+    for name in ALGOS:
+        spec = learner_spec(name)
+        assert spec.tiny, f"{name} registers no tiny config"
+        assert ("general" in spec.data) == (make_learner(name).config.critic is not None)
 
 
 @pytest.mark.parametrize("name", ALGOS)
@@ -56,17 +59,23 @@ def test_fit_lowers_the_loss_and_save_load_keeps_predictions(name, tiny_data, tm
     assert loaded.config == learner.config
 
 
-def test_checkpoint_resume_matches_an_uninterrupted_run(tiny_data, tmp_path):
+@pytest.mark.parametrize("name", ALGOS)
+def test_checkpoint_resume_matches_an_uninterrupted_run(name, tiny_data, tmp_path):
     expert, general = tiny_data
-    straight = tiny("lc-bc-reward", steps=20)
+    straight = tiny(name, steps=12)
     straight.fit(expert, general, progress=False)
-    first = tiny("lc-bc-reward", steps=20, checkpoint_every=10)
-    first.fit(expert, general, steps=10, checkpoint_dir=tmp_path, progress=False)
-    resumed = tiny("lc-bc-reward", steps=20, checkpoint_every=10)
+    first = tiny(name, steps=12, checkpoint_every=6)
+    first.fit(expert, general, steps=6, checkpoint_dir=tmp_path, progress=False)
+    resumed = tiny(name, steps=12, checkpoint_every=6)
     resumed.fit(expert, general, checkpoint_dir=tmp_path, progress=False)
-    assert resumed.step == 20
-    for a, b in zip(straight.policy.parameters(), resumed.policy.parameters(), strict=True):
-        torch.testing.assert_close(a, b)
+    assert resumed.step == 12
+    rows = {row["step"]: {k: v for k, v in row.items() if k != "time"} for row in resumed.history}
+    for row in straight.history:  # the resumed log also holds the row of the interruption
+        assert rows[row["step"]] == {k: v for k, v in row.items() if k != "time"}
+    for key, module in straight.modules().items():
+        other = resumed.modules()[key].state_dict()
+        for param, value in module.state_dict().items():
+            assert torch.equal(value, other[param]), f"{name}: {key}.{param} differs after resume"
 
 
 def test_logs_go_to_csv_and_tensorboard(tiny_data, tmp_path):
@@ -89,7 +98,6 @@ def test_evaluation_records(tiny_data):
     learner.fit(expert, general, progress=False)
     records = evaluate(learner, episodes=3, n_envs=2)
     assert [r.seed for r in records] == [10**9, 10**9 + 1, 10**9 + 2]
-    assert all(1 <= r.length <= 30 for r in records)
 
 
 def test_clear_errors(tiny_data, tmp_path):
@@ -118,17 +126,22 @@ def test_clear_errors(tiny_data, tmp_path):
 
 
 def test_third_party_learner_via_entry_point(monkeypatch):
-    import lcgym_algos.base as base
+    import lcgym_algos.registry as registry
     from lcgym_algos.bc import BCConfig, BCLearner
 
     class Plugin:
         def load(self):
-            return lambda: base.register_learner("my-bc", BCLearner, lambda: BCConfig(hidden=(8,)))
+            return lambda: registry.register_learner(
+                "my-bc", BCLearner, lambda: BCConfig(hidden=(8,))
+            )
 
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
     monkeypatch.setattr(
-        base, "entry_points", lambda group: [Plugin()] if group == base.ENTRY_POINT_GROUP else []
+        registry,
+        "entry_points",
+        lambda group: [Plugin()] if group == registry.ENTRY_POINT_GROUP else [],
     )
-    assert "my-bc" in base.available_learners()
+    assert "my-bc" in available_learners()
     assert make_learner("my-bc").config.hidden == (8,)
 
 

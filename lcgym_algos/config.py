@@ -1,0 +1,167 @@
+"""Learner configs and their resolution: defaults → preset → task file → given layers.
+
+``resolve_config("lc-bc", "sweep", [("command line", {"steps": 100})])`` returns the config and,
+for every flattened field path (``"critic.epochs"``), the layer that set it last::
+
+    default     the config dataclass's field default
+    preset      the registered variant's factory (e.g. lc-bc's batch 16 × 8)
+    task file   lcgym_algos/configs/<task>.toml, section [<name>]
+    <layer>     each given (name, mapping) layer, in order (protocol, config file, command line)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from typing import Any
+
+import torch
+
+from lcgym.core.task import get_task
+from lcgym_algos.registry import learner_spec
+
+CONFIG_VERSION = 1
+"""Bumped whenever a saved config would load into a different model; checked by ``load``."""
+
+
+def resolve_device(device: str) -> torch.device:
+    """``"auto"`` → CUDA when available, else CPU."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+@dataclasses.dataclass
+class LearnerConfig:
+    """Fields every learner has.
+
+    Attributes:
+        task: task name; fixes observation/action dims and the action box.
+        seed: seeds the torch generator of initialisation, batches and noise.
+        device: ``"auto"``, ``"cpu"``, ``"cuda"``, ...
+        epochs: policy epochs over D_E (the paper's unit); used when ``steps`` is 0.
+        steps: policy optimizer updates; 0 derives them from ``epochs``.
+        batch_size: samples per forward pass.
+        grad_accum: forward passes per optimizer update (effective batch = product).
+        lr: policy learning rate.
+        eval_every: evaluate every this many steps (0: only at the end, if an evaluator is given).
+        checkpoint_every: write a resumable checkpoint every this many steps (0: never).
+        log_every: write a log row every this many steps.
+        critic: the critic of the LC variants (None: plain BC/DP); trained on D_G, frozen.
+        lc_weight: λ of L + λ L_LC.
+        recompute_expert_loss: evaluate the critic at the expert action every batch instead of
+            caching it once (same loss, slower; kept for checking).
+    """
+
+    task: str = "boxclose"
+    seed: int = 0
+    device: str = "auto"
+    epochs: float = 1001
+    steps: int = 0
+    batch_size: int = 128
+    grad_accum: int = 1
+    lr: float = 1e-3
+    eval_every: int = 0
+    checkpoint_every: int = 0
+    log_every: int = 50
+    critic: Any = None
+    lc_weight: float = 0.0
+    recompute_expert_loss: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested mappings → dotted keys: ``{"critic": {"lr": 1}}`` → ``{"critic.lr": 1}``."""
+    flat: dict[str, Any] = {}
+    for key, value in config.items():
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, f"{prefix}{key}."))
+        else:
+            flat[f"{prefix}{key}"] = value
+    return flat
+
+
+def apply_overrides(config: Any, overrides: Mapping[str, Any]) -> Any:
+    """Set fields, with ``"critic.steps"``-style keys reaching nested config dataclasses."""
+    for key, value in overrides.items():
+        head, _, rest = key.partition(".")
+        names = {f.name for f in dataclasses.fields(config)}
+        if head not in names:
+            raise ValueError(
+                f"{type(config).__name__} has no field {head!r}; fields: {sorted(names)}"
+            )
+        if rest:
+            apply_overrides(getattr(config, head), {rest: value})
+        else:
+            current = getattr(config, head)
+            if isinstance(current, tuple) and isinstance(value, list):
+                value = tuple(value)
+            setattr(config, head, value)
+    return config
+
+
+def task_defaults(task: str, name: str) -> dict[str, Any]:
+    """Per-task hyperparameters of learner ``name`` from ``lcgym_algos/configs/<task>.toml``."""
+    resource = resources.files("lcgym_algos") / "configs" / f"{get_task(task).name}.toml"
+    if not resource.is_file():
+        return {}
+    return flatten(tomllib.loads(resource.read_text()).get(name, {}))
+
+
+def _values(config: Any) -> dict[str, Any]:
+    return flatten(dataclasses.asdict(config))
+
+
+def resolve_config(
+    name: str,
+    task: str | None = None,
+    layers: Sequence[tuple[str, Mapping[str, Any]]] = (),
+) -> tuple[LearnerConfig, dict[str, str]]:
+    """The config of learner ``name`` for ``task`` and the layer that set each field path.
+
+    Layers apply in order: dataclass defaults, the registered preset, the task file, then each
+    ``(layer name, overrides)`` of ``layers`` (nested mappings or dotted keys). A ``task`` key
+    in a layer changes the task whose file is read (the last one wins).
+    """
+    spec = learner_spec(name)
+    flat_layers = [(layer, flatten(values)) for layer, values in layers]
+    for _, values in flat_layers:
+        if "task" in values:
+            task = values["task"]
+    config = spec.make_config()
+    base = type(config)()
+    if config.critic is not None:
+        base.critic = type(config.critic)()
+    defaults, preset = _values(base), _values(config)
+    sources = {
+        path: "default" if defaults.get(path) == v else "preset" for path, v in preset.items()
+    }
+    task_name = get_task(task if task is not None else config.task).name
+    apply_overrides(config, {"task": task_name})
+    if task_name != base.task:
+        sources["task"] = "task file"
+    for layer, values in [("task file", task_defaults(task_name, name)), *flat_layers]:
+        values = {k: v for k, v in values.items() if k != "task"}
+        apply_overrides(config, values)
+        sources.update(dict.fromkeys(values, layer))
+    for layer, values in flat_layers:
+        if "task" in values:
+            sources["task"] = layer
+    return config, sources
+
+
+def format_config(config: LearnerConfig, sources: Mapping[str, str]) -> str:
+    """One line per field: ``path = value  # layer`` (the ``--print-config`` output)."""
+    lines = []
+    for path, value in _values(config).items():
+        lines.append(f"{path} = {value!r}  # {sources.get(path, 'default')}")
+    return "\n".join(lines)
+
+
+def make_config(name: str, **overrides: Any) -> LearnerConfig:
+    """The default config of a registered learner with ``overrides`` applied."""
+    return resolve_config(name, layers=[("overrides", overrides)])[0]

@@ -1,0 +1,128 @@
+"""Learners by name, each with its metadata (family, display order, data needs, tiny config).
+
+Built-in learners register in :mod:`lcgym_algos.learners` (imported with the package);
+third-party packages register through the entry-point group ``lcgym_algos.learners`` (each
+entry point is a callable that calls :func:`register_learner`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from importlib.metadata import entry_points
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from lcgym_algos.base import Learner
+    from lcgym_algos.config import LearnerConfig
+
+ENTRY_POINT_GROUP = "lcgym_algos.learners"
+
+FAMILIES = ("BC", "DP", "offline-RL", "IL baseline")
+"""Learner families, in table order (results are ranked within a family)."""
+
+DATA_KINDS = ("expert", "general", "dataset")
+"""What a learner trains on: D_E batches, D_G batches, or the whole dataset (D_G with next_obs,
+terminals, timeouts and label rewards) for offline RL."""
+
+
+class UnknownLearnerError(KeyError):
+    """An algorithm name that no module or entry point registered."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class LearnerSpec:
+    """A registry entry.
+
+    Attributes:
+        name: the algorithm name (``"lc-bc"``).
+        learner_cls: the implementation.
+        make_config: factory of the preset config (before task file and overrides).
+        family: one of :data:`FAMILIES`.
+        order: display order in tables and plots (ties break by name).
+        data: the data it trains on, a subset of :data:`DATA_KINDS` (D_G is always used for the
+            normalizer; ``"general"`` here means the learner or its critic trains on D_G).
+        tiny: overrides of a tiny config that fits in a test (seconds on one CPU thread).
+    """
+
+    name: str
+    learner_cls: type[Learner]
+    make_config: Callable[[], LearnerConfig]
+    family: str
+    order: int
+    data: tuple[str, ...]
+    tiny: Mapping[str, Any]
+
+
+_REGISTRY: dict[str, LearnerSpec] = {}
+
+
+def register_learner(
+    name: str,
+    learner_cls: type[Learner],
+    make_config: Callable[[], LearnerConfig],
+    *,
+    family: str = "BC",
+    order: int = 1000,
+    data: tuple[str, ...] | None = None,
+    tiny: Mapping[str, Any] | None = None,
+) -> LearnerSpec:
+    """Register ``name`` → implementation, preset-config factory and metadata.
+
+    ``data`` defaults to the class's ``data_needs`` plus ``"general"`` when the preset has a
+    critic (critics train on D_G).
+    """
+    if family not in FAMILIES:
+        raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
+    if data is None:
+        needs = set(learner_cls.data_needs)
+        if make_config().critic is not None:
+            needs.add("general")
+        data = tuple(k for k in DATA_KINDS if k in needs)
+    unknown = set(data) - set(DATA_KINDS)
+    if unknown:
+        raise ValueError(f"unknown data kinds {sorted(unknown)}; known: {', '.join(DATA_KINDS)}")
+    spec = LearnerSpec(name, learner_cls, make_config, family, order, data, dict(tiny or {}))
+    _REGISTRY[name] = spec
+    return spec
+
+
+def _load_entry_points() -> None:
+    for entry in entry_points(group=ENTRY_POINT_GROUP):
+        entry.load()()
+
+
+def learner_specs(family: str | None = None) -> list[LearnerSpec]:
+    """Registered learners (of ``family``, if given) in display order."""
+    _load_entry_points()
+    specs = sorted(_REGISTRY.values(), key=lambda s: (FAMILIES.index(s.family), s.order, s.name))
+    return [s for s in specs if family is None or s.family == family]
+
+
+def available_learners() -> list[str]:
+    """Registered names, sorted alphabetically."""
+    return sorted(s.name for s in learner_specs())
+
+
+def display_order() -> list[str]:
+    """Registered names in table order (family, then ``order``)."""
+    return [s.name for s in learner_specs()]
+
+
+def learner_spec(name: str) -> LearnerSpec:
+    """The registry entry of ``name``; :class:`UnknownLearnerError` names the known ones."""
+    if name not in _REGISTRY:
+        _load_entry_points()
+    if name not in _REGISTRY:
+        raise UnknownLearnerError(
+            f"unknown algorithm {name!r}; available: {', '.join(available_learners())}"
+        )
+    return _REGISTRY[name]
+
+
+def family_of(name: str) -> str:
+    """The family of a registered learner (``"BC"``, ``"DP"``, ...)."""
+    return learner_spec(name).family
