@@ -46,7 +46,11 @@ def run(task_name: str, episodes: int, variant: str) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--tasks", default="sweep,boxclose")
+    parser.add_argument(
+        "--tasks",
+        default=",".join(t.name for t in lcgym.list_tasks()),
+        help="comma-separated task names (default: every registered task)",
+    )
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--variant", choices=("lcgym", "scripted"), default="lcgym")
     args = parser.parse_args()

@@ -12,8 +12,11 @@ from lcgym.core.critique import (
 )
 from lcgym.core.task import (
     Expert,
+    InvalidActionError,
     Labeler,
     Task,
+    Transition,
+    TransitionLabeler,
     UnknownTaskError,
     canonical_name,
     get_task,
@@ -30,6 +33,7 @@ __all__ = [
     "Expert",
     "Guidance",
     "Head",
+    "InvalidActionError",
     "LabelSchema",
     "Labeler",
     "LanguageLabelWrapper",
@@ -37,6 +41,8 @@ __all__ = [
     "Stage",
     "Style",
     "Task",
+    "Transition",
+    "TransitionLabeler",
     "UnknownTaskError",
     "canonical_name",
     "get_task",

@@ -4,20 +4,26 @@ A task bundles what the paper's Appendix "Environment and tasks details" states 
 the base simulator env with its compact observation and action semantics, the horizon,
 success, the expert π_E, and the label generator μ_g (a :class:`Labeler` + its
 :class:`~lcgym.core.critique.LabelSchema`). Adding a task = one module in ``lcgym.tasks``
-that builds a :class:`Task` and calls :func:`register_task`.
+that builds a :class:`Task` and calls :func:`register_task` (``lcgym.tasks`` imports every
+module it contains), plus its recipe ``lcgym/data/recipes/<name>.toml``; the shared test
+suite (``tests/tasks/test_shared_suite.py``) covers every registered task.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, Protocol
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from importlib.resources.abc import Traversable
+from typing import Any, ClassVar, Protocol
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
-from lcgym.core.critique import Critique, LabelSchema
+from lcgym.core.critique import Critique, Guidance, LabelSchema
 
 
 class Expert(Protocol):
@@ -34,28 +40,87 @@ class Expert(Protocol):
     def __call__(self, env: gym.Env) -> np.ndarray: ...
 
 
-class Labeler(Protocol):
-    """μ_g without the text: judges one transition into a structured :class:`Critique`.
+@dataclass(frozen=True)
+class Transition:
+    """One labelled transition (s_t, a_t, s_{t+1}) with everything a labeler may use.
 
-    ``label`` receives s_t, a_t, s_{t+1}, the step info (base env info + the expert's label
-    features at s_{t+1}), the expert action computed at s_t and the one computed at s_{t+1}
-    (label-rules §1.1). State that must persist within an episode (e.g. an object's position at
-    reset) is captured in ``reset``.
+    Attributes:
+        obs: s_t.
+        action: a_t, as passed to ``step`` (validated by :meth:`Task.check_action`).
+        next_obs: s_{t+1}.
+        expert_action: π_E(s_t).
+        next_expert_action: π_E(s_{t+1}).
+        info: the step info (base env info + the expert's label features at s_{t+1}).
+    """
+
+    obs: np.ndarray
+    action: np.ndarray
+    next_obs: np.ndarray
+    expert_action: np.ndarray
+    next_expert_action: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class Labeler(Protocol):
+    """μ_g without the text: judges one :class:`Transition` into a structured :class:`Critique`.
+
+    State that must persist within an episode (e.g. an object's position at reset) is
+    captured in ``reset``. :class:`TransitionLabeler` is the shared base of lcgym's labelers.
     """
 
     schema: LabelSchema
 
     def reset(self, obs: np.ndarray, info: dict[str, Any]) -> None: ...
 
-    def label(
-        self,
-        obs: np.ndarray,
-        action: np.ndarray,
-        next_obs: np.ndarray,
-        info: dict[str, Any],
-        expert_action: np.ndarray,
-        next_expert_action: np.ndarray,
-    ) -> Critique: ...
+    def label(self, transition: Transition) -> Critique: ...
+
+
+class TransitionLabeler(ABC):
+    """Base labeler: <T> from :meth:`stage`, <A> from :meth:`optimal`, <M> from :meth:`guidance`.
+
+    Every lcgym labeler implements the same three helpers on a :class:`Transition`;
+    :meth:`label` combines them (a task with an override label, e.g. Parking's crash, extends
+    :meth:`label`).
+    """
+
+    schema: ClassVar[LabelSchema]
+
+    def reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        """Start of an episode (default: nothing to capture)."""
+        del obs, info
+
+    @abstractmethod
+    def stage(self, t: Transition) -> int:
+        """<T>: index into ``schema.stages``."""
+
+    @abstractmethod
+    def optimal(self, t: Transition) -> bool:
+        """<A>: True if the action is judged good."""
+
+    @abstractmethod
+    def guidance(self, t: Transition) -> list[Guidance]:
+        """<M>: the guidance slots that fire."""
+
+    def label(self, t: Transition) -> Critique:
+        """The text-less critique of a transition."""
+        return self.schema.critique(
+            stage=self.stage(t), optimal=self.optimal(t), guidance=self.guidance(t)
+        )
+
+
+class InvalidActionError(ValueError, TypeError):
+    """An action that is not a finite real vector of the task's shape.
+
+    Subclasses both ``ValueError`` and ``TypeError``, so callers catching either keep working.
+    """
+
+
+def _describe(action: Any, array: np.ndarray | None) -> str:
+    """Short description of what a caller passed as an action."""
+    if array is None or (not isinstance(action, np.ndarray) and array.dtype == object):
+        return f"a {type(action).__name__}"
+    kind = "an array" if isinstance(action, np.ndarray) else f"a {type(action).__name__}"
+    return f"{kind} of dtype {array.dtype} and shape {array.shape}"
 
 
 @dataclass(frozen=True)
@@ -74,7 +139,13 @@ class Task:
         horizon: episode length limit (TimeLimit).
         observation_names: one name per observation dimension.
         action_names: one name per action dimension.
+        action_low, action_high: the action bounds the simulator clips to (the base env's
+            ``action_space``).
+        expert_success_threshold: the success rate the expert must reach on a few seeds
+            (checked by the shared task test suite).
         requirements: pip requirement strings stored in dataset metadata.
+        dataset_version: N of the dataset ids ``lcgym/<name>/<kind>-vN``; bumped whenever
+            the task's labels or data change.
     """
 
     name: str
@@ -87,7 +158,16 @@ class Task:
     horizon: int
     observation_names: tuple[str, ...]
     action_names: tuple[str, ...]
+    action_low: tuple[float, ...]
+    action_high: tuple[float, ...]
+    expert_success_threshold: float = 0.9
     requirements: tuple[str, ...] = ()
+    dataset_version: int = 0
+
+    def __post_init__(self) -> None:
+        n = len(self.action_names)
+        if len(self.action_low) != n or len(self.action_high) != n:
+            raise ValueError(f"task {self.name!r}: action bounds must have {n} entries")
 
     @property
     def env_id(self) -> str:
@@ -101,23 +181,73 @@ class Task:
     def act_dim(self) -> int:
         return len(self.action_names)
 
+    @property
+    def action_space(self) -> spaces.Box:
+        """The action box (float32), equal to the base env's ``action_space``."""
+        return spaces.Box(
+            low=np.asarray(self.action_low, dtype=np.float32),
+            high=np.asarray(self.action_high, dtype=np.float32),
+            dtype=np.float32,
+        )
+
+    @property
+    def recipe_file(self) -> Traversable:
+        """The packaged dataset recipe ``lcgym/data/recipes/<name>.toml``."""
+        return resources.files("lcgym.data") / "recipes" / f"{self.name}.toml"
+
     def dataset_id(self, kind: str) -> str:
         """Minari id of this task's ``expert`` or ``general`` dataset."""
         if kind not in ("expert", "general"):
             raise ValueError(f"dataset kind must be 'expert' or 'general', got {kind!r}")
-        return f"lcgym/{self.name}/{kind}-v0"
+        return f"lcgym/{self.name}/{kind}-v{self.dataset_version}"
 
     def check_action(self, action: Any) -> np.ndarray:
-        """Validate an action's shape and values; returns it as a float array."""
-        array = np.asarray(action, dtype=np.float64)
+        """Validate an action: a finite real vector of shape ``(act_dim,)``; float64 copy.
+
+        Raises:
+            InvalidActionError: one line naming the task, the expected shape and dtype, and
+                what was given (None, a dict, strings, complex or bool values, a wrong shape,
+                NaN or inf).
+        """
+        expected = (
+            f"{self.title} expects an action of shape ({self.act_dim},) with real (int or "
+            f"float) values [{', '.join(self.action_names)}]"
+        )
+        array: np.ndarray | None = None
+        if action is not None and not isinstance(action, (str, bytes, Mapping)):
+            try:
+                array = np.asarray(action)
+            except (TypeError, ValueError):
+                array = None
+        if array is None or array.dtype.kind not in "iuf":
+            raise InvalidActionError(f"{expected}, got {_describe(action, array)}")
         if array.shape != (self.act_dim,):
-            raise ValueError(
-                f"{self.title} expects an action of shape ({self.act_dim},) "
-                f"[{', '.join(self.action_names)}], got shape {array.shape}"
-            )
+            raise InvalidActionError(f"{expected}, got shape {array.shape}")
+        array = array.astype(np.float64)
         if not np.all(np.isfinite(array)):
-            raise ValueError(f"{self.title} action contains NaN or inf: {array}")
+            raise InvalidActionError(
+                f"{self.title} action contains NaN or inf: {np.array2string(array)}"
+            )
         return array
+
+    def transition(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        next_obs: np.ndarray,
+        expert_action: np.ndarray,
+        next_expert_action: np.ndarray,
+        info: dict[str, Any],
+    ) -> Transition:
+        """The :class:`Transition` a labeler judges (the wrapper and relabelling both use it)."""
+        return Transition(
+            obs=obs,
+            action=action,
+            next_obs=next_obs,
+            expert_action=expert_action,
+            next_expert_action=next_expert_action,
+            info=info,
+        )
 
 
 class UnknownTaskError(KeyError):

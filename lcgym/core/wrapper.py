@@ -107,9 +107,10 @@ class LanguageLabelWrapper(gym.Wrapper, RecordConstructorArgs):
         obs, reward, terminated, truncated, info = self.env.step(action)
         next_expert = self._expert()
         info = {**info, **self._features()}
-        critique = self.labeler.label(
-            self._obs, action, obs, info, self._expert_action, next_expert
+        transition = self.task.transition(
+            self._obs, action, obs, self._expert_action, next_expert, info
         )
+        critique = self.labeler.label(transition)
         critique = critique.with_text(self._rng, self.style)
         self._obs = obs
         self._expert_action = next_expert

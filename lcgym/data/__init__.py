@@ -13,6 +13,7 @@ from lcgym.data.collection import (
 )
 from lcgym.data.episodes import INFO_FIELDS, Episode, MissingLabelsError, load_episodes
 from lcgym.data.recipe import MixtureEntry, Recipe, load_recipe
+from lcgym.data.relabel import relabel_dataset
 
 __all__ = [
     "EVAL_SEED_OFFSET",
@@ -29,6 +30,7 @@ __all__ = [
     "datasets_root",
     "load_episodes",
     "load_recipe",
+    "relabel_dataset",
     "render_card",
     "use_datasets_root",
     "write_datasets",

@@ -1,7 +1,8 @@
 """Collect labelled episodes and write them as Minari datasets (atomically, resumably).
 
 ``build(recipe)`` collects D_E (expert episodes) then each mixture entry of D_G, writes
-``lcgym/<task>/expert-v0`` and ``lcgym/<task>/general-v0`` under ``MINARI_DATASETS_PATH``:
+``lcgym/<task>/expert-vN`` and ``lcgym/<task>/general-vN`` (``Task.dataset_id``) under
+``MINARI_DATASETS_PATH``:
 
 * **Deterministic.** Episode ``i`` resets with env seed ``recipe.seed * 1_000_000 + i`` and
   draws its behaviour noise from ``default_rng([recipe.seed, i, BEHAVIOUR_STREAM])``; the
@@ -22,7 +23,7 @@ import pickle
 import shutil
 import tempfile
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -124,7 +125,9 @@ def collect(recipe: Recipe, cache_dir: Path | None = None, progress: bool = True
                 continue
             chunk: list[Episode] = []
             desc = f"{task.name}/{behaviour.name}"
-            with tqdm(total=budget, desc=desc, unit=budget_kind[:-1], disable=not progress) as bar:
+            with tqdm(
+                total=budget, desc=desc, unit=budget_kind[:-1], disable=None if progress else True
+            ) as bar:
                 used = 0
                 while used < budget:
                     index = len(episodes) + len(chunk)
@@ -170,6 +173,10 @@ def datasets_root(root: str | Path | None = None) -> Path:
     return path
 
 
+LABEL_CONFIG_KEY = "labels"
+"""Key of the label configuration (components, verbose) in the lcgym metadata block."""
+
+
 def _metadata(recipe: Recipe, kind: str, episodes: list[Episode]) -> dict[str, Any]:
     task = get_task(recipe.task)
     part = "the expert dataset D_E" if kind == "expert" else "the general dataset D_G (⊇ D_E)"
@@ -189,29 +196,84 @@ def _metadata(recipe: Recipe, kind: str, episodes: list[Episode]) -> dict[str, A
             "heads": [{"name": h.name, "classes": list(h.classes)} for h in task.schema.heads],
             "episodes": len(episodes),
             "seeds": [min(e.seed for e in episodes), max(e.seed for e in episodes)],
+            LABEL_CONFIG_KEY: {"components": "TAM", "verbose": False},
         },
     }
 
 
-def _create(dataset_id: str, recipe: Recipe, kind: str, episodes: list[Episode]) -> None:
+def create_dataset(
+    dataset_id: str,
+    episodes: list[Episode],
+    env: str | gym.envs.registration.EnvSpec,
+    lcgym_metadata: dict[str, Any],
+    **metadata: Any,
+) -> None:
+    """Create one Minari dataset (HDF5) of ``episodes`` under ``$MINARI_DATASETS_PATH``.
+
+    ``env`` is the collection and evaluation env (id or spec); ``metadata`` are further
+    arguments of :func:`minari.create_dataset_from_buffers` (author, description, …);
+    ``lcgym_metadata`` becomes the dataset's ``lcgym`` metadata block.
+    """
     import minari
 
-    task = get_task(recipe.task)
-    meta = _metadata(recipe, kind, episodes)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*(code_permalink|author_email).*")
         dataset = minari.create_dataset_from_buffers(
             dataset_id=dataset_id,
             buffer=[to_minari_buffer(ep, i) for i, ep in enumerate(episodes)],
-            env=task.env_id,
-            eval_env=task.env_id,
-            algorithm_name=f"lcgym-recipe:{','.join(b.name for b in recipe.behaviours)}",
-            author="lcgym developers",
-            description=meta["description"],
-            requirements=[f"lcgym=={lcgym.__version__}", *task.requirements],
+            env=env,
+            eval_env=env,
             data_format="hdf5",
+            **metadata,
         )
-    dataset.storage.update_metadata({"lcgym": meta["lcgym"]})
+    dataset.storage.update_metadata({"lcgym": lcgym_metadata})
+
+
+def _create(dataset_id: str, recipe: Recipe, kind: str, episodes: list[Episode]) -> None:
+    task = get_task(recipe.task)
+    meta = _metadata(recipe, kind, episodes)
+    create_dataset(
+        dataset_id,
+        episodes,
+        task.env_id,
+        meta["lcgym"],
+        algorithm_name=f"lcgym-recipe:{','.join(b.name for b in recipe.behaviours)}",
+        author="lcgym developers",
+        description=meta["description"],
+        requirements=[f"lcgym=={lcgym.__version__}", *task.requirements],
+    )
+
+
+def write_atomically(root: Path, create: Callable[[str], None], dataset_ids: list[str]) -> None:
+    """Create datasets with ``create(dataset_id)`` in a staging folder, then move them in.
+
+    The staging folder is a hidden sibling under ``root``; the datasets are renamed into
+    place only once all of them are complete, so an interruption leaves no partial dataset.
+    Existing datasets with the same ids are replaced (the caller checks ``overwrite``).
+    """
+    staging = Path(tempfile.mkdtemp(prefix=".lcgym-staging-", dir=root))
+    try:
+        with use_datasets_root(staging):
+            for dataset_id in dataset_ids:
+                create(dataset_id)
+        for dataset_id in dataset_ids:
+            final = root / dataset_id
+            final.parent.mkdir(parents=True, exist_ok=True)
+            if final.exists():
+                os.replace(final, staging / f"replaced-{final.name}")
+            os.replace(staging / dataset_id, final)
+        namespaces = {
+            "/".join(i.split("/")[:depth])
+            for i in dataset_ids
+            for depth in range(1, i.count("/") + 1)
+        }
+        for namespace in sorted(namespaces):
+            meta = root / namespace / "namespace_metadata.json"
+            staged = staging / namespace / "namespace_metadata.json"
+            if not meta.exists() and staged.exists():
+                shutil.copyfile(staged, meta)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
 
 
 def write_datasets(
@@ -230,23 +292,12 @@ def write_datasets(
             f"{', '.join(existing)} already exist(s) under {root}; rebuild with overwrite=True "
             "(lcgym build --overwrite)"
         )
-    staging = Path(tempfile.mkdtemp(prefix=".lcgym-staging-", dir=root))
-    try:
-        with use_datasets_root(staging):
-            for kind, dataset_id in ids.items():
-                _create(dataset_id, recipe, kind, parts[kind])
-        for dataset_id in ids.values():
-            final = root / dataset_id
-            final.parent.mkdir(parents=True, exist_ok=True)
-            if final.exists():
-                os.replace(final, staging / f"replaced-{final.name}")
-            os.replace(staging / dataset_id, final)
-        for namespace in ("lcgym", f"lcgym/{task.name}"):
-            meta = root / namespace / "namespace_metadata.json"
-            if not meta.exists():
-                shutil.copyfile(staging / namespace / "namespace_metadata.json", meta)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    kinds = {dataset_id: kind for kind, dataset_id in ids.items()}
+    write_atomically(
+        root,
+        lambda dataset_id: _create(dataset_id, recipe, kinds[dataset_id], parts[kinds[dataset_id]]),
+        list(ids.values()),
+    )
     return ids
 
 

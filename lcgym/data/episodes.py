@@ -36,8 +36,6 @@ INFO_FIELDS: dict[str, Any] = {
 }
 """Info keys of lcgym datasets and their dtypes (same on reset and every step)."""
 
-LABEL_FIELDS: tuple[str, ...] = ("critique", "critique_codes", "critique_reward", "expert_action")
-
 
 class MissingLabelsError(ValueError):
     """A dataset lacks the lcgym label fields."""

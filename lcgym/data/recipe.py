@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -123,7 +122,7 @@ def load_recipe(task_or_path: str | Path) -> Recipe:
             raise FileNotFoundError(f"recipe file not found: {path}")
         return _parse(tomllib.loads(path.read_text()), str(path))
     task = get_task(str(task_or_path))
-    resource = resources.files("lcgym.data") / "recipes" / f"{task.name}.toml"
+    resource = task.recipe_file
     if not resource.is_file():
         raise FileNotFoundError(f"task {task.name!r} has no packaged dataset recipe")
     return _parse(tomllib.loads(resource.read_text()), f"{task.name}.toml")

@@ -1,25 +1,39 @@
 """Re-run the label generator on stored episodes (no simulation).
 
-A transition's label depends only on (s_t, a_t, s_{t+1}), π_E(s_t) (stored in the infos) and
-the episode's language generator, so relabelling with the same style reproduces a dataset's
-labels exactly, and another style (components, verbose) gives the ablation labels of the same
-data.
+A transition's label depends only on (s_t, a_t, s_{t+1}), π_E(s_t) and π_E(s_{t+1}) (stored
+in the infos), the expert's label features (stored too) and the episode's language
+generator, so relabelling with the same style reproduces a dataset's labels exactly, and
+another style (components, verbose) gives the ablation labels of the same data.
+:func:`relabel_dataset` writes such a relabelled copy as a new Minari dataset.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+import lcgym
+from lcgym.core.critique import Critique
 from lcgym.core.task import get_task
 from lcgym.core.templates import Style
 from lcgym.core.wrapper import language_rng
-from lcgym.data.episodes import INFO_FIELDS, Episode
+from lcgym.data.collection import (
+    LABEL_CONFIG_KEY,
+    code_digest,
+    create_dataset,
+    datasets_root,
+    use_datasets_root,
+    write_atomically,
+)
+from lcgym.data.episodes import INFO_FIELDS, Episode, load_episodes
 
 
-def relabel_episode(task: str, episode: Episode, style: Style | None = None) -> list[str]:
-    """Label texts of one episode's transitions (length T)."""
+def relabel_critiques(task: str, episode: Episode, style: Style | None = None) -> list[Critique]:
+    """The rendered critiques of one episode's transitions (length T)."""
     spec = get_task(task)
     labeler = spec.make_labeler()
     rng = language_rng(episode.seed)
@@ -27,24 +41,133 @@ def relabel_episode(task: str, episode: Episode, style: Style | None = None) -> 
     infos = episode.infos
     extra = [k for k in infos if k not in INFO_FIELDS]
 
-    def info_at(t: int) -> dict:
+    def info_at(t: int) -> dict[str, Any]:
         return {"success": bool(infos["success"][t]), **{k: np.asarray(infos[k][t]) for k in extra}}
 
     labeler.reset(episode.observations[0], info_at(0))
-    texts = []
+    critiques = []
     for t in range(episode.steps):
-        critique = labeler.label(
+        transition = spec.transition(
             episode.observations[t],
             np.asarray(episode.actions[t], dtype=np.float64),
             episode.observations[t + 1],
-            info_at(t + 1),
             np.asarray(infos["expert_action"][t]),
             np.asarray(infos["expert_action"][t + 1]),
+            info_at(t + 1),
         )
-        texts.append(critique.with_text(rng, style).text)
-    return texts
+        critiques.append(labeler.label(transition).with_text(rng, style))
+    return critiques
+
+
+def relabel_episode(task: str, episode: Episode, style: Style | None = None) -> list[str]:
+    """Label texts of one episode's transitions (length T)."""
+    return [c.text for c in relabel_critiques(task, episode, style)]
 
 
 def relabel(task: str, episodes: Iterable[Episode], style: Style | None = None) -> list[list[str]]:
     """Label texts of every episode."""
     return [relabel_episode(task, episode, style) for episode in episodes]
+
+
+def relabelled(task: str, episode: Episode, style: Style | None = None) -> Episode:
+    """A copy of ``episode`` whose critique, codes and label reward are recomputed."""
+    critiques = relabel_critiques(task, episode, style)
+    infos = dict(episode.infos)
+    infos["critique"] = [episode.infos["critique"][0], *(c.text for c in critiques)]
+    codes = np.array(episode.infos["critique_codes"], dtype=np.int64, copy=True)
+    rewards = np.array(episode.infos["critique_reward"], dtype=np.float64, copy=True)
+    for t, critique in enumerate(critiques, start=1):
+        codes[t] = critique.codes
+        rewards[t] = critique.reward
+    infos["critique_codes"], infos["critique_reward"] = codes, rewards
+    return dataclasses.replace(episode, infos=infos)
+
+
+def relabel_dataset(
+    source_id: str,
+    target_id: str,
+    components: str = "TAM",
+    verbose: bool = False,
+    root: str | Path | None = None,
+) -> str:
+    """Write ``target_id``: dataset ``source_id`` relabelled with another label configuration.
+
+    Observations, actions, rewards, seeds and every other info are kept; the labels
+    (critique text, codes, label reward) are regenerated with ``components`` / ``verbose``.
+    The source's metadata is kept (description, author, requirements, the lcgym block); the
+    lcgym block records the label configuration and the source id, and the recorded env spec
+    gets ``components`` / ``verbose``, so ``recover_environment()`` labels the same way.
+    Written atomically like ``build`` (staging folder, then rename).
+
+    Args:
+        source_id: an lcgym dataset, e.g. ``"lcgym/boxclose/general-v0"``.
+        target_id: the new dataset id (must not exist).
+        components: any non-empty subset of ``"TAM"``.
+        verbose: the verbose paraphrase style.
+        root: Minari datasets folder (default: ``$MINARI_DATASETS_PATH``).
+
+    Returns:
+        ``target_id``.
+    """
+    import minari
+    from gymnasium.envs.registration import EnvSpec
+
+    style = Style.make(components, verbose)
+    if target_id == source_id:
+        raise ValueError(f"target dataset id must differ from the source, got {target_id!r}")
+    base = datasets_root(root)
+    if (base / target_id).exists():
+        raise FileExistsError(f"{target_id} already exists under {base}; choose another id")
+    with use_datasets_root(base):
+        source = minari.load_dataset(source_id)
+        episodes = load_episodes(source)
+    metadata = source.storage.metadata
+    block = metadata.get("lcgym")
+    if not isinstance(block, dict) or "task" not in block:
+        raise ValueError(f"{source_id} is not an lcgym dataset (no 'lcgym' metadata block)")
+    task = get_task(block["task"])
+    episodes = [relabelled(task.name, episode, style) for episode in episodes]
+    config = {"components": "".join(c for c in "TAM" if c in style.components), "verbose": verbose}
+    env_spec = metadata.get("env_spec")
+    spec = EnvSpec.from_json(env_spec) if isinstance(env_spec, str) else None
+    env: str | EnvSpec = task.env_id
+    if spec is not None:
+        env = dataclasses.replace(spec, kwargs={**spec.kwargs, **config})
+    lcgym_block = {
+        **block,
+        "version": lcgym.__version__,
+        "code": code_digest(),
+        LABEL_CONFIG_KEY: config,
+        "relabelled_from": source_id,
+    }
+    extra = {
+        key: metadata[key]
+        for key in ("algorithm_name", "author", "author_email", "code_permalink")
+        if metadata.get(key)
+    }
+    description = f"{metadata.get('description', '')} Relabelled from {source_id} with " + (
+        f"label components {config['components']}{', verbose' if verbose else ''}."
+    )
+    write_atomically(
+        base,
+        lambda dataset_id: create_dataset(
+            dataset_id,
+            episodes,
+            env,
+            lcgym_block,
+            description=description.strip(),
+            requirements=list(metadata.get("requirements", [])),
+            **extra,
+        ),
+        [target_id],
+    )
+    return target_id
+
+
+__all__ = [
+    "relabel",
+    "relabel_critiques",
+    "relabel_dataset",
+    "relabel_episode",
+    "relabelled",
+]

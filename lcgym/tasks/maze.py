@@ -28,8 +28,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from lcgym.core.critique import ConnectiveRule, Critique, Guidance, LabelSchema, PhraseSlot, Stage
-from lcgym.core.task import Task, register_task
+from lcgym.core.critique import ConnectiveRule, Guidance, LabelSchema, PhraseSlot, Stage
+from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
 from lcgym.utils import require
 
 DIRECTIONS = ("east", "northeast", "north", "northwest", "west", "southwest", "south", "southeast")
@@ -220,59 +220,61 @@ def signed_angle(v: np.ndarray, w: np.ndarray) -> float:
     return math.atan2(v[0] * w[1] - v[1] * w[0], v[0] * w[0] + v[1] * w[1])
 
 
-class MazeLabeler:
-    """<T> waypoint direction, <A> 18° rule, <M> flags (label-rules §2, y-up frame)."""
+def compass_direction(position: np.ndarray, waypoint: np.ndarray) -> int:
+    """Index into :data:`DIRECTIONS` of the waypoint seen from ``position`` (θ / 45°, rounded)."""
+    theta = math.atan2(waypoint[1] - position[1], waypoint[0] - position[0]) % (2 * math.pi)
+    return round(theta / (math.pi / 4)) % 8
+
+
+def within_angle(action: np.ndarray, expert: np.ndarray, threshold: float) -> bool:
+    """<A>: the unsigned angle between action and expert action is at most ``threshold``.
+
+    A zero action (or zero expert action) is good only if both are zero.
+    """
+    a_norm, e_norm = np.linalg.norm(action), np.linalg.norm(expert)
+    if a_norm < MIN_NORM or e_norm < MIN_NORM:
+        return bool(a_norm < MIN_NORM and e_norm < MIN_NORM)
+    return abs(signed_angle(action, expert)) <= threshold
+
+
+def movement_flags(velocity: np.ndarray, next_expert: np.ndarray) -> list[Guidance]:
+    """<M>: forward / slow down / turn left / turn right from the signed angle velocity → π_E."""
+    if np.linalg.norm(next_expert) < MIN_NORM:
+        return []
+    if np.linalg.norm(velocity) < MIN_SPEED:
+        return [Guidance("forward", 1)]
+    phi = signed_angle(velocity, next_expert)
+    items = []
+    if abs(phi) < math.pi / 8:
+        items.append(Guidance("forward", 1))
+    if abs(phi) > 5 * math.pi / 7:
+        items.append(Guidance("slow", 1))
+    if math.pi / 8 < phi < 7 * math.pi / 8:
+        items.append(Guidance("left", 1))
+    if -7 * math.pi / 8 < phi < -math.pi / 8:
+        items.append(Guidance("right", 1))
+    return items
+
+
+class MazeLabeler(TransitionLabeler):
+    """<T> waypoint direction, <A> 18° rule, <M> flags (label-rules §2, y-up frame).
+
+    <T> from s_{t+1} and the new waypoint, <A> against π_E(s_t), <M> against π_E(s_{t+1}).
+    """
 
     schema = MAZE_SCHEMA
 
     def __init__(self, angle_threshold: float = math.pi / 10) -> None:
         self.angle_threshold = angle_threshold
 
-    def reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
-        del obs, info
+    def stage(self, t: Transition) -> int:
+        return compass_direction(t.next_obs[0:2], np.asarray(t.info["expert_waypoint"]))
 
-    def direction(self, position: np.ndarray, waypoint: np.ndarray) -> int:
-        theta = math.atan2(waypoint[1] - position[1], waypoint[0] - position[0]) % (2 * math.pi)
-        return round(theta / (math.pi / 4)) % 8
+    def optimal(self, t: Transition) -> bool:
+        return within_angle(np.asarray(t.action), np.asarray(t.expert_action), self.angle_threshold)
 
-    def optimal(self, action: np.ndarray, expert: np.ndarray) -> bool:
-        a_norm, e_norm = np.linalg.norm(action), np.linalg.norm(expert)
-        if a_norm < MIN_NORM or e_norm < MIN_NORM:
-            return bool(a_norm < MIN_NORM and e_norm < MIN_NORM)
-        return abs(signed_angle(action, expert)) <= self.angle_threshold
-
-    def flags(self, velocity: np.ndarray, next_expert: np.ndarray) -> list[Guidance]:
-        if np.linalg.norm(next_expert) < MIN_NORM:
-            return []
-        if np.linalg.norm(velocity) < MIN_SPEED:
-            return [Guidance("forward", 1)]
-        phi = signed_angle(velocity, next_expert)
-        items = []
-        if abs(phi) < math.pi / 8:
-            items.append(Guidance("forward", 1))
-        if abs(phi) > 5 * math.pi / 7:
-            items.append(Guidance("slow", 1))
-        if math.pi / 8 < phi < 7 * math.pi / 8:
-            items.append(Guidance("left", 1))
-        if -7 * math.pi / 8 < phi < -math.pi / 8:
-            items.append(Guidance("right", 1))
-        return items
-
-    def label(
-        self,
-        obs: np.ndarray,
-        action: np.ndarray,
-        next_obs: np.ndarray,
-        info: dict[str, Any],
-        expert_action: np.ndarray,
-        next_expert_action: np.ndarray,
-    ) -> Critique:
-        """<T> from s_{t+1} and the new waypoint, <A> against π_E(s_t), <M> against π_E(s_{t+1})."""
-        return self.schema.critique(
-            stage=self.direction(next_obs[0:2], np.asarray(info["expert_waypoint"])),
-            optimal=self.optimal(np.asarray(action), np.asarray(expert_action)),
-            guidance=self.flags(next_obs[2:4], np.asarray(next_expert_action)),
-        )
+    def guidance(self, t: Transition) -> list[Guidance]:
+        return movement_flags(t.next_obs[2:4], np.asarray(t.next_expert_action))
 
 
 MAZE = register_task(
@@ -291,6 +293,9 @@ MAZE = register_task(
         horizon=250,
         observation_names=("x", "y", "vx", "vy", "goal_x", "goal_y"),
         action_names=("force_x", "force_y"),
+        action_low=(-1.0, -1.0),
+        action_high=(1.0, 1.0),
+        expert_success_threshold=0.9,
         requirements=("gymnasium-robotics>=1.3", "mujoco==3.3.0"),
     )
 )

@@ -27,7 +27,6 @@ Deliberate deviations from the reference generator, each measured or argued in
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
 from functools import partial
 from typing import Any, ClassVar
 
@@ -38,13 +37,12 @@ from gymnasium import spaces
 from lcgym.core.critique import (
     AxisSlot,
     ConnectiveRule,
-    Critique,
     Guidance,
     LabelSchema,
     PhraseSlot,
     Stage,
 )
-from lcgym.core.task import Task, register_task
+from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
 from lcgym.utils import require
 
 GRAB_THRESHOLD = 0.5
@@ -117,12 +115,6 @@ class MetaWorldTaskEnv(gym.Env):
     @property
     def goal(self) -> np.ndarray:
         return np.array(self.mw._target_pos, dtype=np.float64)
-
-    @property
-    def gripper_opening(self) -> float:
-        """Finger distance normalised to [0, 1] (MetaWorld's observation element 3)."""
-        right, left = self.mw.data.body("rightclaw").xpos, self.mw.data.body("leftclaw").xpos
-        return float(np.clip(np.linalg.norm(right - left) / 0.1, 0.0, 1.0))
 
     def _observation(self) -> np.ndarray:
         return np.concatenate([self.hand, self.object_position, self.goal])
@@ -301,7 +293,7 @@ BOXCLOSE_SCHEMA = LabelSchema(
 )
 
 
-class MetaWorldLabeler(ABC):
+class MetaWorldLabeler(TransitionLabeler):
     """<A>, gripper clause and axis guidance shared by Sweep and BoxClose (label-rules §4).
 
     * <A> bad iff ‖e − p₁‖ > ‖e − p₀‖ and ‖e − p₁‖ ≥ ``reach_tolerance``, with e the expert
@@ -309,10 +301,8 @@ class MetaWorldLabeler(ABC):
     * gripper: e_grab > 0.5 and a_grab < 0.5 → close; e_grab < 0.5 and a_grab > 0.5 → open.
     * axis i: mentioned iff |e_i − p₁ᵢ| > |e_i − p₀ᵢ| and |e_i − p₁ᵢ| ≥ ``axis_dead_band``;
       direction from the sign of r = e − p₁, degree from |r_i|.
-    Subclasses decide the stage <T>.
+    Subclasses decide the stage <T> (from s_{t+1}, label-rules §1.1).
     """
-
-    schema: LabelSchema
 
     def __init__(self, axis_dead_band: float = 1e-3, reach_tolerance: float = 0.01) -> None:
         self.axis_dead_band = axis_dead_band
@@ -322,45 +312,26 @@ class MetaWorldLabeler(ABC):
     def reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
         self.object_at_reset = np.array(obs[3:6], dtype=np.float64)
 
-    @abstractmethod
-    def stage(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> int:
-        """<T> of the transition, decided from s_{t+1} (label-rules §1.1)."""
+    def optimal(self, t: Transition) -> bool:
+        target = np.asarray(t.expert_action[:3], dtype=np.float64)
+        after = np.linalg.norm(target - t.next_obs[:3])
+        return bool(after <= np.linalg.norm(target - t.obs[:3]) or after < self.reach_tolerance)
 
-    def guidance(
-        self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray, expert: np.ndarray
-    ) -> list[Guidance]:
+    def guidance(self, t: Transition) -> list[Guidance]:
+        expert = np.asarray(t.expert_action, dtype=np.float64)
         items: list[Guidance] = []
-        expert_grab, grab = float(expert[3]), float(action[3])
+        expert_grab, grab = float(expert[3]), float(t.action[3])
         if expert_grab > GRAB_THRESHOLD and grab < GRAB_THRESHOLD:
             items.append(Guidance("gripper", 2))
         elif expert_grab < GRAB_THRESHOLD and grab > GRAB_THRESHOLD:
             items.append(Guidance("gripper", 1))
-        target, before, after = expert[:3], obs[:3], next_obs[:3]
+        target, before, after = expert[:3], t.obs[:3], t.next_obs[:3]
         for i, slot in enumerate(AXES):
             residual = float(target[i] - after[i])
             grew = abs(residual) > abs(target[i] - before[i])
             if grew and abs(residual) >= self.axis_dead_band:
                 items.append(Guidance(slot.name, 1 if residual >= 0 else 2, abs(residual)))
         return items
-
-    def label(
-        self,
-        obs: np.ndarray,
-        action: np.ndarray,
-        next_obs: np.ndarray,
-        info: dict[str, Any],
-        expert_action: np.ndarray,
-        next_expert_action: np.ndarray | None = None,
-    ) -> Critique:
-        """Judge (s_t, a_t, s_{t+1}) against π_E(s_t); π_E(s_{t+1}) is not used here."""
-        target = np.asarray(expert_action[:3], dtype=np.float64)
-        after = np.linalg.norm(target - next_obs[:3])
-        optimal = after <= np.linalg.norm(target - obs[:3]) or after < self.reach_tolerance
-        return self.schema.critique(
-            stage=self.stage(obs, action, next_obs),
-            optimal=bool(optimal),
-            guidance=self.guidance(obs, action, next_obs, expert_action),
-        )
 
 
 class SweepLabeler(MetaWorldLabeler):
@@ -373,10 +344,10 @@ class SweepLabeler(MetaWorldLabeler):
         super().__init__(**kwargs)
         self.moved_tolerance = moved_tolerance
 
-    def stage(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> int:
-        cube, hand = next_obs[3:6], next_obs[0:3]
-        moved = np.linalg.norm(cube - obs[3:6]) > self.moved_tolerance
-        gripped = moved and np.linalg.norm(cube - hand) < 0.1 and action[3] > GRAB_THRESHOLD
+    def stage(self, t: Transition) -> int:
+        cube, hand = t.next_obs[3:6], t.next_obs[0:3]
+        moved = np.linalg.norm(cube - t.obs[3:6]) > self.moved_tolerance
+        gripped = moved and np.linalg.norm(cube - hand) < 0.1 and t.action[3] > GRAB_THRESHOLD
         return int(gripped)
 
 
@@ -395,10 +366,10 @@ class BoxCloseLabeler(MetaWorldLabeler):
         super().__init__(**kwargs)
         self.moved_tolerance = moved_tolerance
 
-    def stage(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray) -> int:
-        lid, hand = next_obs[3:6], next_obs[0:3]
+    def stage(self, t: Transition) -> int:
+        lid, hand = t.next_obs[3:6], t.next_obs[0:3]
         moved = np.linalg.norm(lid - self.object_at_reset) > self.moved_tolerance
-        gripped = np.linalg.norm(lid - hand) < 0.15 and moved and action[3] > GRAB_THRESHOLD
+        gripped = np.linalg.norm(lid - hand) < 0.15 and moved and t.action[3] > GRAB_THRESHOLD
         if not gripped:
             return 0
         return 2 if lid[2] > 0.06 else 1
@@ -408,6 +379,10 @@ class BoxCloseLabeler(MetaWorldLabeler):
 
 _REQUIREMENTS = ("metaworld==3.1.1", "mujoco==3.3.0")
 _ACTIONS = ("target_x", "target_y", "target_z", "grab_effort")
+_ACTION_LOW = (-0.5, 0.4, 0.05, -1.0)
+"""MetaWorld's ``hand_low`` (Sawyer tasks) and the grab effort's lower bound."""
+_ACTION_HIGH = (0.5, 1.0, 0.5, 1.0)
+"""MetaWorld's ``hand_high`` and the grab effort's upper bound."""
 
 SWEEP = register_task(
     Task(
@@ -425,6 +400,9 @@ SWEEP = register_task(
         horizon=30,
         observation_names=tuple(f"{b}_{a}" for b in ("hand", "cube", "goal") for a in "xyz"),
         action_names=_ACTIONS,
+        action_low=_ACTION_LOW,
+        action_high=_ACTION_HIGH,
+        expert_success_threshold=0.9,
         requirements=_REQUIREMENTS,
     )
 )
@@ -445,6 +423,9 @@ BOXCLOSE = register_task(
         horizon=30,
         observation_names=tuple(f"{b}_{a}" for b in ("hand", "lid", "box") for a in "xyz"),
         action_names=_ACTIONS,
+        action_low=_ACTION_LOW,
+        action_high=_ACTION_HIGH,
+        expert_success_threshold=0.9,
         requirements=_REQUIREMENTS,
     )
 )

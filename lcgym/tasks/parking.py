@@ -39,11 +39,10 @@ import numpy as np
 from gymnasium import spaces
 
 from lcgym.core.critique import Critique, Guidance, LabelSchema, PhraseSlot, Stage
-from lcgym.core.task import Task, register_task
+from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
 from lcgym.utils import require
 
 FEATURES = ("x", "y", "vx", "vy", "cos_h", "sin_h")
-SCALES = np.array([100.0, 100.0, 5.0, 5.0, 1.0, 1.0])
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 """Order of the goal observation's parts in the flat 18-D observation."""
 CHECKPOINT = Path(__file__).parent / "checkpoints" / "parking_sac.npz"
@@ -300,67 +299,61 @@ PARKING_SCHEMA = LabelSchema(
 )
 
 
-class ParkingLabeler:
-    """<T> align / approach / park, <A> sign rule, crash override, <M> throttle + steer (§3)."""
+def parking_stage(obs: np.ndarray) -> int:
+    """0 not aligned (> 72° from the goal heading), 1 aligned, 2 aligned within 7 m."""
+    aligned = angle_difference(heading(obs[16:18]), heading(obs[4:6])) < ALIGN_ANGLE
+    reached = float(np.linalg.norm(obs[12:14] - obs[0:2])) < REACH_RADIUS
+    return 0 if not aligned else (2 if reached else 1)
+
+
+def same_signs(action: np.ndarray, expert: np.ndarray) -> bool:
+    """<A>: bad iff throttle or steer has the opposite sign to the expert's (0 is never bad)."""
+    return not bool(np.any(np.asarray(action) * np.asarray(expert) < 0))
+
+
+def drive_phrases(obs: np.ndarray, expert: np.ndarray) -> list[Guidance]:
+    """<M>: one throttle phrase and an optional steer phrase at ``obs`` = s_{t+1} (§3)."""
+    throttle, steer = float(expert[0]), float(expert[1])
+    velocity = obs[2:4]
+    if float(np.linalg.norm(velocity)) < MIN_SPEED:  # stationary: follow the throttle sign
+        moving_forward = throttle > 0
+    else:
+        psi = math.atan2(float(velocity[1]), float(velocity[0]))
+        moving_forward = angle_difference(psi, heading(obs[4:6])) < math.pi / 2
+    if moving_forward and throttle > THRESHOLD:
+        items = [Guidance("forward", 1)]
+    elif not moving_forward and throttle < -THRESHOLD:
+        items = [Guidance("backward", 1)]
+    else:
+        items = [Guidance("slow", 1)]
+    if steer > THRESHOLD:
+        items.append(Guidance("right", 1))
+    elif steer < -THRESHOLD:
+        items.append(Guidance("left", 1))
+    return items
+
+
+class ParkingLabeler(TransitionLabeler):
+    """<T> align / approach / park, <A> sign rule, crash override, <M> throttle + steer (§3).
+
+    <T> from s_{t+1}, <A> against π_E(s_t), <M> from π_E(s_{t+1}); a crash replaces the label.
+    """
 
     schema = PARKING_SCHEMA
 
-    def reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
-        del obs, info
+    def stage(self, t: Transition) -> int:
+        return parking_stage(np.asarray(t.next_obs))
 
-    @staticmethod
-    def stage(obs: np.ndarray) -> int:
-        """0 not aligned (> 72° from the goal heading), 1 aligned, 2 aligned within 7 m."""
-        aligned = angle_difference(heading(obs[16:18]), heading(obs[4:6])) < ALIGN_ANGLE
-        reached = float(np.linalg.norm(obs[12:14] - obs[0:2])) < REACH_RADIUS
-        return 0 if not aligned else (2 if reached else 1)
+    def optimal(self, t: Transition) -> bool:
+        return same_signs(t.action, t.expert_action)
 
-    @staticmethod
-    def optimal(action: np.ndarray, expert: np.ndarray) -> bool:
-        """Bad iff throttle or steer has the opposite sign to the expert's (0 is never bad)."""
-        return not bool(np.any(np.asarray(action) * np.asarray(expert) < 0))
+    def guidance(self, t: Transition) -> list[Guidance]:
+        return drive_phrases(np.asarray(t.next_obs), np.asarray(t.next_expert_action))
 
-    @staticmethod
-    def guidance(obs: np.ndarray, expert: np.ndarray) -> list[Guidance]:
-        """One throttle phrase and an optional steer phrase at s_{t+1} (§3 <M>)."""
-        throttle, steer = float(expert[0]), float(expert[1])
-        velocity = obs[2:4]
-        if float(np.linalg.norm(velocity)) < MIN_SPEED:  # stationary: follow the throttle sign
-            moving_forward = throttle > 0
-        else:
-            psi = math.atan2(float(velocity[1]), float(velocity[0]))
-            moving_forward = angle_difference(psi, heading(obs[4:6])) < math.pi / 2
-        if moving_forward and throttle > THRESHOLD:
-            items = [Guidance("forward", 1)]
-        elif not moving_forward and throttle < -THRESHOLD:
-            items = [Guidance("backward", 1)]
-        else:
-            items = [Guidance("slow", 1)]
-        if steer > THRESHOLD:
-            items.append(Guidance("right", 1))
-        elif steer < -THRESHOLD:
-            items.append(Guidance("left", 1))
-        return items
-
-    def label(
-        self,
-        obs: np.ndarray,
-        action: np.ndarray,
-        next_obs: np.ndarray,
-        info: dict[str, Any],
-        expert_action: np.ndarray,
-        next_expert_action: np.ndarray,
-    ) -> Critique:
-        """<T> from s_{t+1}, <A> against π_E(s_t), <M> from π_E(s_{t+1}); crash override."""
-        next_obs = np.asarray(next_obs)
-        stage = self.stage(next_obs)
-        if info.get("crashed", False):
-            return self.schema.critique(stage, False, [Guidance("crash", 1)])
-        return self.schema.critique(
-            stage=stage,
-            optimal=self.optimal(action, expert_action),
-            guidance=self.guidance(next_obs, np.asarray(next_expert_action)),
-        )
+    def label(self, t: Transition) -> Critique:
+        if t.info.get("crashed", False):
+            return self.schema.critique(self.stage(t), False, [Guidance("crash", 1)])
+        return super().label(t)
 
 
 PARKING = register_task(
@@ -382,6 +375,9 @@ PARKING = register_task(
             f"{prefix}{name}" for prefix in ("", "achieved_", "goal_") for name in FEATURES
         ),
         action_names=("throttle", "steer"),
+        action_low=(-1.0, -1.0),
+        action_high=(1.0, 1.0),
+        expert_success_threshold=0.8,
         requirements=("highway-env>=1.10",),
     )
 )

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import lcgym.data.collection as collect_module
+from lcgym.core.task import get_task
 from lcgym.core.wrapper import LanguageLabelWrapper
 from lcgym.data import (
     Behaviour,
@@ -20,6 +21,9 @@ from lcgym.data import (
     render_card,
 )
 from lcgym.data.episodes import INFO_FIELDS, from_minari_episode
+
+EXPERT_ID = get_task("boxclose").dataset_id("expert")
+GENERAL_ID = get_task("boxclose").dataset_id("general")
 
 
 class Interrupted(Exception):
@@ -46,9 +50,9 @@ def hdf5_digest(root: Path, dataset_id: str) -> str:
 
 def test_minari_round_trip_keeps_text_codes_and_behaviours(minari_root):
     ids, episodes = build(tiny(), progress=False)
-    assert ids == {"expert": "lcgym/boxclose/expert-v0", "general": "lcgym/boxclose/general-v0"}
-    general = minari.load_dataset("lcgym/boxclose/general-v0")
-    expert = minari.load_dataset("lcgym/boxclose/expert-v0")
+    assert ids == {"expert": EXPERT_ID, "general": GENERAL_ID}
+    general = minari.load_dataset(GENERAL_ID)
+    expert = minari.load_dataset(EXPERT_ID)
     assert expert.total_episodes == 2
     assert general.total_episodes == len(episodes)
     assert general.total_steps == sum(e.steps for e in episodes) >= 2 + 40
@@ -70,7 +74,7 @@ def test_minari_round_trip_keeps_text_codes_and_behaviours(minari_root):
 
 def test_metadata_and_recovered_environment(minari_root):
     build(tiny(), progress=False)
-    dataset = minari.load_dataset("lcgym/boxclose/general-v0")
+    dataset = minari.load_dataset(GENERAL_ID)
     meta = dataset.storage.metadata
     assert meta["author"] == {"lcgym developers"}
     assert "general dataset" in meta["description"]
@@ -96,7 +100,7 @@ def test_same_seed_same_dataset_files_different_seed_differs(tmp_path):
     build(tiny(seed=0), root=roots[1], progress=False)
     build(tiny(seed=1), root=roots[2], progress=False)
     for kind in ("expert", "general"):
-        dataset_id = f"lcgym/boxclose/{kind}-v0"
+        dataset_id = get_task("boxclose").dataset_id(kind)
         assert hdf5_digest(roots[0], dataset_id) == hdf5_digest(roots[1], dataset_id)
         assert hdf5_digest(roots[0], dataset_id) != hdf5_digest(roots[2], dataset_id)
 
@@ -106,7 +110,7 @@ def test_existing_dataset_is_not_overwritten_without_flag(minari_root):
     with pytest.raises(FileExistsError, match="overwrite"):
         build(tiny(), progress=False)
     build(tiny(seed=3), overwrite=True, progress=False)
-    seeds = [e.seed for e in load_episodes("lcgym/boxclose/expert-v0")]
+    seeds = [e.seed for e in load_episodes(EXPERT_ID)]
     assert seeds == [3_000_000, 3_000_001]
 
 
@@ -117,15 +121,15 @@ def test_interrupted_write_leaves_no_dataset(minari_root, monkeypatch):
     def failing_create(dataset_id, *args, **kwargs):
         calls.append(dataset_id)
         original(dataset_id, *args, **kwargs)
-        if dataset_id.endswith("general-v0"):
+        if dataset_id == GENERAL_ID:
             raise Interrupted("simulated interruption")
 
     monkeypatch.setattr(collect_module, "_create", failing_create)
     with pytest.raises(Interrupted):
         build(tiny(), progress=False)
     assert len(calls) == 2
-    assert not (minari_root / "lcgym" / "boxclose" / "expert-v0").exists()
-    assert not (minari_root / "lcgym" / "boxclose" / "general-v0").exists()
+    assert not (minari_root / EXPERT_ID).exists()
+    assert not (minari_root / GENERAL_ID).exists()
     assert not list(minari_root.glob(".lcgym-staging-*"))
 
 
@@ -177,10 +181,10 @@ def test_card_reports_sizes_mixture_and_label_stats(minari_root):
     _, episodes = build(recipe, progress=False)
     card = render_card(recipe, episodes, "lcgym build boxclose --scale tiny")
     assert "`lcgym build boxclose --scale tiny`" in card
-    assert "| D_E (expert) | `lcgym/boxclose/expert-v0` | 2 |" in card
+    assert f"| D_E (expert) | `{EXPERT_ID}` | 2 |" in card
     assert "| 0 | expert | expert |" in card and "| 2 | random | random |" in card
     assert "<T> stage `fetch`" in card and "good <A>" in card
-    assert json.dumps(recipe.to_dict())
+    assert json.loads(json.dumps(recipe.to_dict())) == recipe.to_dict()
 
 
 def test_relative_root_is_accepted(tmp_path, monkeypatch):
@@ -194,34 +198,50 @@ def test_relabelling_a_stored_dataset_reproduces_its_labels(minari_root):
     from lcgym.data.relabel import relabel
 
     build(tiny(), progress=False)
-    episodes = load_episodes("lcgym/boxclose/general-v0")
+    episodes = load_episodes(GENERAL_ID)
     assert relabel("boxclose", episodes) == [e.labels for e in episodes]
     only_a = relabel("boxclose", episodes[:1], Style.make("A"))[0]
     assert all(text.startswith("The action is") for text in only_a)
 
 
-@pytest.mark.parametrize(
-    ("task", "module", "key", "dtype", "width"),
-    [
-        ("maze", "gymnasium_robotics", "expert_waypoint", np.float64, 2),  # relabels <T>
-        ("parking", "highway_env", "crashed", np.bool_, None),  # triggers the crash label
-    ],
-)
-def test_task_specific_infos_survive_the_round_trip_and_relabel_exactly(
-    minari_root, task, module, key, dtype, width
-):
-    pytest.importorskip(module)
-    from lcgym.data.relabel import relabel
+def test_relabel_dataset_writes_a_new_dataset_with_the_other_labels(minari_root):
+    from lcgym.data import relabel_dataset
 
-    recipe = Recipe(
-        task=task,
-        seed=2,
-        expert_episodes=2,
-        mixture=(MixtureEntry(Behaviour("random", "random"), steps=60),),
-    )
-    build(recipe, progress=False)
-    episodes = load_episodes(f"lcgym/{task}/general-v0")
-    values = episodes[0].infos[key]
-    assert values.dtype == dtype and len(values) == episodes[0].steps + 1
-    assert width is None or values.shape[1] == width
-    assert relabel(task, episodes) == [e.labels for e in episodes]
+    build(tiny(), progress=False)
+    target = "lcgym/boxclose/general-ta-v0"
+    assert relabel_dataset(GENERAL_ID, target, components="TA") == target
+    source, relabelled = load_episodes(GENERAL_ID), load_episodes(target)
+    assert len(relabelled) == len(source)
+    for a, b in zip(source, relabelled, strict=True):
+        np.testing.assert_array_equal(a.observations, b.observations)
+        np.testing.assert_array_equal(a.actions, b.actions)
+        np.testing.assert_array_equal(a.codes, b.codes)  # the structure does not depend on style
+        np.testing.assert_array_equal(a.infos["critique_reward"], b.infos["critique_reward"])
+        assert a.seed == b.seed and a.behaviour == b.behaviour
+        assert b.infos["critique"][0] == ""
+        assert all(". " in t and "move" not in t for t in b.labels)  # T + A, no <M>
+        assert b.labels[0].split(". ")[0] == a.labels[0].split(". ")[0]  # same first draw
+    dataset = minari.load_dataset(target)
+    meta = dataset.storage.metadata
+    original = minari.load_dataset(GENERAL_ID).storage.metadata
+    assert meta["lcgym"]["labels"] == {"components": "TA", "verbose": False}
+    assert meta["lcgym"]["relabelled_from"] == GENERAL_ID
+    assert original["lcgym"]["labels"] == {"components": "TAM", "verbose": False}
+    for key in ("recipe", "behaviours", "heads", "task", "seeds"):
+        assert meta["lcgym"][key] == original["lcgym"][key]
+    assert meta["author"] == original["author"] and meta["requirements"] == original["requirements"]
+    assert meta["description"].startswith(original["description"])
+    # the recovered env labels with the same configuration
+    env = dataset.recover_environment()
+    _, info = env.reset(seed=0)
+    _, _, _, _, info = env.step(info["expert_action"])
+    assert info["critique"] and "move" not in info["critique"]
+    assert not list(minari_root.glob(".lcgym-staging-*"))
+    # the same source relabelled exactly reproduces it; existing targets are not overwritten
+    relabel_dataset(GENERAL_ID, "lcgym/boxclose/general-copy-v0")
+    copy = load_episodes("lcgym/boxclose/general-copy-v0")
+    assert [e.labels for e in copy] == [e.labels for e in source]
+    with pytest.raises(FileExistsError):
+        relabel_dataset(GENERAL_ID, target)
+    with pytest.raises(ValueError, match="subset of 'TAM'"):
+        relabel_dataset(GENERAL_ID, "lcgym/boxclose/general-x-v0", components="X")

@@ -4,17 +4,6 @@ import pytest
 from lcgym.data import Behaviour, load_recipe
 
 
-@pytest.mark.parametrize(("task", "general_steps"), [("boxclose", 76_031), ("sweep", 73_485)])
-def test_packaged_recipes_target_the_papers_sizes(task, general_steps):
-    recipe = load_recipe(task)
-    assert recipe.expert_episodes == 500
-    assert recipe.behaviours[0].is_expert
-    assert {b.kind for b in recipe.behaviours} == {"expert", "noisy", "epsilon", "random"}
-    # The mixture budget plus ~7 expert steps per episode lands within 2% of the paper's D_G.
-    estimate = sum(e.steps for e in recipe.mixture) + 7 * recipe.expert_episodes
-    assert abs(estimate - general_steps) / general_steps < 0.02
-
-
 def test_scaled_recipe_keeps_proportions():
     recipe = load_recipe("boxclose")
     small = recipe.scaled(0.01)

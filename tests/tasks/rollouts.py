@@ -1,4 +1,8 @@
-"""Shared rollouts for the task tests: expert success and labels of random actions."""
+"""Shared rollouts for the task tests: the expert's episodes and labels of random actions."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
 
 import gymnasium as gym
 import numpy as np
@@ -6,18 +10,20 @@ import numpy as np
 import lcgym  # noqa: F401
 
 
-def expert_success(env_id: str, seeds: range) -> float:
-    """Success rate of the env's expert (acting from ``info["expert_action"]``)."""
+def expert_rollouts(env_id: str, seeds: Iterable[int]) -> tuple[list[bool], list[int]]:
+    """The expert's success per episode and its <A> code per step (acting from the info)."""
     env = gym.make(env_id)
-    successes = []
+    successes, good = [], []
     for seed in seeds:
         _, info = env.reset(seed=seed)
         done = False
         while not done:
             _, _, terminated, truncated, info = env.step(info["expert_action"])
+            good.append(int(info["critique_codes"][1]))
             done = terminated or truncated
-        successes.append(info["success"])
-    return float(np.mean(successes))
+        successes.append(bool(info["success"]))
+    env.close()
+    return successes, good
 
 
 def random_action_codes(env_id: str, steps: int, seed: int = 0) -> np.ndarray:
@@ -31,4 +37,5 @@ def random_action_codes(env_id: str, steps: int, seed: int = 0) -> np.ndarray:
         codes.append(info["critique_codes"])
         if terminated or truncated:
             env.reset()
+    env.close()
     return np.array(codes)

@@ -6,9 +6,16 @@ import numpy as np
 import pytest
 
 import lcgym  # noqa: F401
+from lcgym.core.task import Transition
 from lcgym.core.templates import NEGATIVE, POSITIVE
-from lcgym.tasks.maze import DIRECTIONS, MazeLabeler, bfs_path
-from tests.tasks.rollouts import expert_success, random_action_codes
+from lcgym.tasks.maze import (
+    DIRECTIONS,
+    MazeLabeler,
+    bfs_path,
+    compass_direction,
+    movement_flags,
+    within_angle,
+)
 
 pytest.importorskip("gymnasium_robotics")
 
@@ -35,18 +42,18 @@ def rotate(v, degrees):
 )
 def test_compass_words_in_the_y_up_frame(offset, word):
     position = np.array([0.3, -1.2])
-    assert DIRECTIONS[MazeLabeler().direction(position, position + np.array(offset))] == word
+    assert DIRECTIONS[compass_direction(position, position + np.array(offset))] == word
 
 
 def test_action_optimality_by_angle_not_magnitude():
-    labeler, expert = MazeLabeler(), np.array([1.0, 0.0])
-    assert labeler.optimal(rotate(expert, 17) * 0.1, expert)
-    assert not labeler.optimal(rotate(expert, 19), expert)
-    assert not labeler.optimal(rotate(expert, -30) * 5, expert)
+    expert, threshold = np.array([1.0, 0.0]), MazeLabeler().angle_threshold
+    assert within_angle(rotate(expert, 17) * 0.1, expert, threshold)
+    assert not within_angle(rotate(expert, 19), expert, threshold)
+    assert not within_angle(rotate(expert, -30) * 5, expert, threshold)
     # zero actions: no NaN; good only when the expert also rests
-    assert not labeler.optimal(np.zeros(2), expert)
-    assert labeler.optimal(np.zeros(2), np.zeros(2))
-    assert not labeler.optimal(expert, np.zeros(2))
+    assert not within_angle(np.zeros(2), expert, threshold)
+    assert within_angle(np.zeros(2), np.zeros(2), threshold)
+    assert not within_angle(expert, np.zeros(2), threshold)
 
 
 @pytest.mark.parametrize(
@@ -63,14 +70,13 @@ def test_action_optimality_by_angle_not_magnitude():
 )
 def test_movement_flags_from_the_signed_angle(degrees, flags):
     velocity = np.array([0.5, 0.0])
-    items = MazeLabeler().flags(velocity, rotate(np.array([1.0, 0.0]), degrees))
+    items = movement_flags(velocity, rotate(np.array([1.0, 0.0]), degrees))
     assert {g.slot for g in items} == flags
 
 
 def test_zero_velocity_and_zero_expert():
-    labeler = MazeLabeler()
-    assert [g.slot for g in labeler.flags(np.zeros(2), np.array([0.0, 1.0]))] == ["forward"]
-    assert labeler.flags(np.array([0.3, 0.0]), np.zeros(2)) == []
+    assert [g.slot for g in movement_flags(np.zeros(2), np.array([0.0, 1.0]))] == ["forward"]
+    assert movement_flags(np.array([0.3, 0.0]), np.zeros(2)) == []
 
 
 def test_label_text_and_connectives():
@@ -79,7 +85,9 @@ def test_label_text_and_connectives():
     obs1 = np.array([0.05, 0.0, 0.5, 0.0, 2.0, 0.0])
     info = {"expert_waypoint": np.array([0.0, 1.0])}
     bad = labeler.label(
-        obs0, np.array([-1.0, 0.0]), obs1, info, np.array([1.0, 0.0]), np.array([0.0, 1.0])
+        Transition(
+            obs0, np.array([-1.0, 0.0]), obs1, np.array([1.0, 0.0]), np.array([0.0, 1.0]), info
+        )
     )
     assert bad.stage == DIRECTIONS.index("north") and not bad.optimal
     assert [g.slot for g in bad.guidance] == ["left"]
@@ -94,8 +102,3 @@ def test_label_text_and_connectives():
 def test_bfs_path_goes_around_walls():
     grid = np.array([[1, 1, 1, 1], [1, 0, 1, 1], [1, 0, 0, 1], [1, 1, 1, 1]])
     assert bfs_path(grid, (1, 1), (2, 2)) == [(1, 1), (2, 1), (2, 2)]
-
-
-def test_expert_succeeds_and_random_labels_are_mostly_bad():
-    assert expert_success("lcgym/Maze-v0", range(10_000, 10_010)) >= 0.9
-    assert random_action_codes("lcgym/Maze-v0", 200)[:, 1].mean() < 0.3

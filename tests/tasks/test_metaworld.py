@@ -1,12 +1,14 @@
 """Label-rule unit tests (label-rules.md §4) on hand-computed transitions, and the experts."""
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
 import lcgym  # noqa: F401
+from lcgym.core.task import Transition, get_task
 from lcgym.core.templates import NEGATIVE, POSITIVE
+from lcgym.data import load_recipe
 from lcgym.tasks.metaworld import BoxCloseLabeler, SweepLabeler
+from tests.tasks.rollouts import random_action_codes
 
 GOAL = [0.5, 0.6, 0.0]
 
@@ -17,7 +19,8 @@ def obs(hand, obj=(0.0, 0.6, 0.02), goal=GOAL):
 
 def label(labeler, hand0, hand1, expert, grab=0.0, obj0=(0.0, 0.6, 0.02), obj1=None):
     s0, s1 = obs(hand0, obj0), obs(hand1, obj0 if obj1 is None else obj1)
-    return labeler.label(s0, np.array([*hand1, grab]), s1, {}, np.array(expert, dtype=np.float64))
+    expert = np.array(expert, dtype=np.float64)
+    return labeler.label(Transition(s0, np.array([*hand1, grab]), s1, expert, expert, {}))
 
 
 @pytest.fixture
@@ -182,32 +185,25 @@ def test_metaworld_connective_pools(sweep):
     assert all(c in POSITIVE for c in extras)
 
 
+@pytest.mark.parametrize("task", ["sweep", "boxclose"])
+def test_dimensions_match_the_paper(task):
+    spec = get_task(task)
+    assert (spec.obs_dim, spec.act_dim, spec.horizon) == (9, 4, 30)
+
+
+@pytest.mark.parametrize(("task", "general_steps"), [("boxclose", 76_031), ("sweep", 73_485)])
+def test_packaged_recipes_target_the_papers_sizes(task, general_steps):
+    recipe = load_recipe(task)
+    assert recipe.expert_episodes == 500
+    assert {b.kind for b in recipe.behaviours} == {"expert", "noisy", "epsilon", "random"}
+    # The mixture budget plus ~7 expert steps per episode lands within 2% of the paper's D_G.
+    estimate = sum(e.steps for e in recipe.mixture) + 7 * recipe.expert_episodes
+    assert abs(estimate - general_steps) / general_steps < 0.02
+
+
 @pytest.mark.parametrize("env_id", ["lcgym/Sweep-v0", "lcgym/BoxClose-v0"])
-def test_expert_succeeds_and_random_labels_are_mostly_bad(env_id):
-    env = gym.make(env_id)
-    successes, expert_good = [], []
-    for seed in range(20):
-        _, info = env.reset(seed=10_000 + seed)
-        done = False
-        while not done:
-            _, _, terminated, truncated, info = env.step(info["expert_action"])
-            expert_good.append(info["critique_codes"][1])
-            done = terminated or truncated
-        successes.append(info["success"])
-    assert np.mean(successes) >= 0.9
-    assert np.mean(expert_good) >= 0.9
-    env.action_space.seed(0)
-    random_good, random_corrected = [], []
-    for seed in range(30):
-        env.reset(seed=20_000 + seed)
-        done = False
-        while not done:
-            _, _, terminated, truncated, info = env.step(env.action_space.sample())
-            random_good.append(info["critique_codes"][1])
-            random_corrected.append(np.any(info["critique_codes"][2:] > 0))
-            done = terminated or truncated
-    # The reference <A> rule (distance to the expert target did not grow) passes about half of
-    # the random steps (47% BoxClose, 42% Sweep over 100 episodes); most labels are bad and
-    # nearly all carry corrective guidance.
-    assert np.mean(random_good) < 0.5
-    assert np.mean(random_corrected) > 0.8
+def test_random_actions_nearly_always_get_guidance(env_id):
+    # The reference <A> rule passes about half of the random steps (47% BoxClose, 42% Sweep
+    # over 100 episodes; the shared suite checks < 50%); nearly all carry corrective guidance.
+    codes = random_action_codes(env_id, 200)
+    assert np.mean(np.any(codes[:, 2:] > 0, axis=1)) > 0.8

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from lcgym.core.task import Transition
 from lcgym.core.templates import NEGATIVE, POSITIVE
 from lcgym.tasks.parking import (
     MissingCheckpointError,
@@ -12,8 +13,10 @@ from lcgym.tasks.parking import (
     ParkingLabeler,
     ParkingTaskEnv,
     angle_difference,
+    drive_phrases,
+    parking_stage,
+    same_signs,
 )
-from tests.tasks.rollouts import expert_success, random_action_codes
 
 pytest.importorskip("highway_env")
 
@@ -42,15 +45,15 @@ def test_angle_difference_wraps():
     ],
 )
 def test_stages_from_true_headings_and_the_7_m_radius(obs, stage):
-    assert ParkingLabeler.stage(obs) == stage
+    assert parking_stage(obs) == stage
 
 
 def test_action_is_bad_only_on_an_opposite_sign():
     expert = np.array([0.5, -0.2])
-    assert ParkingLabeler.optimal(np.array([0.1, -0.9]), expert)
-    assert ParkingLabeler.optimal(np.array([0.0, 0.0]), expert)  # zero is never bad
-    assert not ParkingLabeler.optimal(np.array([-0.1, -0.2]), expert)
-    assert not ParkingLabeler.optimal(np.array([0.5, 0.3]), expert)
+    assert same_signs(np.array([0.1, -0.9]), expert)
+    assert same_signs(np.array([0.0, 0.0]), expert)  # zero is never bad
+    assert not same_signs(np.array([-0.1, -0.2]), expert)
+    assert not same_signs(np.array([0.5, 0.3]), expert)
 
 
 @pytest.mark.parametrize(
@@ -66,7 +69,7 @@ def test_action_is_bad_only_on_an_opposite_sign():
     ],
 )
 def test_throttle_and_steer_phrases(speed, expert, slots):
-    items = ParkingLabeler.guidance(state(speed=speed, heading=2.5), np.array(expert))
+    items = drive_phrases(state(speed=speed, heading=2.5), np.array(expert))
     assert [g.slot for g in items] == slots
 
 
@@ -74,12 +77,14 @@ def test_label_assembly_and_connectives():
     labeler = ParkingLabeler()
     obs = state(speed=1.0, heading=math.pi / 2)
     critique = labeler.label(
-        obs,
-        np.array([-0.4, 0.2]),
-        obs,
-        {"crashed": False},
-        np.array([0.3, 0.2]),
-        np.array([-0.3, -0.2]),
+        Transition(
+            obs,
+            np.array([-0.4, 0.2]),
+            obs,
+            np.array([0.3, 0.2]),
+            np.array([-0.3, -0.2]),
+            {"crashed": False},
+        )
     )
     assert critique.stage == 1 and not critique.optimal
     text = critique.with_text(np.random.default_rng(3)).text
@@ -96,12 +101,14 @@ def test_crash_overrides_the_label():
     labeler = ParkingLabeler()
     obs = state(speed=1.0)
     critique = labeler.label(
-        obs,
-        np.array([0.3, 0.2]),
-        obs,
-        {"crashed": True},
-        np.array([0.3, 0.2]),
-        np.array([0.3, 0.2]),
+        Transition(
+            obs,
+            np.array([0.3, 0.2]),
+            obs,
+            np.array([0.3, 0.2]),
+            np.array([0.3, 0.2]),
+            {"crashed": True},
+        )
     )
     assert not critique.optimal and [g.slot for g in critique.guidance] == ["crash"]
     text = critique.with_text(np.random.default_rng(0)).text
@@ -170,8 +177,3 @@ def test_exported_actor_matches_stable_baselines3(tmp_path):
         np.testing.assert_allclose(expert.act(flatten(obs)), reference, atol=1e-5)
         obs, *_ = env.step(reference)
     assert expert.metadata == {"seed": 0}
-
-
-def test_committed_expert_parks_and_random_labels_are_mostly_bad():
-    assert expert_success("lcgym/Parking-v0", range(20_000, 20_010)) >= 0.8
-    assert random_action_codes("lcgym/Parking-v0", 200)[:, 1].mean() < 0.5
