@@ -17,8 +17,7 @@ import numpy as np
 import torch
 
 import lcgym
-from lcgym_algos import load_task_data
-from lcgym_algos.base import make_config
+from lcgym_algos import load_task_data, make_config
 from lcgym_algos.bench.runner import load_protocol
 from lcgym_algos.critics import make_critic
 from lcgym_algos.critics.base import take

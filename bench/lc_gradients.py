@@ -20,6 +20,7 @@ import torch
 from lcgym_algos import load_task_data, make_learner
 from lcgym_algos.bench.runner import Job, critic_path, load_protocol
 from lcgym_algos.critics import load_critic
+from lcgym_algos.loop import expert_batches
 
 
 def policy_grad(learner, loss: torch.Tensor) -> torch.Tensor:
@@ -37,7 +38,7 @@ def measure(learner, batches: list[dict]) -> dict[str, float]:
     """Mean gradient statistics over fixed batches."""
     rows = []
     for batch in batches:
-        losses = learner.update(batch)
+        losses = learner.losses(batch)
         g_bc = policy_grad(learner, losses["bc"])
         g_lc = policy_grad(learner, learner.config.lc_weight * losses["lc"])
         n_bc, n_lc = float(g_bc.norm()), float(g_lc.norm())
@@ -64,7 +65,7 @@ def run(task: str, algo: str, args: argparse.Namespace) -> list[str]:
     if critic_file.exists():
         learner.critic = load_critic(learner.config.critic, task, critic_file, learner.device)
     learner.fit(expert, general, steps=1, progress=False)
-    stream = learner._batches(expert)
+    stream = expert_batches(learner, expert)
     fixed = [next(stream) for _ in range(8)]
     rows = []
     total = int(learner.config.steps)

@@ -27,6 +27,7 @@ from lcgym.data import load_episodes
 from lcgym.data.collection import datasets_root, use_datasets_root
 from lcgym.data.relabel import relabel
 from lcgym_algos import evaluate, load_task_data, make_learner, success_rate
+from lcgym_algos.loop import expert_batches
 
 
 def timed(fn, *args) -> float:
@@ -95,13 +96,13 @@ def relabelling(tasks: list[str], root: str, episodes: int) -> list[str]:
 
 
 def _updates_per_second(learner, expert, n: int, rounds: int) -> float:
-    batches = learner._batches(expert)
+    batches = expert_batches(learner, expert)
     optimizer = learner.optimizers()["policy"]
 
     def go() -> None:
         for _ in range(n):
             optimizer.zero_grad(set_to_none=True)
-            learner.update(next(batches))["loss"].backward()
+            learner.losses(next(batches))["loss"].backward()
             optimizer.step()
 
     go()  # warm-up

@@ -8,7 +8,7 @@ counter, log rows, evaluation, resumable checkpoints) is the same for every lear
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -63,6 +63,13 @@ class Batches:
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         for kind, sampler_state in state.items():
             self.samplers[kind].load_state_dict(sampler_state)
+
+
+def expert_batches(learner: Learner, expert: TransitionData) -> Iterator[dict[str, torch.Tensor]]:
+    """D_E batches in the order :func:`fit` would draw them (for diagnostics outside the loop)."""
+    batches = Batches(learner, {"expert": expert})
+    while True:
+        yield batches.expert()
 
 
 def _check_data(learner: Learner, expert: TransitionData, general: TransitionData) -> None:
