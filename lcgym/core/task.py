@@ -46,7 +46,8 @@ class Transition:
 
     Attributes:
         obs: s_t.
-        action: a_t, as passed to ``step`` (validated by :meth:`Task.check_action`).
+        action: a_t as the simulator executed it: the validated action clipped into the
+            task's action bounds (:meth:`Task.transition`).
         next_obs: s_{t+1}.
         expert_action: π_E(s_t).
         next_expert_action: π_E(s_{t+1}).
@@ -239,10 +240,21 @@ class Task:
         next_expert_action: np.ndarray,
         info: dict[str, Any],
     ) -> Transition:
-        """The :class:`Transition` a labeler judges (the wrapper and relabelling both use it)."""
+        """The :class:`Transition` a labeler judges (the wrapper and relabelling both use it).
+
+        The action is labelled as the simulator executes it: clipped into the task's action
+        bounds (every base env clips to its ``action_space``, which equals
+        :attr:`action_space`).
+        """
+        space = self.action_space
+        executed = np.clip(
+            np.asarray(action, dtype=np.float64),
+            space.low.astype(np.float64),
+            space.high.astype(np.float64),
+        )
         return Transition(
             obs=obs,
-            action=action,
+            action=executed,
             next_obs=next_obs,
             expert_action=expert_action,
             next_expert_action=next_expert_action,

@@ -132,4 +132,11 @@ def render_card(recipe: Recipe, episodes: list[Episode], command: str) -> str:
         f"- suboptimal: {_sample([e for e in episodes if not e.is_expert], False)}",
         "",
     ]
+    if task.dataset_version > 0:
+        lines += ["## History", ""]
+        lines += [
+            f"- `-v{k}`: card [`{task.name}-v{k}.md`]({task.name}-v{k}.md)"
+            for k in range(task.dataset_version)
+        ]
+        lines += ["", "What changed in each version: `docs/datasets.md`, section Versions.", ""]
     return "\n".join(lines)

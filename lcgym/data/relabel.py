@@ -100,7 +100,7 @@ def relabel_dataset(
     Written atomically like ``build`` (staging folder, then rename).
 
     Args:
-        source_id: an lcgym dataset, e.g. ``"lcgym/boxclose/general-v0"``.
+        source_id: an lcgym dataset, e.g. ``"lcgym/boxclose/general-v1"``.
         target_id: the new dataset id (must not exist).
         components: any non-empty subset of ``"TAM"``.
         verbose: the verbose paraphrase style.

@@ -47,6 +47,8 @@ from lcgym.utils import require
 
 GRAB_THRESHOLD = 0.5
 """Grab effort above which the gripper counts as commanded closed (label-rules §4)."""
+LIFTED_HEIGHT = 0.06
+"""BoxClose: lid height above which the lid counts as lifted (label-rules §4b)."""
 
 
 def _mw_modules() -> tuple[Any, Any, Any]:
@@ -298,9 +300,11 @@ class MetaWorldLabeler(TransitionLabeler):
 
     * <A> bad iff ‖e − p₁‖ > ‖e − p₀‖ and ‖e − p₁‖ ≥ ``reach_tolerance``, with e the expert
       target at s_t (the reference has no tolerance; see docs/labels.md, deviation 4).
-    * gripper: e_grab > 0.5 and a_grab < 0.5 → close; e_grab < 0.5 and a_grab > 0.5 → open.
-    * axis i: mentioned iff |e_i − p₁ᵢ| > |e_i − p₀ᵢ| and |e_i − p₁ᵢ| ≥ ``axis_dead_band``;
-      direction from the sign of r = e − p₁, degree from |r_i|.
+    * <M> is derived from e' = π_E(s_{t+1}), the expert's next move (as for Maze and
+      Parking; the reference used e, so its phrases could point away from the next target):
+      gripper: e'_grab > 0.5 and a_grab < 0.5 → close; e'_grab < 0.5 and a_grab > 0.5 → open;
+      axis i: mentioned iff |e'_i − p₁ᵢ| > |e'_i − p₀ᵢ| and |e'_i − p₁ᵢ| ≥ ``axis_dead_band``;
+      direction from the sign of r = e' − p₁, degree from |r_i|.
     Subclasses decide the stage <T> (from s_{t+1}, label-rules §1.1).
     """
 
@@ -318,7 +322,7 @@ class MetaWorldLabeler(TransitionLabeler):
         return bool(after <= np.linalg.norm(target - t.obs[:3]) or after < self.reach_tolerance)
 
     def guidance(self, t: Transition) -> list[Guidance]:
-        expert = np.asarray(t.expert_action, dtype=np.float64)
+        expert = np.asarray(t.next_expert_action, dtype=np.float64)
         items: list[Guidance] = []
         expert_grab, grab = float(expert[3]), float(t.action[3])
         if expert_grab > GRAB_THRESHOLD and grab < GRAB_THRESHOLD:
@@ -335,25 +339,41 @@ class MetaWorldLabeler(TransitionLabeler):
 
 
 class SweepLabeler(MetaWorldLabeler):
-    """Sweep <T> (§4a): cube gripped iff it moved this step, is within 0.1 of the hand and
-    the grab command exceeds 0.5; "moved" ignores displacements below ``moved_tolerance``."""
+    """Sweep <T> (§4a): "sweep" iff the cube moved this step (beyond ``moved_tolerance``) and
+    either is gripped (within 0.1 of the hand with a grab command above 0.5, the reference's
+    test) or has already been swept away from its reset position (beyond ``swept_distance``).
+
+    The second clause keeps the stage at "sweep" when the expert releases the cube past
+    x = 0.4 and it slides on to the goal (the reference fell back to "move to the cube").
+    """
 
     schema = SWEEP_SCHEMA
 
-    def __init__(self, moved_tolerance: float = 1e-4, **kwargs: float) -> None:
+    def __init__(
+        self, moved_tolerance: float = 1e-4, swept_distance: float = 0.1, **kwargs: float
+    ) -> None:
         super().__init__(**kwargs)
         self.moved_tolerance = moved_tolerance
+        self.swept_distance = swept_distance
 
     def stage(self, t: Transition) -> int:
         cube, hand = t.next_obs[3:6], t.next_obs[0:3]
         moved = np.linalg.norm(cube - t.obs[3:6]) > self.moved_tolerance
-        gripped = moved and np.linalg.norm(cube - hand) < 0.1 and t.action[3] > GRAB_THRESHOLD
-        return int(gripped)
+        gripped = np.linalg.norm(cube - hand) < 0.1 and t.action[3] > GRAB_THRESHOLD
+        swept = np.linalg.norm(cube - self.object_at_reset) > self.swept_distance
+        return int(bool(moved and (gripped or swept)))
 
 
 class BoxCloseLabeler(MetaWorldLabeler):
     """BoxClose <T> (§4b): gripped = lid within 0.15 of the hand, moved since this episode's
-    reset (beyond ``moved_tolerance``) and grab > 0.5; lifted = lid z > 0.06.
+    reset (beyond ``moved_tolerance``) and the gripper commanded closed: grab > 0.5, or
+    grab ≥ 0.5 once the lid is lifted (z > 0.06); "place" if gripped and lifted, "lift" if
+    gripped, else "fetch".
+
+    MetaWorld's box-close policy sends exactly 0.5 both on its way to the lid and while it
+    holds the lid more than 1 cm off-centre in xy; the reference's "> 0.5" dropped the held
+    lid from "place" back to "fetch" in the air. A lid above 0.06 is held, so 0.5 counts
+    there; on the table a 0.5 command that knocks the lid is still not a grip.
 
     "Gripped" stays judged from the grab command (the reference's rule): MuJoCo's pad-contact
     test flickers off during a held lift (measured on expert episodes), so a contact rule
@@ -369,10 +389,12 @@ class BoxCloseLabeler(MetaWorldLabeler):
     def stage(self, t: Transition) -> int:
         lid, hand = t.next_obs[3:6], t.next_obs[0:3]
         moved = np.linalg.norm(lid - self.object_at_reset) > self.moved_tolerance
-        gripped = np.linalg.norm(lid - hand) < 0.15 and moved and t.action[3] > GRAB_THRESHOLD
-        if not gripped:
+        lifted = lid[2] > LIFTED_HEIGHT
+        grab = float(t.action[3])
+        closed = grab > GRAB_THRESHOLD or (lifted and grab >= GRAB_THRESHOLD)
+        if not (np.linalg.norm(lid - hand) < 0.15 and moved and closed):
             return 0
-        return 2 if lid[2] > 0.06 else 1
+        return 2 if lifted else 1
 
 
 # ---------------------------------------------------------------- tasks
@@ -404,6 +426,7 @@ SWEEP = register_task(
         action_high=_ACTION_HIGH,
         expert_success_threshold=0.9,
         requirements=_REQUIREMENTS,
+        dataset_version=1,
     )
 )
 
@@ -427,5 +450,6 @@ BOXCLOSE = register_task(
         action_high=_ACTION_HIGH,
         expert_success_threshold=0.9,
         requirements=_REQUIREMENTS,
+        dataset_version=1,
     )
 )

@@ -74,3 +74,11 @@ def test_task_action_space_from_its_bounds():
     space = task.action_space
     assert space.dtype == np.float32 and space.shape == (task.act_dim,)
     np.testing.assert_array_equal(space.low, np.float32(task.action_low))
+
+
+def test_transition_holds_the_executed_clipped_action():
+    task = get_task("boxclose")
+    zeros = np.zeros(9)
+    t = task.transition(zeros, np.array([2.0, 0.0, 0.3, 0.5]), zeros, np.zeros(4), np.zeros(4), {})
+    np.testing.assert_allclose(t.action, [0.5, np.float32(0.4), 0.3, 0.5])
+    assert t.action.dtype == np.float64

@@ -102,3 +102,16 @@ def test_label_text_and_connectives():
 def test_bfs_path_goes_around_walls():
     grid = np.array([[1, 1, 1, 1], [1, 0, 1, 1], [1, 0, 0, 1], [1, 1, 1, 1]])
     assert bfs_path(grid, (1, 1), (2, 2)) == [(1, 1), (2, 1), (2, 2)]
+
+
+def test_the_executed_clipped_action_is_labelled():
+    # PointMaze clips forces to [-1, 1]: 3 × a saturated expert force executes as the expert's.
+    import gymnasium as gym
+
+    env = gym.make("lcgym/Maze-v0")
+    _, info = env.reset(seed=0)
+    expert = info["expert_action"]
+    assert abs(expert[0]) == 1.0
+    _, _, _, _, info = env.step(expert * np.array([3.0, 1.0], dtype=np.float32))
+    assert info["critique_codes"][1] == 1, info["critique"]
+    env.close()

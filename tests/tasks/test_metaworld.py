@@ -1,5 +1,6 @@
 """Label-rule unit tests (label-rules.md §4) on hand-computed transitions, and the experts."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -17,10 +18,14 @@ def obs(hand, obj=(0.0, 0.6, 0.02), goal=GOAL):
     return np.array([*hand, *obj, *goal], dtype=np.float64)
 
 
-def label(labeler, hand0, hand1, expert, grab=0.0, obj0=(0.0, 0.6, 0.02), obj1=None):
+def label(
+    labeler, hand0, hand1, expert, grab=0.0, obj0=(0.0, 0.6, 0.02), obj1=None, next_expert=None
+):
+    """Label a hand move; π_E(s_{t+1}) defaults to π_E(s_t) (the same waypoint)."""
     s0, s1 = obs(hand0, obj0), obs(hand1, obj0 if obj1 is None else obj1)
     expert = np.array(expert, dtype=np.float64)
-    return labeler.label(Transition(s0, np.array([*hand1, grab]), s1, expert, expert, {}))
+    following = expert if next_expert is None else np.array(next_expert, dtype=np.float64)
+    return labeler.label(Transition(s0, np.array([*hand1, grab]), s1, expert, following, {}))
 
 
 @pytest.fixture
@@ -116,6 +121,82 @@ def test_sweep_stage_needs_moved_cube_near_hand_and_grab(sweep):
     assert far.stage == 0
 
 
+def test_guidance_follows_the_experts_next_move_action_its_current_target(sweep):
+    # The hand reached the expert's waypoint (good <A>); the expert's next waypoint is 10 cm
+    # to the right (−x) and 5 cm up, and the step overshot it by moving left: <M> points right,
+    # to where the expert goes next, not back to the old waypoint.
+    critique = label(
+        sweep,
+        (0.0, 0.6, 0.2),
+        (0.1, 0.6, 0.2),
+        [0.1, 0.6, 0.2, -1.0],
+        next_expert=[0.0, 0.6, 0.25, 1.0],
+    )
+    assert critique.optimal
+    assert codes(critique)["x"] == 2 and codes(critique)["gripper"] == 2  # right, close
+    assert codes(critique)["z"] == 0  # the step did not move away from the next z target
+    assert label(sweep, (0.0, 0.6, 0.2), (0.1, 0.6, 0.2), [0.1, 0.6, 0.2, -1.0]).guidance == ()
+
+
+def test_sweep_stays_on_sweep_when_the_released_cube_slides_on(sweep):
+    # The cube was swept 0.45 from its reset position (0, 0.6, 0.02); the expert released it
+    # (grab −1) past x = 0.4 and it slid on, 0.11 from the hand: still "sweep".
+    released = label(
+        sweep,
+        (0.48, 0.6, 0.11),
+        (0.49, 0.6, 0.11),
+        [0.5, 0.6, 0.1, -1.0],
+        grab=-1.0,
+        obj0=(0.45, 0.6, 0.05),
+        obj1=(0.48, 0.6, 0.0),
+    )
+    assert released.stage == 1
+    # A cube that has not left its reset position is still only "sweep" when gripped.
+    nudged = label(
+        sweep,
+        (0.0, 0.6, 0.05),
+        (0.0, 0.6, 0.05),
+        [0.5, 0.6, 0.1, 0.7],
+        grab=-1.0,
+        obj0=(0.0, 0.6, 0.02),
+        obj1=(0.01, 0.6, 0.02),
+    )
+    assert nudged.stage == 0
+
+
+@pytest.mark.parametrize("env_id", ["lcgym/Sweep-v0", "lcgym/BoxClose-v0"])
+def test_stage_never_regresses_along_successful_expert_episodes(env_id):
+    env = gym.make(env_id)
+    last = len(env.get_wrapper_attr("task").schema.stages) - 1
+    for seed in range(10_000, 10_010):
+        _, info = env.reset(seed=seed)
+        stages, done = [], False
+        while not done:
+            _, _, terminated, truncated, info = env.step(info["expert_action"])
+            stages.append(int(info["critique_codes"][0]))
+            done = terminated or truncated
+        assert info["success"]
+        assert stages == sorted(stages) and stages[-1] == last, (seed, stages)
+    env.close()
+
+
+def test_boxclose_holding_the_lid_with_grab_05_is_gripped():
+    # MetaWorld's box-close policy holds the lid with exactly 0.5 while it is off-centre.
+    labeler = BoxCloseLabeler()
+    lid = (0.0, 0.5, 0.01)
+    labeler.reset(obs((0, 0.6, 0.2), lid), {})
+    held = label(
+        labeler,
+        (0, 0.5, 0.12),
+        (0, 0.52, 0.15),
+        [0, 0.55, 0.15, 0.5],
+        grab=0.5,
+        obj0=(0.0, 0.5, 0.08),
+        obj1=(0.0, 0.52, 0.11),
+    )
+    assert held.stage == 2
+
+
 def test_boxclose_stages_and_lid_captured_at_each_reset():
     labeler = BoxCloseLabeler()
     lid_a, lid_b = (0.0, 0.5, 0.01), (0.04, 0.52, 0.01)
@@ -140,6 +221,7 @@ def test_boxclose_stages_and_lid_captured_at_each_reset():
         obj1=(0.0, 0.5, 0.03),
     )
     assert held_low.stage == 1
+    # 0.5 (the expert's command on its way to the lid) on a lid still on the table: no grip
     open_gripper = label(
         labeler,
         (0, 0.5, 0.05),
