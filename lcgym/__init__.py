@@ -6,14 +6,16 @@
     env = gymnasium.make("lcgym/BoxClose-v0")
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(info["expert_action"])
-    info["critique"]  # "You should fetch the lid. Furthermore, the action is good for the state."
+    info["critique"]  # "You should fetch the lid. Also, the action is good for the state. Yet, ..."
 """
 
 from lcgym import tasks
 from lcgym.core import (
     Critique,
+    InvalidActionError,
     LanguageLabelWrapper,
     Task,
+    Transition,
     UnknownTaskError,
     get_task,
     list_tasks,
@@ -24,8 +26,10 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Critique",
+    "InvalidActionError",
     "LanguageLabelWrapper",
     "Task",
+    "Transition",
     "UnknownTaskError",
     "__version__",
     "get_task",

@@ -1,8 +1,8 @@
 """``lcgym``: one command line for tasks, datasets, learners and benchmarks.
 
   lcgym list                                     registered tasks, local datasets
-  lcgym build --task boxclose [--scale 0.05]     collect lcgym/<task>/{expert,general}-v0
-  lcgym show lcgym/boxclose/general-v0           summarise a dataset
+  lcgym build --task boxclose [--scale 0.05]     collect lcgym/<task>/{expert,general}-vN
+  lcgym show lcgym/boxclose/general-v1           summarise a dataset
   lcgym relabel SRC --components TA --to DST     re-label a dataset into a new id
   lcgym play --task boxclose --seed 3            roll out the expert (or --model) with critiques
   lcgym train --task boxclose --algo lc-bc       train a learner (--print-config: show config)
@@ -248,7 +248,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     add_root_argument(p)
     p.set_defaults(func=_cmd_list)
 
-    p = sub.add_parser("build", help="collect and write lcgym/<task>/{expert,general}-v0")
+    p = sub.add_parser("build", help="collect and write lcgym/<task>/{expert,general}-vN")
     p.add_argument("task_positional", nargs="?", metavar="task", help="task (or --task)")
     p.add_argument("--task", help="task name, e.g. boxclose")
     p.add_argument("--recipe", help="recipe TOML (default: the task's packaged recipe)")
@@ -261,14 +261,14 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("show", help="summarise a labelled Minari dataset")
-    p.add_argument("dataset", help="e.g. lcgym/boxclose/general-v0")
+    p.add_argument("dataset", help="e.g. lcgym/boxclose/general-v1")
     add_root_argument(p)
     p.add_argument("--labels", type=int, default=5, help="labels of the first episode to print")
     p.set_defaults(func=_cmd_show)
 
     p = sub.add_parser("relabel", help="re-label a dataset with other label settings, new id")
-    p.add_argument("dataset", help="source dataset, e.g. lcgym/boxclose/general-v0")
-    p.add_argument("--to", required=True, help="new dataset id, e.g. lcgym/boxclose/general-TA-v0")
+    p.add_argument("dataset", help="source dataset, e.g. lcgym/boxclose/general-v1")
+    p.add_argument("--to", required=True, help="new dataset id, e.g. lcgym/boxclose/general-TA-v1")
     p.add_argument("--components", default=COMPONENTS, help="label components kept (default TAM)")
     p.add_argument("--verbose", action="store_true", help="paraphrased (verbose) label text")
     add_root_argument(p)

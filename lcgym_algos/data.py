@@ -128,7 +128,7 @@ class TransitionData:
 def load_task_data(
     task: str | Task, kind: str = "general", root: str | Path | None = None
 ) -> TransitionData:
-    """Load ``lcgym/<task>/<kind>-v0`` from Minari into tensors."""
+    """Load ``lcgym/<task>/<kind>-vN`` (the task's current dataset version) into tensors."""
     import minari
 
     from lcgym.data.collection import datasets_root, use_datasets_root
@@ -199,10 +199,9 @@ class Normalizer(nn.Module):
         normalizer = cls(data.obs_dim, data.act_dim)
         normalizer.obs_mean.copy_(data.obs.mean(dim=0))
         normalizer.obs_std.copy_(data.obs.std(dim=0).clamp_min(1e-6))
-        env = spec.make_base_env()
-        normalizer.act_low.copy_(torch.as_tensor(env.action_space.low, dtype=torch.float32))
-        normalizer.act_high.copy_(torch.as_tensor(env.action_space.high, dtype=torch.float32))
-        env.close()
+        space = spec.action_space  # the task's bounds: no simulator needs to be built
+        normalizer.act_low.copy_(torch.as_tensor(space.low, dtype=torch.float32))
+        normalizer.act_high.copy_(torch.as_tensor(space.high, dtype=torch.float32))
         return normalizer
 
     def obs(self, obs: torch.Tensor) -> torch.Tensor:

@@ -1,6 +1,9 @@
 import pytest
 
 from lcgym.cli import DEFAULT_ROOT, main, resolve_root
+from lcgym.core.task import get_task
+
+SWEEP_GENERAL = get_task("sweep").dataset_id("general")
 
 RECIPE = """
 task = "sweep"
@@ -47,9 +50,9 @@ def test_build_and_show_a_recipe_file(tmp_path, capsys, minari_root):
     recipe.write_text(RECIPE)
     card = tmp_path / "card.md"
     assert main(["build", "sweep", "--recipe", str(recipe), "--quiet", "--card", str(card)]) == 0
-    assert "lcgym/sweep/general-v0" in capsys.readouterr().out
+    assert SWEEP_GENERAL in capsys.readouterr().out
     assert "| 1 | random | random |" in card.read_text()
-    assert main(["show", "lcgym/sweep/general-v0", "--labels", "1"]) == 0
+    assert main(["show", SWEEP_GENERAL, "--labels", "1"]) == 0
     assert "good <A>" in capsys.readouterr().out
     assert main(["list"]) == 0
     assert "expert, general" in capsys.readouterr().out
@@ -73,8 +76,8 @@ def test_bad_build_and_show_input_is_one_error_line(argv, message, capsys, minar
 
 
 def test_relabel_writes_a_new_dataset(tiny_sweep, capsys):
-    target = "lcgym/sweep/general-TA-v0"
-    argv = ["relabel", "lcgym/sweep/general-v0", "--components", "TA", "--verbose"]
+    target = SWEEP_GENERAL.replace("general", "general-TA")
+    argv = ["relabel", SWEEP_GENERAL, "--components", "TA", "--verbose"]
     assert main([*argv, "--to", target]) == 0
     assert target in capsys.readouterr().out
     assert main(["show", target, "--labels", "3"]) == 0
@@ -85,16 +88,16 @@ def test_relabel_writes_a_new_dataset(tiny_sweep, capsys):
     ("argv", "message"),
     [
         (["--components", "TX", "--to", "lcgym/sweep/x-v0"], "--components 'TX'"),
-        (["--to", "lcgym/sweep/general-v0"], "is the source dataset"),
+        (["--to", SWEEP_GENERAL], "is the source dataset"),
     ],
 )
 def test_bad_relabel_input(argv, message, capsys, minari_root):
-    code, err = _exit_code(["relabel", "lcgym/sweep/general-v0", *argv], capsys)
+    code, err = _exit_code(["relabel", SWEEP_GENERAL, *argv], capsys)
     assert code == 2 and message in err
 
 
 def test_relabel_needs_a_target(capsys):
-    code, err = _exit_code(["relabel", "lcgym/sweep/general-v0"], capsys)
+    code, err = _exit_code(["relabel", SWEEP_GENERAL], capsys)
     assert code == 2 and "--to" in err
 
 

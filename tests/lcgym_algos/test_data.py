@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 
+from lcgym.core.task import get_task
 from lcgym.data import load_episodes
 from lcgym.data.collection import use_datasets_root
 from lcgym_algos.data import Normalizer, TransitionData, load_task_data
@@ -41,7 +42,7 @@ def test_clear_errors(tiny_root, tiny_data):
 
 def test_other_task_data_is_rejected(tiny_root):
     with use_datasets_root(tiny_root):
-        eps = load_episodes("lcgym/boxclose/expert-v0")
+        eps = load_episodes(get_task("boxclose").dataset_id("expert"))
     for ep in eps:
         ep.observations = np.concatenate([ep.observations, ep.observations[:, :1]], axis=1)
     with pytest.raises(ValueError, match="10 dims but task 'sweep' has 9"):
