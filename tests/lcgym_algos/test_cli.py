@@ -36,7 +36,7 @@ def test_train_eval_play(tiny_root, tmp_path, capsys):
     extra = ["--episodes", "2", "--config", str(config), "steps=10", "device='cpu'"]
     assert lcgym_main(["train", *argv, *extra]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert summary["step"] == 10 and 0.0 <= summary["success"] <= 1.0
+    assert summary["step"] == 10 and "success" in summary
     assert (out / "log.csv").exists() and (out / "model" / "config.json").exists()
     model = str(out / "model")
     records = tmp_path / "records.json"
@@ -44,8 +44,12 @@ def test_train_eval_play(tiny_root, tmp_path, capsys):
     result = json.loads(capsys.readouterr().out.strip())
     assert result["episodes"] == 3 and result["algorithm"] == "bc"
     assert len(json.loads(records.read_text())) == 3
-    assert eval_main(["--model", model, "--episodes", "2"]) == 0  # the alias
-    assert json.loads(capsys.readouterr().out.strip())["episodes"] == 2
+    two = tmp_path / "two.json"
+    assert eval_main(["--model", model, "--episodes", "2", "--records", str(two)]) == 0  # alias
+    again = json.loads(capsys.readouterr().out.strip())
+    # the saved model on the training run's 2 evaluation seeds: the same episodes
+    lengths = [r["length"] for r in json.loads(two.read_text())]
+    assert again["success"] == summary["success"] and sum(lengths) / 2 == summary["length"]
     assert lcgym_main(["play", "--model", model, "--seed", "1"]) == 0
     played = capsys.readouterr().out
     assert "actions by bc" in played and "success: " in played
