@@ -25,4 +25,7 @@ def test_quick_start_prints_what_the_comments_say():
     printed = out.getvalue().splitlines()
     assert len(printed) == len(expected) == 3
     for line, comment in zip(printed, expected, strict=True):
-        assert comment.startswith(line), (line, comment)
+        if comment.endswith("..."):  # a long line, shortened in the README: a prefix of it
+            assert line.startswith(comment[:-3].rstrip()), (line, comment)
+        else:
+            assert comment.startswith(line), (line, comment)
