@@ -147,6 +147,12 @@ class Task:
         requirements: pip requirement strings stored in dataset metadata.
         dataset_version: N of the dataset ids ``lcgym/<name>/<kind>-vN``; bumped whenever
             the task's labels or data change.
+        critic_features: optional deterministic extra critic inputs f(s, a) → (..., F) of
+            *unnormalised* observations (..., O) and actions (..., A), e.g. MetaWorld's
+            commanded target − hand. Written with slicing and arithmetic only, so it runs on
+            NumPy arrays and on torch tensors alike and critics can differentiate it in the
+            action. Used only when a critic config sets ``features`` (a deviation from the
+            paper, see docs/algorithms.md).
     """
 
     name: str
@@ -164,6 +170,7 @@ class Task:
     expert_success_threshold: float = 0.9
     requirements: tuple[str, ...] = ()
     dataset_version: int = 0
+    critic_features: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         n = len(self.action_names)

@@ -399,6 +399,17 @@ class BoxCloseLabeler(MetaWorldLabeler):
 
 # ---------------------------------------------------------------- tasks
 
+
+def target_minus_hand(obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """Critic features (..., 3): the commanded hand target − the hand position.
+
+    The P-controller drives the hand toward the target, so this is (up to clipping and the
+    20-substep limit) the step's hand displacement, which the <A> rule compares with the
+    expert's. Slicing and arithmetic only: NumPy arrays or torch tensors (differentiable).
+    """
+    return action[..., :3] - obs[..., :3]
+
+
 _REQUIREMENTS = ("metaworld==3.1.1", "mujoco==3.3.0")
 _ACTIONS = ("target_x", "target_y", "target_z", "grab_effort")
 _ACTION_LOW = (-0.5, 0.4, 0.05, -1.0)
@@ -427,6 +438,7 @@ SWEEP = register_task(
         expert_success_threshold=0.9,
         requirements=_REQUIREMENTS,
         dataset_version=1,
+        critic_features=target_minus_hand,
     )
 )
 
@@ -451,5 +463,6 @@ BOXCLOSE = register_task(
         expert_success_threshold=0.9,
         requirements=_REQUIREMENTS,
         dataset_version=1,
+        critic_features=target_minus_hand,
     )
 )

@@ -4,6 +4,9 @@ Success is reported as mean ± std over seeds, in percent. As in the paper's mai
 best value per task is bold and the second underlined, ranked separately within the
 feed-forward (BC) and diffusion (DP) families; the paper's reported numbers stand in a side
 column for reference.
+
+A cell whose runs used a critic that misses the critic gate (its report's
+``gate.passed`` is False, :mod:`lcgym_algos.critics.report`) is marked with a dagger (†).
 """
 
 from __future__ import annotations
@@ -33,11 +36,24 @@ def family(algo: str) -> str:
         return "other"
 
 
+BELOW_GATE = "†"
+"""Marks a table cell whose critic misses the gate (<A> balanced accuracy, gradient cosine)."""
+
+
 @dataclass(frozen=True)
 class Cell:
     mean: float
     std: float
     seeds: int
+    below_gate: bool = False
+    """Some run of the cell used a critic whose report misses the gate."""
+
+
+def critic_below_gate(record: dict) -> bool:
+    """The record's critic has a report and it misses the gate."""
+    critic = record.get("critic") or {}
+    gate = (critic.get("report") or {}).get("gate")
+    return gate is not None and not gate.get("passed", False)
 
 
 def load_records(out: str | Path, protocol: str) -> list[dict]:
@@ -56,10 +72,16 @@ def paper_results() -> dict[str, dict[str, list[float]]]:
 def summarise(records: list[dict]) -> dict[str, dict[str, Cell]]:
     """{task: {algo: Cell}} of success rates in percent."""
     grouped: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    below: set[tuple[str, str]] = set()
     for record in records:
         grouped[record["task"]][record["algo"]].append(100.0 * record["success"])
+        if critic_below_gate(record):
+            below.add((record["task"], record["algo"]))
     return {
-        task: {algo: Cell(float(np.mean(v)), float(np.std(v)), len(v)) for algo, v in algos.items()}
+        task: {
+            algo: Cell(float(np.mean(v)), float(np.std(v)), len(v), (task, algo) in below)
+            for algo, v in algos.items()
+        }
         for task, algos in grouped.items()
     }
 
@@ -94,6 +116,8 @@ def render(summary: dict[str, dict[str, Cell]], fmt: str) -> str:
         c = summary[task][algo]
         pm = " ± " if fmt != "tex" else " $\\pm$ "
         text = f"{c.mean:.1f}{pm}{c.std:.1f} (n={c.seeds})"
+        if c.below_gate:
+            text += BELOW_GATE if fmt != "tex" else "$^\\dagger$"
         rank = ranks[task][algo]
         if fmt == "md":
             return f"**{text}**" if rank == 0 else f"<u>{text}</u>" if rank == 1 else text
@@ -121,6 +145,8 @@ def render(summary: dict[str, dict[str, Cell]], fmt: str) -> str:
                 parts.append(reported(task, algo).replace(" ± ", "±"))
             lines.append(",".join(parts))
         return "\n".join(lines) + "\n"
+    marked = any(c.below_gate for cells in summary.values() for c in cells.values())
+    note = f"{BELOW_GATE} the critic misses the critic gate (docs/results/critics.md)."
     header = ["Method"] + [x for t in tasks for x in (t, f"{t} (paper)")]
     rows = [
         [algo] + [x for t in tasks for x in (cell(t, algo), reported(t, algo))] for algo in algos
@@ -128,6 +154,8 @@ def render(summary: dict[str, dict[str, Cell]], fmt: str) -> str:
     if fmt == "md":
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
+        if marked:
+            lines += ["", note]
         return "\n".join(lines) + "\n"
     if fmt == "tex":
         spec = "l" + "c" * (len(header) - 1)
@@ -139,6 +167,8 @@ def render(summary: dict[str, dict[str, Cell]], fmt: str) -> str:
         ]
         lines += [" & ".join(r).replace("±", "$\\pm$") + " \\\\" for r in rows]
         lines += ["\\bottomrule", "\\end{tabular}"]
+        if marked:
+            lines.append("% $^\\dagger$: the critic misses the critic gate.")
         return "\n".join(lines) + "\n"
     raise ValueError(f"unknown table format {fmt!r}; use md, csv or tex")
 

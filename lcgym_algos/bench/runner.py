@@ -134,28 +134,127 @@ def ensure_datasets(task: str, scale: float, root: str | None) -> None:
     build(recipe if scale == 1.0 else recipe.scaled(scale), root=base, overwrite=True)
 
 
-CRITIC_CACHE_VERSION = 2
+CRITIC_CACHE_VERSION = 3
 """Bumped when the same critic config would train a different critic (v2: the critic's own
-random stream); cached critics of other versions are never reused."""
+random stream; v3: one critic per (task, config, D_G content, normaliser), shared across
+policy seeds, trained from the critic stream of seed :data:`CRITIC_SEED`, with its report);
+cached critics of other versions are never reused."""
+
+CRITIC_SEED = 0
+"""The bench trains every critic from ``critic_seed(CRITIC_SEED)`` (the critic that
+``lcgym-train`` trains for policy seed 0) and shares it across policy seeds: the paper's
+seeds vary the policy."""
 
 
-def critic_path(job: Job, critic_config: Any) -> Path:
-    """Where the trained critic of a job lives in the shared cache (keyed by its config)."""
+def data_checksum(data: Any) -> str:
+    """SHA-256 of a ``TransitionData``'s content a critic trains on: obs, action, labels,
+    codes, label_reward and episode ids (deterministic: raw little-endian bytes)."""
+    digest = hashlib.sha256()
+    for name in ("obs", "action", "codes", "label_reward", "episode"):
+        tensor = getattr(data, name).detach().cpu().contiguous()
+        digest.update(f"{name}:{tuple(tensor.shape)}:{tensor.dtype}".encode())
+        digest.update(tensor.numpy().astype(tensor.numpy().dtype.newbyteorder("<")).tobytes())
+    digest.update("\n".join(data.labels).encode())
+    return digest.hexdigest()
+
+
+def normalizer_checksum(normalizer: Any) -> str:
+    """SHA-256 of a ``Normalizer``'s buffers (name, shape and float32 bytes)."""
+    digest = hashlib.sha256()
+    for name, buffer in sorted(normalizer.state_dict().items()):
+        tensor = buffer.detach().cpu().to(torch.float32).contiguous()
+        digest.update(f"{name}:{tuple(tensor.shape)}".encode())
+        digest.update(tensor.numpy().tobytes())
+    return digest.hexdigest()
+
+
+def critic_path(job: Job, critic_config: Any, general: Any = None, normalizer: Any = None) -> Path:
+    """Where the trained critic of a job lives in the shared cache.
+
+    Keyed by the critic config, :data:`CRITIC_CACHE_VERSION`, the content checksum of D_G
+    (:func:`data_checksum`) and the normaliser's buffers (:func:`normalizer_checksum`), not by
+    the policy seed: a rebuilt dataset never reuses a stale critic, and all seeds of a
+    (task, critic config, data) share one. ``general`` / ``normalizer`` default to the job's
+    D_G and ``Normalizer.fit`` of it.
+    """
+    from lcgym_algos.data import Normalizer, load_task_data
+
+    if general is None:
+        general = load_task_data(job.task, "general", job.root)
+    if normalizer is None:
+        normalizer = Normalizer.fit(general)
     payload = json.dumps(
-        {"config": dataclasses.asdict(critic_config), "version": CRITIC_CACHE_VERSION},
+        {
+            "config": dataclasses.asdict(critic_config),
+            "version": CRITIC_CACHE_VERSION,
+            "data": data_checksum(general),
+            "normalizer": normalizer_checksum(normalizer),
+        },
         sort_keys=True,
     )
-    key = hashlib.sha256(payload.encode()).hexdigest()[:10]
+    key = hashlib.sha256(payload.encode()).hexdigest()[:12]
     name = load_protocol(job.protocol).name
     base = Path(job.critics) if job.critics else Path(job.out) / "critics"
-    return base / name / job.task / f"seed{job.seed}-{key}.pt"
+    return base / name / job.task / f"{critic_config.kind}-{key}.pt"
+
+
+def report_path(critic_file: Path) -> Path:
+    """The critic report's JSON beside a cached critic (``<critic>.report.json``)."""
+    return critic_file.with_suffix(".report.json")
+
+
+def shared_critic(
+    job: Job,
+    critic_config: Any,
+    expert: Any,
+    general: Any,
+    device: torch.device | str = "cpu",
+    progress: bool = False,
+) -> tuple[Any, Path, bool, dict[str, Any]]:
+    """The job's critic from the cache, or trained once (seed :data:`CRITIC_SEED`), saved,
+    and reported (:func:`lcgym_algos.critics.report.critic_report`, JSON beside the .pt).
+
+    Returns (frozen critic, its file, whether it was reused, its report).
+    """
+    from lcgym_algos.critics import load_critic, make_critic, save_critic
+    from lcgym_algos.critics.report import critic_report
+    from lcgym_algos.data import Normalizer
+    from lcgym_algos.sampling import critic_seed, stream_seed
+
+    normalizer = Normalizer.fit(general).to(device)
+    path = critic_path(job, critic_config, general, normalizer)
+    reused = path.exists()
+    if reused:
+        critic = load_critic(critic_config, job.task, path, device)
+    else:
+        generator = torch.Generator().manual_seed(critic_seed(CRITIC_SEED))
+        critic = make_critic(critic_config, job.task, general.labels, generator)
+        critic.to(device)
+        critic.fit(general, normalizer, generator, progress)
+        critic.freeze()
+        save_critic(critic, path)
+    report_file = report_path(path)
+    if report_file.exists():
+        report = json.loads(report_file.read_text())
+    else:
+        started = time.perf_counter()
+        generator = torch.Generator().manual_seed(stream_seed(CRITIC_SEED, 0x2E907))
+        report = critic_report(critic, general, expert, normalizer, get_task(job.task), generator)
+        report["wall_time_s"] = time.perf_counter() - started
+        tmp = report_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps(report, indent=1))
+        tmp.replace(report_file)
+    return critic, path, reused, report
 
 
 def run_job(job: Job) -> dict[str, Any]:
-    """Train and evaluate one (task, algo, seed); writes and returns its record."""
+    """Train and evaluate one (task, algo, seed); writes and returns its record.
+
+    A critic comes from :func:`shared_critic` (trained once per task, critic config and D_G,
+    shared across seeds); its report is copied into the record (``record["critic"]``).
+    """
     from lcgym.data import datasets_root
     from lcgym_algos import evaluate, load_task_data, make_evaluator, make_learner, success_rate
-    from lcgym_algos.critics import load_critic, save_critic
 
     torch.set_num_threads(1)
     if job.record_path.exists():
@@ -167,21 +266,23 @@ def run_job(job: Job) -> dict[str, Any]:
     learner = make_learner(job.algo, task=job.task, seed=job.seed, **overrides)
     expert = load_task_data(job.task, "expert", job.root)
     general = load_task_data(job.task, "general", job.root)
-    critic_file, critic_reused = None, False
+    critic_info = None
     if learner.config.critic is not None:
-        critic_file = critic_path(job, learner.config.critic)
-        critic_reused = critic_file.exists()
-        if critic_reused:
-            learner.critic = load_critic(
-                learner.config.critic, job.task, critic_file, learner.device
-            )
+        critic, critic_file, critic_reused, critic_rep = shared_critic(
+            job, learner.config.critic, expert, general, learner.device
+        )
+        learner.critic = critic
+        critic_info = {
+            "file": str(critic_file),
+            "reused": critic_reused,
+            "seed": CRITIC_SEED,
+            "report": critic_rep,
+        }
     evaluator = None
     if protocol.eval_every:
         learner.config.eval_every = protocol.eval_every
         evaluator = make_evaluator(protocol.episodes)
     learner.fit(expert, general, evaluator=evaluator, progress=False)
-    if critic_file is not None and not critic_file.exists() and learner.critic is not None:
-        save_critic(learner.critic, critic_file)
     records = evaluate(learner, episodes=protocol.episodes)
     base = datasets_root(job.root)
     spec = get_task(job.task)
@@ -203,7 +304,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "episodes": [dataclasses.asdict(r) for r in records],
         "success": success_rate(records),
         "history": learner.history,
-        "critic": {"file": str(critic_file), "reused": critic_reused} if critic_file else None,
+        "critic": critic_info,
         "wall_time_s": time.perf_counter() - started,
     }
     job.record_path.parent.mkdir(parents=True, exist_ok=True)

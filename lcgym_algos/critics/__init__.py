@@ -8,7 +8,7 @@ from typing import Any
 import torch
 
 from lcgym.core.task import get_task
-from lcgym_algos.critics.base import Critic, CriticConfig, Targets, take
+from lcgym_algos.critics.base import Critic, CriticConfig, Targets, holdout_split, take
 from lcgym_algos.critics.captioner import Captioner, CaptionerConfig
 from lcgym_algos.critics.classifier import ClassifierConfig, ClassifierCritic
 from lcgym_algos.critics.reward import RewardConfig, RewardCritic
@@ -22,19 +22,29 @@ def make_critic(
     generator: torch.Generator,
     extra: dict[str, Any] | None = None,
 ) -> Critic:
-    """Build (untrained) the critic of ``config`` for ``task``."""
+    """Build (untrained) the critic of ``config`` for ``task``.
+
+    With ``config.features`` the reward model and the classifier take the task's
+    ``critic_features`` as extra inputs (the captioner does not read the flag yet).
+    """
     spec = get_task(task)
     extra = extra or {}
+    features = None
+    if config.features and not isinstance(config, CaptionerConfig):
+        if spec.critic_features is None:
+            raise ValueError(f"critic.features is on but task {spec.name!r} declares none")
+        features = spec.critic_features
     if isinstance(config, CaptionerConfig):
         return Captioner.create(
             config, spec.obs_dim, spec.act_dim, labels, generator, extra.get("tokenizer_json")
         )
     if isinstance(config, ClassifierConfig):
         classes = config.classes or tuple(len(h.classes) for h in spec.schema.heads)
-        critic = ClassifierCritic(config, spec.obs_dim, spec.act_dim, classes)
+        critic = ClassifierCritic(config, spec.obs_dim, spec.act_dim, classes, features)
         return init_weights(critic, generator)
     if isinstance(config, RewardConfig):
-        return init_weights(RewardCritic(config, spec.obs_dim, spec.act_dim), generator)
+        critic = RewardCritic(config, spec.obs_dim, spec.act_dim, features)
+        return init_weights(critic, generator)
     raise ValueError(f"unknown critic config {type(config).__name__}")
 
 
@@ -83,6 +93,7 @@ __all__ = [
     "Targets",
     "critic_from_state",
     "critic_state",
+    "holdout_split",
     "load_critic",
     "make_critic",
     "save_critic",

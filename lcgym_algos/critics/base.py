@@ -2,14 +2,37 @@
 
 The six LC variants are {BC, DP} × {captioner, reward, classifier}: a learner only calls
 :meth:`Critic.loss`. Critics are trained on D_G (:meth:`Critic.fit`), then frozen.
+
+Training recipe of the MLP critics (reward model R_φ, Eq. reward_model_objective; classifier
+C_φ), all fields of :class:`CriticConfig`:
+
+* ``holdout``: a seeded fraction of D_G *episodes* (:func:`holdout_split`) is kept out of
+  training; it is what early stopping and the critic report (:mod:`.report`) score on;
+* ``schedule``: ``"constant"`` (the paper's) or ``"cosine"`` decay to 0 after a linear
+  warm-up of ``warmup_steps`` updates;
+* ``eval_every`` / ``patience``: the held-out mean loss every ``eval_every`` updates; the best
+  weights are kept and restored, and training stops after ``patience`` evaluations without
+  improvement (0: never stops early).
+
+Defaults keep the paper's recipe (all of D_G, constant lr, fixed epochs): the same seed gives
+bit-identical critics to the recipe without these fields.
+
+Task-declared critic features (``features``, a deviation from the paper, off by default):
+:meth:`Critic.inputs` appends ``Task.critic_features(s, a)`` of the *unnormalised* (s, a),
+z-scored with statistics of the training rows, to the normalised (s, a). They are computed in
+torch from the action, so ∇ₐ of the critic loss flows through them.
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import math
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 from tqdm.auto import tqdm
@@ -18,6 +41,8 @@ from lcgym_algos.data import Normalizer, TransitionData, normalized_batch
 from lcgym_algos.sampling import BatchSampler, epochs_to_steps
 
 Targets = dict[str, torch.Tensor]
+FeatureFn = Callable[[Any, Any], Any]
+"""``Task.critic_features``: (obs (B, O), action (B, A)) → (B, F), array-generic."""
 
 
 @dataclasses.dataclass
@@ -30,6 +55,21 @@ class CriticConfig:
         steps: optimizer updates; 0 derives them from ``epochs``.
         batch_size: samples per update.
         lr: learning rate.
+        holdout: fraction of D_G episodes held out of training (0: train on all of D_G, the
+            paper's); early stopping and the critic report score on them.
+        split_seed: seed of the held-out episode split (independent of the policy seed).
+        schedule: learning-rate schedule of :meth:`Critic.fit`, ``"constant"`` (the paper's)
+            or ``"cosine"`` (linear warm-up, then cosine decay to 0 at the last update).
+        warmup_steps: linear warm-up updates of the ``"cosine"`` schedule.
+        eval_every: updates between held-out evaluations (0: none; needs ``holdout`` > 0).
+        patience: evaluations without improvement before stopping (0: train to the end);
+            with ``eval_every`` the best held-out weights are restored either way.
+        features: append the task's critic features (``Task.critic_features``) to the
+            normalised (s, a) (a deviation from the paper; see docs/algorithms.md).
+
+    ``holdout`` and the split are offered to every critic (:meth:`Critic.split`);
+    ``schedule``, ``warmup_steps``, ``eval_every``, ``patience`` and ``features`` are read by
+    :meth:`Critic.fit` and :meth:`Critic.inputs` (the reward model and the classifier).
     """
 
     kind: str = ""
@@ -37,6 +77,13 @@ class CriticConfig:
     steps: int = 0
     batch_size: int = 256
     lr: float = 1e-4
+    holdout: float = 0.0
+    split_seed: int = 0
+    schedule: str = "constant"
+    warmup_steps: int = 0
+    eval_every: int = 0
+    patience: int = 0
+    features: bool = False
 
     def total_steps(self, n: int) -> int:
         """``steps``, or the updates of ``epochs`` over ``n`` rows of D_G."""
@@ -50,13 +97,116 @@ def take(targets: Targets, index: torch.Tensor, device: torch.device) -> Targets
     return {key: value[index].to(device) for key, value in targets.items()}
 
 
-class Critic(nn.Module, ABC):
-    """A frozen scorer of (s, a) against the label of the expert transition."""
+def holdout_split(
+    data: TransitionData, fraction: float, seed: int = 0
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Boolean masks (N,) of (training, held-out) transitions: ``fraction`` of the episodes.
 
-    def __init__(self, config: CriticConfig, obs_dim: int, act_dim: int) -> None:
+    The held-out episodes are the first ``round(fraction · E)`` of a ``torch.randperm`` of
+    the E episode ids from a generator seeded with ``seed`` (at least one, and at least one
+    left for training, when ``fraction`` > 0); whole episodes, never single transitions.
+    """
+    if not 0.0 <= fraction < 1.0:
+        raise ValueError(f"holdout must be in [0, 1), got {fraction}")
+    episodes = data.episode.unique()
+    if fraction == 0.0 or len(episodes) < 2:
+        return torch.ones(len(data), dtype=torch.bool), torch.zeros(len(data), dtype=torch.bool)
+    count = min(len(episodes) - 1, max(1, round(fraction * len(episodes))))
+    order = torch.randperm(len(episodes), generator=torch.Generator().manual_seed(seed))
+    held = torch.isin(data.episode, episodes[order[:count]])
+    return ~held, held
+
+
+def lr_lambda(schedule: str, warmup: int, total: int) -> Callable[[int], float]:
+    """Multiplier of the base learning rate after ``step`` updates (``LambdaLR``)."""
+    if schedule == "constant":
+        return lambda step: 1.0
+    if schedule != "cosine":
+        raise ValueError(f"unknown critic lr schedule {schedule!r}; use constant or cosine")
+
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        progress = (step - warmup) / max(1, total - warmup)
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+    return factor
+
+
+class Critic(nn.Module, ABC):
+    """A frozen scorer of (s, a) against the label of the expert transition.
+
+    ``features``: the task's critic-feature function (``Task.critic_features``) when
+    ``config.features`` is on; :meth:`inputs` then appends its z-scored values.
+    """
+
+    def __init__(
+        self,
+        config: CriticConfig,
+        obs_dim: int,
+        act_dim: int,
+        features: FeatureFn | None = None,
+    ) -> None:
         super().__init__()
         self.config = config
         self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.feature_fn = features
+        self.feature_dim = 0
+        self.history: dict[str, Any] = {}
+        """What the last :meth:`fit` did: held-out evaluations, best step, stop step."""
+        if features is not None:
+            sample = np.asarray(features(np.zeros((1, obs_dim)), np.zeros((1, act_dim))))
+            self.feature_dim = int(sample.shape[-1])
+            # (un)normalisation and feature statistics, saved with the weights
+            self.feature_normalizer = Normalizer(obs_dim, act_dim)
+            self.register_buffer("feature_mean", torch.zeros(self.feature_dim))
+            self.register_buffer("feature_std", torch.ones(self.feature_dim))
+
+    @property
+    def input_dim(self) -> int:
+        """Width of :meth:`inputs`: O + A (+ F task features)."""
+        return self.obs_dim + self.act_dim + self.feature_dim
+
+    def raw_features(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Task features (B, F) of normalised ``obs`` (B, O), ``action`` (B, A), unscaled."""
+        assert self.feature_fn is not None
+        n = self.feature_normalizer
+        obs_u = obs * n.obs_std + n.obs_mean
+        action_u = n.unaction(action)
+        return self.feature_fn(obs_u, action_u).to(obs.dtype)
+
+    def inputs(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Critic input (B, O + A [+ F]): normalised (s, a) [+ z-scored task features].
+
+        Without features it is exactly ``cat([obs, action], -1)``; with them, the features are
+        differentiable in ``action`` (computed in torch from the unnormalised action).
+        """
+        base = torch.cat([obs, action], dim=-1)
+        if self.feature_fn is None:
+            return base
+        extra = (self.raw_features(obs, action) - self.feature_mean) / self.feature_std
+        return torch.cat([base, extra], dim=-1)
+
+    def bind_features(self, data: TransitionData, normalizer: Normalizer) -> None:
+        """Copy the normaliser and fit the feature statistics on ``data`` (no-op without)."""
+        if self.feature_fn is None:
+            return
+        device = self.feature_mean.device
+        self.feature_normalizer.load_state_dict(normalizer.state_dict())
+        self.feature_normalizer.to(device)
+        with torch.no_grad():
+            values = self.raw_features(
+                normalizer.obs(data.obs.to(device)), normalizer.action(data.action.to(device))
+            )
+        self.feature_mean.copy_(values.mean(dim=0))
+        self.feature_std.copy_(values.std(dim=0).clamp_min(1e-6))
+
+    def split(self, data: TransitionData) -> tuple[TransitionData, TransitionData | None]:
+        """(training rows, held-out rows or None) of D_G under ``config.holdout``."""
+        if self.config.holdout <= 0.0:
+            return data, None
+        train, held = holdout_split(data, self.config.holdout, self.config.split_seed)
+        return data.subset(train), data.subset(held)
 
     @abstractmethod
     def targets(self, data: TransitionData) -> Targets:
@@ -73,24 +223,47 @@ class Critic(nn.Module, ABC):
         generator: torch.Generator,
         progress: bool = True,
     ) -> list[float]:
-        """Minimise the mean loss on ``data`` (D_G); returns the loss per update."""
+        """Minimise the mean loss on ``data`` (D_G) less its held-out episodes; returns the
+        loss per update (up to the update training stopped at)."""
         device = next(self.parameters()).device
-        targets = self.targets(data)
+        train, held = self.split(data)
+        self.bind_features(train, normalizer)
+        targets = self.targets(train)
         optimizer = torch.optim.Adam(
             [p for p in self.parameters() if p.requires_grad], self.config.lr
         )
+        steps = self.config.total_steps(len(train))
+        scheduler = None
+        if self.config.schedule != "constant":
+            scheduler = torch.optim.lr_scheduler.LambdaLR(
+                optimizer, lr_lambda(self.config.schedule, self.config.warmup_steps, steps)
+            )
         return self._train(
-            data,
+            train,
             normalizer,
             targets,
             optimizer,
-            self.config.total_steps(len(data)),
+            steps,
             self.config.batch_size,
             generator,
             device,
             progress,
             "critic",
+            scheduler=scheduler,
+            held=held,
         )
+
+    @torch.no_grad()
+    def mean_loss(self, data: TransitionData, normalizer: Normalizer, chunk: int = 1024) -> float:
+        """Mean per-sample loss over all of ``data`` (eval mode restored by the caller)."""
+        device = next(self.parameters()).device
+        targets = self.targets(data)
+        total = 0.0
+        for index in torch.arange(len(data)).split(chunk):
+            batch = normalized_batch(data, normalizer, device, index)
+            loss = self.loss(batch["obs"], batch["action"], take(targets, index, device))
+            total += float(loss.sum())
+        return total / max(1, len(data))
 
     def _train(
         self,
@@ -105,14 +278,22 @@ class Critic(nn.Module, ABC):
         progress: bool,
         desc: str,
         grad_accum: int = 1,
+        scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
+        held: TransitionData | None = None,
     ) -> list[float]:
+        """``steps`` updates on ``data``; with ``held`` and ``config.eval_every``, the held-out
+        mean loss every ``eval_every`` updates, the best weights restored at the end, and an
+        early stop after ``config.patience`` evaluations without improvement."""
         self.train()
         losses: list[float] = []
         sampler = BatchSampler(len(data), batch_size, generator)
         bar = tqdm(
             range(steps), desc=f"{self.config.kind} {desc}", disable=None if progress else True
         )
-        for _ in bar:
+        every = self.config.eval_every if held is not None and len(held) else 0
+        best, best_state, best_step, stale = math.inf, None, 0, 0
+        evaluations: list[tuple[int, float]] = []
+        for step in bar:
             optimizer.zero_grad(set_to_none=True)
             total = 0.0
             for _ in range(grad_accum):
@@ -123,7 +304,32 @@ class Critic(nn.Module, ABC):
                 loss.backward()
                 total += float(loss.detach())
             optimizer.step()
+            if scheduler is not None:
+                scheduler.step()
             losses.append(total)
+            if every and ((step + 1) % every == 0 or step + 1 == steps):
+                assert held is not None
+                self.eval()
+                value = self.mean_loss(held, normalizer)
+                self.train()
+                evaluations.append((step + 1, value))
+                if value < best:
+                    best, best_step, stale = value, step + 1, 0
+                    best_state = copy.deepcopy(self.state_dict())
+                else:
+                    stale += 1
+                    if self.config.patience and stale >= self.config.patience:
+                        break
+        if best_state is not None:
+            self.load_state_dict(best_state)
+        if every:
+            self.history = {
+                "evaluations": evaluations,
+                "best_step": best_step,
+                "best_held_out_loss": best,
+                "stopped_at": len(losses),
+                "planned_steps": steps,
+            }
         self.freeze()
         return losses
 

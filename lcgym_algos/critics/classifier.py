@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from lcgym_algos.critics.base import Critic, CriticConfig, Targets
+from lcgym_algos.critics.base import Critic, CriticConfig, FeatureFn, Targets
 from lcgym_algos.data import TransitionData
 from lcgym_algos.nets import mlp
 
@@ -21,6 +21,10 @@ class ClassifierConfig(CriticConfig):
         hidden: shared encoder sizes (the last one feeds every head).
         activation: hidden activation.
         classes: classes per head (empty: those of the task's label schema).
+
+    The training recipe (``holdout``, ``schedule``, ``warmup_steps``, ``eval_every``,
+    ``patience``, ``features``) is :class:`~lcgym_algos.critics.base.CriticConfig`'s; the
+    defaults are the paper's (all of D_G, constant lr, fixed epochs, no task features).
     """
 
     kind: str = "classifier"
@@ -30,19 +34,25 @@ class ClassifierConfig(CriticConfig):
 
 
 class ClassifierCritic(Critic):
-    """Per-sample loss (1/H) Σ_h CE(C_φ^h(s, a), c^h) (Eq. of L_C)."""
+    """Per-sample loss (1/H) Σ_h CE(C_φ^h(s, a), c^h) over the H heads <T>, <A>, <M>_k
+    (the classifier objective of the paper's LC-*-classifier appendix)."""
 
     config: ClassifierConfig
 
     def __init__(
-        self, config: ClassifierConfig, obs_dim: int, act_dim: int, classes: tuple[int, ...]
+        self,
+        config: ClassifierConfig,
+        obs_dim: int,
+        act_dim: int,
+        classes: tuple[int, ...],
+        features: FeatureFn | None = None,
     ) -> None:
-        super().__init__(config, obs_dim, act_dim)
+        super().__init__(config, obs_dim, act_dim, features)
         if not classes:
             raise ValueError("a classifier needs the classes of every head")
         *encoder, width = config.hidden
         self.encoder = nn.Sequential(
-            mlp(obs_dim + act_dim, encoder, width, config.activation), nn.ReLU()
+            mlp(self.input_dim, encoder, width, config.activation), nn.ReLU()
         )
         self.heads = nn.ModuleList(nn.Linear(width, c) for c in classes)
 
@@ -50,8 +60,8 @@ class ClassifierCritic(Critic):
         return {"codes": data.codes}
 
     def logits(self, obs: torch.Tensor, action: torch.Tensor) -> list[torch.Tensor]:
-        """One (B, C_h) logit tensor per head."""
-        features = self.encoder(torch.cat([obs, action], dim=-1))
+        """One (B, C_h) logit tensor per head of normalised ``obs`` (B, O), ``action`` (B, A)."""
+        features = self.encoder(self.inputs(obs, action))
         return [head(features) for head in self.heads]
 
     def loss(self, obs: torch.Tensor, action: torch.Tensor, targets: Targets) -> torch.Tensor:

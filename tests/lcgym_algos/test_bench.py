@@ -57,6 +57,14 @@ def test_runs_write_records_and_resume(tiny_root, tmp_path, protocol_file):
     run_local(jobs, workers=1)
     records = load_records(out, str(protocol_file))
     assert len(records) == 4
+    critic_records = [r for r in records if r["algo"] == "lc-bc-reward"]
+    # one critic shared by both policy seeds, its report copied into each record
+    assert [r["critic"]["reused"] for r in sorted(critic_records, key=lambda r: r["seed"])] == [
+        False,
+        True,
+    ]
+    assert len({r["critic"]["file"] for r in critic_records}) == 1
+    assert all("gate" in r["critic"]["report"] for r in critic_records)
     record = records[0]
     assert {
         "config",
@@ -117,7 +125,11 @@ def test_cli_table_and_errors(tiny_root, tmp_path, protocol_file, capsys):
         == 0
     )
     capsys.readouterr()
-    assert len(list((tmp_path / "shared").rglob("seed0-*.pt"))) == 1  # --critics is honoured
+    # --critics is honoured; one critic (not one per seed), its report beside it
+    assert len(list((tmp_path / "shared").rglob("reward-*.pt"))) == 1
+    (report_file,) = (tmp_path / "shared").rglob("reward-*.report.json")
+    report = json.loads(report_file.read_text())
+    assert report["kind"] == "reward" and "passed" in report["gate"]
     assert bench_main(["table", "--protocol", str(protocol_file), "--out", str(out)]) == 0
     assert "| bc |" in capsys.readouterr().out
     with pytest.raises(SystemExit):
@@ -172,3 +184,42 @@ def test_the_bench_accepts_maze_and_parking(tmp_path, protocol_file):
     assert len(make_jobs(["maze"], ["bc", "dp"], range(2), str(protocol_file), out)) == 4
     (record,) = run_local(jobs, workers=1)
     assert record["task"] == "parking" and len(record["episodes"]) == 2
+
+
+def test_the_critic_cache_key_follows_the_data_and_the_normalizer(tiny_data, tmp_path):
+    import dataclasses
+
+    from lcgym_algos.bench.runner import Job, critic_path
+    from lcgym_algos.critics import RewardConfig
+    from lcgym_algos.data import Normalizer
+
+    _, general = tiny_data
+    job = Job("boxclose", "lc-bc-reward", 0, "cpu", str(tmp_path))
+    config = RewardConfig()
+    normalizer = Normalizer.fit(general)
+    path = critic_path(job, config, general, normalizer)
+    assert path == critic_path(dataclasses.replace(job, seed=3), config, general, normalizer)
+    relabelled = dataclasses.replace(general, label_reward=general.label_reward.clone())
+    relabelled.label_reward[0] += 1.0
+    assert critic_path(job, config, relabelled, normalizer) != path
+    text = dataclasses.replace(general, labels=["x", *general.labels[1:]])
+    assert critic_path(job, config, text, normalizer) != path
+    shifted = Normalizer.fit(general)
+    shifted.obs_mean += 1e-3
+    assert critic_path(job, config, general, shifted) != path
+    assert critic_path(job, dataclasses.replace(config, epochs=2), general, normalizer) != path
+
+
+def test_cells_whose_critic_misses_the_gate_get_a_dagger():
+    from lcgym_algos.bench import summarise
+
+    def record(algo, passed):
+        critic = None if passed is None else {"report": {"gate": {"passed": passed}}}
+        return {"task": "boxclose", "algo": algo, "seed": 0, "success": 0.5, "critic": critic}
+
+    records = [record("bc", None), record("lc-bc-reward", False), record("lc-bc-classifier", True)]
+    table = render(summarise(records), "md")
+    rows = {line.split(" | ")[0].strip("| "): line for line in table.splitlines()}
+    assert "†" in rows["lc-bc-reward"] and "†" not in rows["lc-bc-classifier"]
+    assert "†" not in rows["bc"] and "misses the critic gate" in table
+    assert "\\dagger" in render(summarise(records), "tex")

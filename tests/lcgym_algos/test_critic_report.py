@@ -1,0 +1,93 @@
+"""The critic report: keys and ranges, a critic that must pass the gate, one that must fail."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from lcgym.core.task import get_task
+from lcgym_algos.critics import ClassifierConfig, RewardConfig, make_critic
+from lcgym_algos.critics.report import (
+    auc,
+    balanced_accuracy,
+    critic_report,
+    flip_optimality,
+    format_report,
+)
+from lcgym_algos.data import Normalizer
+
+TASK = get_task("boxclose")
+
+
+def test_metrics_on_known_cases():
+    truth = np.array([0, 0, 1, 1])
+    assert balanced_accuracy(truth, np.array([0, 0, 1, 1])) == 1.0
+    assert balanced_accuracy(truth, np.array([1, 1, 1, 1])) == 0.5
+    assert balanced_accuracy(truth, np.array([-1, 0, 1, -1])) == 0.5  # unparsed = wrong
+    assert auc(truth, np.array([0.1, 0.2, 0.3, 0.4])) == 1.0
+    assert auc(truth, np.array([0.4, 0.3, 0.2, 0.1])) == 0.0
+    assert auc(truth, np.ones(4)) == 0.5
+    assert math.isnan(auc(np.ones(3, dtype=int), np.zeros(3)))
+
+
+def test_flipped_label_has_the_other_optimality_and_the_same_rest(tiny_data):
+    _, general = tiny_data
+    schema = TASK.schema
+    for text, codes in zip(general.labels[:200], general.codes[:200].numpy(), strict=True):
+        flipped = flip_optimality(schema, text)
+        assert flipped is not None and flipped != text
+        parsed = schema.parse(flipped)
+        assert parsed[1] == 1 - codes[1]
+        assert np.array_equal(np.delete(parsed, 1), np.delete(codes, 1))
+
+
+def _oracle_classifier(general):
+    """Trained on purpose: long enough on the tiny data that <A> is learnt (with features).
+
+    It trains on all of D_G (``in_sample``): the report's held-out split is then seen data,
+    which is the point here (a critic that fits <A> must pass the gate's arithmetic)."""
+    config = ClassifierConfig(hidden=(64, 64), steps=1500, batch_size=64, lr=3e-3, features=True)
+    generator = torch.Generator().manual_seed(0)
+    critic = make_critic(config, "boxclose", general.labels, generator)
+    normalizer = Normalizer.fit(general)
+    critic.fit(general, normalizer, generator, progress=False)
+    return critic, normalizer
+
+
+@pytest.mark.parametrize("kind", ["reward", "classifier"])
+def test_report_keys_and_ranges_and_an_untrained_critic_fails_the_gate(tiny_data, kind):
+    expert, general = tiny_data
+    config = RewardConfig(hidden=(16,)) if kind == "reward" else ClassifierConfig(hidden=(16,))
+    generator = torch.Generator().manual_seed(0)
+    critic = make_critic(config, "boxclose", general.labels, generator)
+    normalizer = Normalizer.fit(general)
+    critic.freeze()  # untrained
+    report = critic_report(
+        critic, general, expert, normalizer, TASK, torch.Generator().manual_seed(1), max_expert=50
+    )
+    held = report["held_out"]
+    assert report["kind"] == kind and report["in_sample"]
+    assert 0 <= held["a_base_rate"] <= 1 and 0 <= held["a_balanced_accuracy"] <= 1
+    assert 0 <= held["a_auc"] <= 1 and 0 <= held["t_accuracy"] <= 1
+    if kind == "classifier":
+        assert set(held["m"]) == {"gripper", "x", "y", "z"}
+    assert set(report["perturbation"]["sigmas"]) == {"0.02", "0.05", "0.1", "0.2"}
+    for row in report["perturbation"]["sigmas"].values():
+        assert -1 <= row["cosine"] <= 1 and 0 <= row["worse_share"] <= 1
+        assert 0 <= row["oracle_agreement"] <= 1
+    assert report["perturbation"]["oracle"] == "kinematic <A>"
+    assert not report["gate"]["passed"]
+    assert "Gate (misses)" in format_report(report)
+
+
+def test_a_critic_trained_on_purpose_passes_the_gate(tiny_data):
+    expert, general = tiny_data
+    critic, normalizer = _oracle_classifier(general)
+    report = critic_report(
+        critic, general, expert, normalizer, TASK, torch.Generator().manual_seed(1), max_expert=200
+    )
+    gate = report["gate"]
+    assert gate["a_balanced_accuracy"] >= 0.9, format_report(report)
+    assert gate["cosine"] >= 0.5, format_report(report)
+    assert gate["passed"]
