@@ -5,11 +5,16 @@
 Parts:
 * labelling: labelled env steps/s ÷ raw base-env steps/s (same actions, same seeds); goal ≥ 0.8
 * relabel:   label generator applied to a stored dataset, labels/s
-* critique:  LC-BC updates/s with the cached expert critic loss ÷ recomputed (goal ≥ 1.8) and
-             LC-BC ÷ BC per update, tiny captioner (and smollm2-135m with --smollm2)
+* critique:  LC-BC updates/s of the captioner's paths side by side: the old full pass with one
+             hinge, the new frozen fast path (cached instruction keys/values, label-position
+             logits, length groups; goal ≥ 2× the old), the hinge per 16 with m = all / 4 / 2
+             micro-batches, the recomputed expert loss, and BC; with each path's L_LC and
+             ∂L_LC/∂â against the old path's on one batch (tiny; smollm2-135m with --smollm2)
 * loop:      BC ``fit`` steps/s ÷ a minimal hand-written torch loop (same MLP, batches); goal ≥ 0.9
 * dp:        DP action latency, DDPM (100 steps) vs DDIM (10 steps), with each one's success
 * parking-obs: Parking base env with lcgym's numpy observation ÷ highway-env's pandas path
+* critique-profile: torch.profiler breakdown of an LC-BC update (batch 128), old path vs new
+* budget:    per-run cost (critic, policy updates, evaluations) of every learner of --protocol
 Prints Markdown; one torch thread throughout.
 """
 
@@ -34,6 +39,14 @@ def timed(fn, *args) -> float:
     start = time.perf_counter()
     fn(*args)
     return time.perf_counter() - start
+
+
+def timed_both(fn, *args) -> tuple[float, float]:
+    """(wall seconds, this process's CPU seconds) of ``fn(*args)``; with one torch thread the
+    CPU time is what the work cost, even when other processes share the core."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    fn(*args)
+    return time.perf_counter() - wall, time.process_time() - cpu
 
 
 def _drive(env: gym.Env, actions: np.ndarray, horizon: int) -> None:
@@ -95,37 +108,85 @@ def relabelling(tasks: list[str], root: str, episodes: int) -> list[str]:
     return rows
 
 
-def _updates_per_second(learner, expert, n: int, rounds: int) -> float:
-    batches = expert_batches(learner, expert)
-    optimizer = learner.optimizers()["policy"]
+def task_data(task: str, kind: str, root: str, version: int | None = None):
+    """D_E / D_G of ``task``; ``version`` reads ``lcgym/<task>/<kind>-v<version>`` instead of
+    the task's current dataset version (e.g. an older full-size build)."""
+    if version is None:
+        return load_task_data(task, kind, root)
+    import minari
 
-    def go() -> None:
-        for _ in range(n):
-            optimizer.zero_grad(set_to_none=True)
-            learner.losses(next(batches))["loss"].backward()
-            optimizer.step()
+    from lcgym.data.episodes import load_episodes as episodes_of
+    from lcgym_algos.data import TransitionData
 
-    go()  # warm-up
-    return n * rounds / sum(timed(go) for _ in range(rounds))
+    spec = lcgym.get_task(task)
+    with use_datasets_root(datasets_root(root)):
+        dataset = minari.load_dataset(f"lcgym/{spec.name}/{kind}-v{version}")
+    return TransitionData.from_episodes(spec, episodes_of(dataset))
 
 
-def critique(task: str, root: str, updates: int, rounds: int, smollm2: bool) -> list[str]:
-    """Per-update throughput; D_E is cut to 512 transitions (the one-off cache pass over D_E is
-    not part of an update) and the captioner is barely trained (speed does not depend on it)."""
-    expert = load_task_data(task, "expert", root)
+def _update(learner, batches, optimizer) -> None:
+    optimizer.zero_grad(set_to_none=True)
+    learner.losses(next(batches))["loss"].backward()
+    optimizer.step()
+
+
+def _run(learner, batches, optimizer, n: int) -> None:
+    for _ in range(n):
+        _update(learner, batches, optimizer)
+
+
+CRITIQUE_PATHS = {
+    # name: (captioner fast path, lc_group, lc_microbatches, recompute expert loss)
+    "old: full pass, one hinge": (False, 0, 0, False),
+    "new: one hinge": (True, 0, 0, False),
+    "new: hinge per 16, m = all": (True, 16, 0, False),
+    "new: m = 4": (True, 16, 4, False),
+    "new: m = 2": (True, 16, 2, False),
+    "new: m = all, expert loss recomputed": (True, 16, 0, True),
+}
+
+
+def _set_path(learner, path: tuple[bool, int, int, bool]) -> None:
+    fast, group, microbatches, recompute = path
+    learner.critic.prefix_cache = fast
+    learner.config.lc_group, learner.config.lc_microbatches = group, microbatches
+    learner.critique.recompute = recompute
+
+
+def _critique_loss(learner, batch: dict, path: tuple[bool, int, int, bool]):
+    """(L_LC, ∂L_LC/∂â) of ``batch`` at the policy's actions under ``path``."""
+    _set_path(learner, path)
+    action = learner.policy(batch["obs"]).detach().requires_grad_(True)
+    config = learner.config
+    lc = learner.critique.loss(
+        batch["index"], batch["obs"], action, None, config.lc_group, config.lc_microbatches
+    )
+    (grad,) = torch.autograd.grad(lc, action)
+    return lc.detach(), grad
+
+
+def critique(
+    task: str, root: str, updates: int, rounds: int, smollm2: bool, version: int | None
+) -> list[str]:
+    """LC-BC updates/s, old captioner path vs new, side by side (interleaved rounds, one
+    learner and one captioner; every path's setting applied before its timed segment).
+
+    D_E is cut to 512 transitions (the one-off cache pass over D_E is not part of an update) and
+    the captioner is barely trained (speed does not depend on its weights). The loss columns
+    compare each path's L_LC and ∂L_LC/∂â on one batch with the old path's (same grouping)."""
+    expert = task_data(task, "expert", root, version)
     expert = expert.subset(torch.arange(len(expert)) < 512)
-    general = load_task_data(task, "general", root)
+    general = task_data(task, "general", root, version)
     general = general.subset(torch.arange(len(general)) < 2048)
     rows = [
-        "| captioner | BC upd/s | LC-BC cached upd/s | LC-BC recomputed upd/s | "
-        "cached ÷ recomputed | LC-BC ÷ BC |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| captioner | path | upd/s | ÷ old | upd/CPU-s | ÷ old | ÷ BC | max |ΔL_LC| | "
+        "max |Δ∂L_LC/∂â| |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     backbones = ["tiny"] + (["smollm2-135m"] if smollm2 else [])
-    bc = make_learner("bc", task=task, device="cpu", batch_size=128)
-    bc.fit(expert, general, steps=1, progress=False)
     for backbone in backbones:
         small = backbone != "tiny"
+        batch_size = 16 if small else 128
         n = 2 if small else updates
         critic = {
             "critic.backbone": backbone,
@@ -134,34 +195,225 @@ def critique(task: str, root: str, updates: int, rounds: int, smollm2: bool) -> 
             "critic.batch_size": 16,
             "critic.projector_batch_size": 16,
         }
-        cached = make_learner(
-            "lc-bc",
-            task=task,
-            device="cpu",
-            batch_size=16 if small else 128,
-            grad_accum=1,
-            **critic,
+        learner = make_learner(
+            "lc-bc", task=task, device="cpu", batch_size=batch_size, grad_accum=1, **critic
         )
-        cached.fit(expert, general, steps=1, progress=False)
-        recomputed = make_learner(
-            "lc-bc",
-            task=task,
-            device="cpu",
-            batch_size=16 if small else 128,
-            grad_accum=1,
-            recompute_expert_loss=True,
-            **critic,
-        )
-        recomputed.critic = cached.critic
-        recomputed.fit(expert, general, steps=1, progress=False)
-        bc.config.batch_size = 16 if small else 128
-        r_bc = _updates_per_second(bc, expert, n * 5, rounds)
-        r_cached = _updates_per_second(cached, expert, n, rounds)
-        r_recomputed = _updates_per_second(recomputed, expert, n, rounds)
+        learner.fit(expert, general, steps=1, progress=False)
+        bc = make_learner("bc", task=task, device="cpu", batch_size=batch_size)
+        bc.fit(expert, general, steps=1, progress=False)
+        paths = dict(CRITIQUE_PATHS)
+        if small:  # batch 16 is one group: m and the grouping do not apply
+            paths = {k: v for k, v in paths.items() if not v[0] or (v[1], v[2]) == (16, 0)}
+        batch = next(expert_batches(learner, expert))
+        diffs = {}
+        for name, path in paths.items():
+            lc, grad = _critique_loss(learner, batch, path)
+            ref_lc, ref_grad = _critique_loss(learner, batch, (False, *path[1:3], False))
+            diffs[name] = (float((lc - ref_lc).abs()), float((grad - ref_grad).abs().max()))
+        streams = {name: expert_batches(learner, expert) for name in paths}
+        optimizer = learner.optimizers()["policy"]
+        bc_stream, bc_optimizer = expert_batches(bc, expert), bc.optimizers()["policy"]
+        _run(bc, bc_stream, bc_optimizer, 1)  # warm-up
+        for name, path in paths.items():
+            _set_path(learner, path)
+            _run(learner, streams[name], optimizer, 1)
+        seconds = {name: [0.0, 0.0] for name in ["BC", *paths]}
+        for _ in range(rounds):
+            wall, cpu = timed_both(_run, bc, bc_stream, bc_optimizer, n * 5)
+            seconds["BC"][0] += wall / 5
+            seconds["BC"][1] += cpu / 5
+            for name, path in paths.items():
+                _set_path(learner, path)
+                wall, cpu = timed_both(_run, learner, streams[name], optimizer, n)
+                seconds[name][0] += wall
+                seconds[name][1] += cpu
+        rate = {name: (n * rounds / w, n * rounds / c) for name, (w, c) in seconds.items()}
+        old = rate["old: full pass, one hinge"]
+        bc_rate = rate["BC"]
         rows.append(
-            f"| {backbone} (batch {bc.config.batch_size}) | {r_bc:.1f} | {r_cached:.2f} | "
-            f"{r_recomputed:.2f} | {r_cached / r_recomputed:.2f} | {r_cached / r_bc:.3f} |"
+            f"| {backbone} (batch {batch_size}) | BC | {bc_rate[0]:.1f} | | {bc_rate[1]:.1f} "
+            "| | | | |"
         )
+        for name in paths:
+            wall, cpu = rate[name]
+            d_lc, d_grad = diffs[name]
+            rows.append(
+                f"| | {name} | {wall:.2f} | {wall / old[0]:.2f} | {cpu:.2f} | {cpu / old[1]:.2f} "
+                f"| {wall / bc_rate[0]:.3f} | {d_lc:.1e} | {d_grad:.1e} |"
+            )
+    return rows
+
+
+PROFILE_GROUPS = {
+    "matmul (linear layers, lm_head)": ("aten::mm", "aten::addmm", "aten::bmm", "aten::matmul"),
+    "attention kernel": ("scaled_dot_product",),
+    "log-softmax / cross-entropy": ("log_softmax", "nll_loss", "cross_entropy"),
+    "elementwise (RoPE, RMSNorm, SiLU, residuals)": (
+        "aten::mul", "aten::add", "aten::neg", "aten::pow", "aten::rsqrt", "aten::mean",
+        "aten::div", "aten::silu", "aten::gelu", "aten::sub", "aten::sum", "aten::where",
+        "aten::clamp", "aten::cos", "aten::sin", "aten::exp", "aten::masked_fill",
+    ),
+    "copies, zero-fills, concatenation, indexing": (
+        "aten::copy_", "aten::fill_", "aten::zero_", "aten::cat", "aten::index", "aten::nonzero",
+        "aten::index_add", "aten::repeat_interleave", "aten::sort", "aten::argsort",
+        "aten::embedding", "aten::gather", "aten::scatter", "aten::_to_copy",
+    ),
+    "optimizer (Adam)": (
+        "Optimizer.step", "_foreach", "aten::lerp", "aten::addcmul", "aten::addcdiv",
+    ),
+}  # fmt: skip
+
+
+def _profile_groups(fn) -> dict[str, float]:
+    """Self CPU milliseconds of ``fn()`` per group of :data:`PROFILE_GROUPS` (+ ``other``)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        fn()
+    totals = dict.fromkeys([*PROFILE_GROUPS, "other ops"], 0.0)
+    for event in prof.key_averages():
+        group = next(
+            (g for g, keys in PROFILE_GROUPS.items() if any(k in event.key for k in keys)),
+            "other ops",
+        )
+        totals[group] += event.self_cpu_time_total / 1000
+    return totals
+
+
+def critique_profile(task: str, root: str, updates: int, version: int | None) -> list[str]:
+    """torch.profiler breakdown of LC-BC updates (batch 128, tiny captioner of the CPU
+    protocol), old path vs new, in ms per update (self CPU time; wall time per update too)."""
+    expert = task_data(task, "expert", root, version)
+    expert = expert.subset(torch.arange(len(expert)) < 512)
+    general = task_data(task, "general", root, version)
+    general = general.subset(torch.arange(len(general)) < 2048)
+    critic = {"critic.projector_steps": 2, "critic.steps": 2}
+    learner = make_learner("lc-bc", task=task, device="cpu", batch_size=128, grad_accum=1, **critic)
+    learner.fit(expert, general, steps=1, progress=False)
+    lengths = learner.critique.targets["mask"].sum(dim=1).float()
+    optimizer = learner.optimizers()["policy"]
+    paths = {"old": CRITIQUE_PATHS["old: full pass, one hinge"]}
+    paths["new"] = CRITIQUE_PATHS["new: hinge per 16, m = all"]
+    columns = {}
+    for name, path in paths.items():
+        _set_path(learner, path)
+        stream = expert_batches(learner, expert)
+        _run(learner, stream, optimizer, 2)
+        wall = timed(_run, learner, stream, optimizer, updates)
+        groups = _profile_groups(lambda s=stream: _run(learner, s, optimizer, updates))
+        columns[name] = {
+            **{g: t / updates for g, t in groups.items()},
+            "wall": 1000 * wall / updates,
+        }
+    rows = [
+        f"instruction: {len(learner.critic.instruction_ids)} tokens; label + <eos>: mean "
+        f"{lengths.mean():.1f}, max {lengths.max():.0f} tokens; {updates} updates per path",
+        "",
+        "| ms per update | old | new |",
+        "|---|---:|---:|",
+    ]
+    for group in [*PROFILE_GROUPS, "other ops"]:
+        rows.append(f"| {group} | {columns['old'][group]:.1f} | {columns['new'][group]:.1f} |")
+    total = {name: sum(v for k, v in col.items() if k != "wall") for name, col in columns.items()}
+    rows.append(f"| total self CPU (profiled) | {total['old']:.1f} | {total['new']:.1f} |")
+    wall = {name: col["wall"] for name, col in columns.items()}
+    rows.append(f"| wall time (not profiled) | {wall['old']:.1f} | {wall['new']:.1f} |")
+    return rows
+
+
+BUDGET_EXTRA = {
+    "lc-bc m = 4": ("lc-bc", 4),
+    "lc-bc m = 2": ("lc-bc", 2),
+    "lc-dp m = 2": ("lc-dp", 2),
+}
+"""Rows beyond the protocol's learners: LC-BC / LC-DP with the critique on m micro-batches."""
+
+
+def _fit_seconds(learner, expert, general, steps: int) -> float:
+    """CPU seconds of ``learner.fit`` up to ``steps`` (critic training, D_E cache, updates)."""
+    start = time.process_time()
+    learner.fit(expert, general, steps=steps, progress=False)
+    return time.process_time() - start
+
+
+def _update_seconds(learner, expert, general, updates: int) -> float:
+    """CPU seconds per ``train_step`` (the loop's update, gradient accumulation included)."""
+    from lcgym_algos.loop import Batches
+
+    batches = Batches(learner, {"expert": expert, "general": general, "dataset": general})
+    learner.train_step(batches)  # warm-up
+    start = time.process_time()
+    for _ in range(updates):
+        learner.train_step(batches)
+    return (time.process_time() - start) / updates
+
+
+def budget(task: str, root: str, protocol: str, version: int | None) -> list[str]:
+    """Per-run CPU seconds of every learner of ``protocol`` (seed 0), from short timed pieces
+    (process CPU time, one torch thread: what a run costs on an idle core):
+
+    critic = fixed part + stage steps × measured seconds per step (captioner: both stages);
+    policy = measured seconds per update (the loop's ``fit``, after one warm-up update) ×
+    the protocol's updates; evaluation = 10 timed episodes × 5 per evaluation × (updates /
+    eval_every + 1, the final one).
+    """
+    from lcgym_algos.bench.runner import load_protocol
+    from lcgym_algos.sampling import epochs_to_steps
+
+    spec = load_protocol(protocol)
+    expert = task_data(task, "expert", root, version)
+    general = task_data(task, "general", root, version)
+    rows = [
+        "| learner | critic s | s / update | updates | policy s | evaluation s | run s |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    names = {name: (name, None) for name in spec.algos} | BUDGET_EXTRA
+    for label, (name, microbatches) in names.items():
+        overrides = {**spec.overrides(name), "device": "cpu", "log_every": 10**9}
+        if microbatches is not None:
+            overrides["lc_microbatches"] = microbatches
+
+        def make(overrides=overrides, name=name, **extra):
+            return make_learner(name, task=task, **{**overrides, **extra})
+
+        def critic_fit(**steps) -> float:
+            return _fit_seconds(make(**steps), expert, general, 1)
+
+        config = make().config
+        critic, critic_s = config.critic, 0.0
+        short = {}
+        if critic is not None and critic.kind == "captioner":
+            n1 = epochs_to_steps(
+                critic.projector_epochs,
+                len(general),
+                critic.projector_batch_size * critic.projector_grad_accum,
+            )
+            n2 = epochs_to_steps(critic.epochs, len(general), critic.batch_size * critic.grad_accum)
+            short = {"critic.projector_steps": 1, "critic.steps": 1}
+            base = critic_fit(**short)
+            one = critic_fit(**{**short, "critic.projector_steps": 11})
+            two = critic_fit(**{**short, "critic.steps": 11})
+            critic_s = base + (n1 - 1) * (one - base) / 10 + (n2 - 1) * (two - base) / 10
+        elif critic is not None:
+            n = critic.total_steps(len(general))
+            short = {"critic.steps": 1}
+            base = critic_fit(**short)
+            critic_s = base + (n - 1) * (critic_fit(**{"critic.steps": 51}) - base) / 50
+        learner = make(**short)
+        learner.fit(expert, general, steps=1, progress=False)
+        k = 20 if getattr(critic, "kind", "") == "captioner" else 30 if "dp" in name else 300
+        per_update = _update_seconds(learner, expert, general, k)
+        updates = learner.total_steps(len(expert))
+        start = time.process_time()
+        evaluate(learner, episodes=10)
+        evaluations = (updates // spec.eval_every if spec.eval_every else 0) + 1
+        eval_s = (time.process_time() - start) * spec.episodes / 10 * evaluations
+        policy_s = per_update * updates
+        rows.append(
+            f"| {label} | {critic_s:.0f} | {per_update:.4f} | {updates} | {policy_s:.0f} | "
+            f"{eval_s:.0f} | {critic_s + policy_s + eval_s:.0f} |"
+        )
+        print(rows[-1], flush=True)
     return rows
 
 
@@ -239,6 +491,11 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--smollm2", action="store_true", help="also time the 135M captioner")
     parser.add_argument("--dp-steps", type=int, default=3000)
+    parser.add_argument(
+        "--dataset-version", type=int, default=None, help="read <kind>-vN datasets (critique)"
+    )
+    parser.add_argument("--updates", type=int, default=20, help="LC-BC updates per round")
+    parser.add_argument("--protocol", default="cpu", help="protocol whose runs budget times")
     parser.add_argument("--episodes", type=int, default=50)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -247,10 +504,16 @@ def main() -> None:
     sections = {
         "labelling": lambda: labelling(tasks, 300, args.rounds),
         "relabel": lambda: relabelling(tasks, args.root, 300),
-        "critique": lambda: critique(tasks[-1], args.root, 20, args.rounds, args.smollm2),
+        "critique": lambda: critique(
+            tasks[-1], args.root, args.updates, args.rounds, args.smollm2, args.dataset_version
+        ),
         "loop": lambda: loop(tasks[-1], args.root, 500, args.rounds),
         "dp": lambda: dp(tasks[-1], args.root, args.dp_steps, args.episodes),
         "parking-obs": lambda: parking_observation(300, args.rounds),
+        "critique-profile": lambda: critique_profile(
+            tasks[-1], args.root, args.updates, args.dataset_version
+        ),
+        "budget": lambda: budget(tasks[-1], args.root, args.protocol, args.dataset_version),
     }
     for part in parts:
         print(f"\n### {part}\n")

@@ -1,7 +1,8 @@
 """BC and LC-BC: an MLP policy trained with L_BC (+ λ L_LC through a frozen critic).
 
 L_BC = E_{(s, a^E) ~ D_E} ‖a^E − π_θ(s)‖²           (Eq. L_BC)
-LC-BC: L_BC + λ [L_critic(π_θ) − sg(L_critic(π_E))]_+  (Eq. L_LC)
+LC-BC: L_BC + λ [L_critic(π_θ) − sg(L_critic(π_E))]_+  (Eq. L_LC), the hinge per micro-batch
+of ``lc_group`` samples on ``lc_microbatches`` of them (see :mod:`lcgym_algos.critique`)
 
 Shapes: obs (B, O) normalized, actions (B, A) in [-1, 1].
 """
@@ -15,7 +16,6 @@ from torch import nn
 
 from lcgym_algos.base import GradientLearner
 from lcgym_algos.config import LearnerConfig
-from lcgym_algos.critique import critique_loss
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
 
@@ -61,8 +61,12 @@ class BCLearner(GradientLearner):
         bc = ((predicted - batch["action"]) ** 2).sum(dim=-1).mean()
         losses = {"loss": bc, "bc": bc}
         if self.critique is not None:
-            policy_ce = self.critique.policy_loss(batch["index"], batch["obs"], predicted)
-            expert_ce = self.critique.expert_loss(batch["index"])
-            lc = critique_loss(policy_ce, expert_ce)
+            lc = self.critique.loss(
+                batch["index"],
+                batch["obs"],
+                predicted,
+                group=self.config.lc_group,
+                microbatches=self.config.lc_microbatches,
+            )
             losses.update(loss=bc + self.config.lc_weight * lc, lc=lc)
         return losses

@@ -53,6 +53,16 @@ class LearnerConfig:
         lc_weight: λ of L + λ L_LC.
         recompute_expert_loss: evaluate the critic at the expert action every batch instead of
             caching it once (same loss, slower; kept for checking).
+        lc_group: samples per critique hinge, the paper's micro-batch (16): L_LC is the mean
+            over groups of ``lc_group`` consecutive samples of a forward pass of
+            [E_g ℓ(π_θ) − sg(E_g ℓ(π_E))]_+ (``lcgym_algos.critique``). With the paper's
+            batch 16 × ``grad_accum`` it is one group per pass (the paper's loss); 0 is one
+            hinge over the whole forward batch.
+        lc_microbatches: m, how many of a forward pass's groups the critique scores (the
+            first m; the batch is a random draw, so they are a random subset); 0 = all. The
+            policy loss (L_BC / L_DP) always uses the whole batch. m < all is an unbiased
+            estimate of the per-group loss and its gradient with more variance, at m/G of the
+            critic's cost. Counted per forward pass: per update when ``grad_accum`` is 1.
     """
 
     task: str = "boxclose"
@@ -69,6 +79,8 @@ class LearnerConfig:
     critic: Any = None
     lc_weight: float = 0.0
     recompute_expert_loss: bool = False
+    lc_group: int = 16
+    lc_microbatches: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

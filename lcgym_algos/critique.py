@@ -2,6 +2,18 @@
 
 L_LC(π_θ, π_E) = [ L_critic(π_θ) − sg(L_critic(π_E)) ]_+       (Eq. L_LC; batch expectations)
 
+The expectations are over the paper's micro-batch: it trains LC-BC / LC-DP with batches of 16
+and gradient accumulation, so the hinge is applied per 16 samples and the accumulated gradient
+is that of the mean of the micro-batch hinges. Inside a larger batch the same loss is the mean
+over groups g of ``group`` samples (:func:`critique_loss`)::
+
+    L_LC = 1/G Σ_g [ mean_{i∈g} w_i ℓ(s_i, π_θ(s_i)) − sg(mean_{i∈g} w_i ℓ(s_i, a^E_i)) ]_+
+
+(one hinge over a whole batch of 128 is a different loss: a gap of one group can be cancelled
+by another's surplus). Evaluating only the first m of the G groups (the batch is a random
+draw, so they are a random subset) is an unbiased estimate of this loss and of its gradient,
+with more variance, at m/G of the critic's cost (``LearnerConfig.lc_microbatches``).
+
 For LC-DP both expectations carry the weight ω^k = ᾱ_k / (1 − ᾱ_k) of each sample's diffusion
 step (Eqs. L̃_CE, L̃_LC). The critic is frozen, so L_critic at the expert action is a constant per
 sample: :class:`CritiqueTerm` computes it once for all of D_E and reuses it
@@ -17,13 +29,33 @@ from lcgym_algos.data import Normalizer, TransitionData, normalized_batch
 
 
 def critique_loss(
-    policy_loss: torch.Tensor, expert_loss: torch.Tensor, weight: torch.Tensor | None = None
+    policy_loss: torch.Tensor,
+    expert_loss: torch.Tensor,
+    weight: torch.Tensor | None = None,
+    group: int = 0,
 ) -> torch.Tensor:
-    """[E[w·ℓ(π_θ)] − sg(E[w·ℓ(π_E)])]_+ over a batch; ``weight`` defaults to 1."""
+    """Mean over groups of ``group`` samples of [E_g[w·ℓ(π_θ)] − sg(E_g[w·ℓ(π_E)])]_+ (Eq. L_LC).
+
+    ``policy_loss``, ``expert_loss`` and ``weight`` (default 1) are per sample, shape (B,);
+    consecutive runs of ``group`` samples are one micro-batch (the last may be shorter);
+    ``group`` 0 (or ≥ B) is one hinge over the whole batch. Returns a scalar.
+    """
     if weight is None:
         weight = torch.ones_like(policy_loss)
-    gap = (weight * policy_loss).mean() - (weight * expert_loss).detach().mean()
-    return torch.clamp(gap, min=0.0)
+    policy = weight * policy_loss
+    expert = (weight * expert_loss).detach()
+    size = group if 0 < group < len(policy) else len(policy)
+    pairs = zip(policy.split(size), expert.split(size), strict=True)
+    gaps = [p.mean() - e.mean() for p, e in pairs]
+    return torch.clamp(torch.stack(gaps), min=0.0).mean()
+
+
+def critique_rows(batch: int, group: int, microbatches: int) -> int:
+    """Rows of a batch of ``batch`` the critique sees: the first ``microbatches`` groups of
+    ``group`` (all rows when either is 0)."""
+    if group <= 0 or microbatches <= 0:
+        return batch
+    return min(batch, group * microbatches)
 
 
 class CritiqueTerm:
@@ -62,7 +94,7 @@ class CritiqueTerm:
 
     def expert_loss(self, index: torch.Tensor) -> torch.Tensor:
         """ℓ(s, a^E) of D_E rows ``index`` (B,), constant w.r.t. every trainable parameter."""
-        if self.cached is not None:
+        if self.cached is not None and not self.recompute:
             return self.cached[index.to(self.cached.device)]
         obs, action = self._expert_batch(index)
         with torch.no_grad():
@@ -73,3 +105,26 @@ class CritiqueTerm:
     ) -> torch.Tensor:
         """ℓ(s, â) of D_E rows ``index`` at normalized actions (B,); grads reach ``action``."""
         return self.critic.loss(obs, action, take(self.targets, index, self.device))
+
+    def loss(
+        self,
+        index: torch.Tensor,
+        obs: torch.Tensor,
+        action: torch.Tensor,
+        weight: torch.Tensor | None = None,
+        group: int = 0,
+        microbatches: int = 0,
+    ) -> torch.Tensor:
+        """L_LC (Eq. L_LC; Eq. L̃_LC with ``weight`` = ω^k) of a batch: per-group hinges.
+
+        ``index`` (B,) D_E rows, ``obs`` (B, O) and ``action`` (B, A) normalized (gradients
+        reach ``action``), ``weight`` (B,). Only the first ``microbatches`` groups of ``group``
+        rows are scored (0: all); the critic runs on those rows only. Returns a scalar.
+        """
+        rows = critique_rows(len(index), group, microbatches)
+        if rows < len(index):
+            index, obs, action = index[:rows], obs[:rows], action[:rows]
+            weight = None if weight is None else weight[:rows]
+        return critique_loss(
+            self.policy_loss(index, obs, action), self.expert_loss(index), weight, group
+        )

@@ -20,7 +20,6 @@ from torch import nn
 
 from lcgym_algos.base import GradientLearner
 from lcgym_algos.config import LearnerConfig
-from lcgym_algos.critique import critique_loss
 from lcgym_algos.data import TransitionData, normalized_batch
 from lcgym_algos.evaluation import PlanningSession
 from lcgym_algos.init import init_weights
@@ -309,9 +308,14 @@ class DPLearner(GradientLearner):
             a0 = self.schedule.reconstruct(xk, eps, k)[:, 0]
             omega = self.schedule.omega(k)
             state = obs[:, -1]
-            policy_ce = self.critique.policy_loss(batch["index"], state, a0)
-            expert_ce = self.critique.expert_loss(batch["index"])
-            lc = critique_loss(policy_ce, expert_ce, omega)
+            lc = self.critique.loss(
+                batch["index"],
+                state,
+                a0,
+                omega,
+                group=self.config.lc_group,
+                microbatches=self.config.lc_microbatches,
+            )
             losses.update(loss=dp + self.config.lc_weight * lc, lc=lc)
         return losses
 

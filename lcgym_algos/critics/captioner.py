@@ -10,6 +10,23 @@ Token-level cross-entropy on the label (Eq. ℓ_CE)::
 
 Training is two-stage: the projector alone (backbone frozen), then the whole model.
 
+Frozen fast path (:attr:`Captioner.prefix_cache`, on by default). Once the captioner is frozen
+(eval mode, no trainable parameter: what the LC learners use), ℓ_CE is computed from
+
+* the instruction's keys/values, run once through the frozen LM and reused for every batch
+  (expanded over the batch as the LM's ``past_key_values``): the I constant positions are not
+  recomputed, nor backpropagated through;
+* the suffix ``[W(s, a)] [l_1 … l_{N−1}]`` only, at positions I, I + 1, …, with the rows of a
+  batch sorted by label length and cut into up to 3 groups, each padded to its own longest;
+* logits and log-softmax only at the label positions of each row (not at padding);
+* for Llama backbones (``tiny``, SmolLM2) the decoder layers called one by one
+  (:meth:`Captioner._llama_suffix`), so the first layer forms no gradient for the label rows'
+  projections (they do not depend on the action); other Llama-family backbones go through
+  the model's own forward with the instruction as ``past_key_values``.
+
+It is the same function as the full pass (tests compare ℓ and ∂ℓ/∂a); while the captioner
+trains (or has any trainable parameter), and for other backbones, the full pass is used.
+
 Backbones (``CaptionerConfig.backbone``):
 
 * ``"tiny"``: a small randomly initialised Llama-style model with a byte-level BPE tokenizer
@@ -23,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import inspect
 import os
 from pathlib import Path
 from typing import Any
@@ -40,6 +58,9 @@ from lcgym_algos.sampling import epochs_to_steps
 
 SMOLLM2_GGUF = "SmolLM2-135M-Instruct.Q4_1.gguf"
 PAD, EOS = "<pad>", "<eos>"
+CACHED_PREFIX_MODELS = ("llama", "mistral", "qwen2", "qwen3")
+"""``config.model_type`` of backbones whose logits are ``lm_head(base_model(x))`` and whose
+base model accepts a key/value cache: the frozen fast path of :meth:`Captioner.loss`."""
 
 
 @dataclasses.dataclass
@@ -164,6 +185,31 @@ def tiny_backbone(
     return init_weights(LlamaForCausalLM(llama), generator)
 
 
+def length_cuts(lengths: torch.Tensor, groups: int, min_rows: int) -> list[int]:
+    """Cut points of sorted ``lengths`` (B,) into ≤ ``groups`` (1–3) runs of ≥ ``min_rows``
+    rows that minimise Σ_run rows × longest (the positions of the padded runs); ``[]`` = one."""
+    n = len(lengths)
+    longest = lengths.to(torch.long)
+    best, cuts = int(n * longest[-1]), []
+    if groups < 2 or n < 2 * min_rows:
+        return cuts
+    i = torch.arange(min_rows, n - min_rows + 1)
+    if groups >= 2:
+        cost = i * longest[i - 1] + (n - i) * longest[-1]
+        k = int(cost.argmin())
+        if int(cost[k]) < best:
+            best, cuts = int(cost[k]), [int(i[k])]
+    if groups >= 3 and n >= 3 * min_rows:
+        a, b = i[:, None], i[None, :]
+        cost = a * longest[a - 1] + (b - a) * longest[b - 1] + (n - b) * longest[-1]
+        cost = torch.where(b - a >= min_rows, cost, torch.iinfo(torch.long).max)
+        k = int(cost.argmin())
+        if int(cost.flatten()[k]) < best:
+            row, col = divmod(k, len(i))
+            cuts = [int(i[row]), int(i[col])]
+    return cuts
+
+
 class Captioner(Critic):
     """μ_φ(l | s, a). Build with :meth:`create` (needs the label corpus for ``tiny``)."""
 
@@ -189,6 +235,16 @@ class Captioner(Critic):
         self.register_buffer("instruction_ids", torch.tensor(instruction, dtype=torch.long))
         self.eos_id = tokenizer.convert_tokens_to_ids(tokenizer.eos_token)
         self.pad_id = tokenizer.pad_token_id if tokenizer.pad_token_id is not None else self.eos_id
+        self.prefix_cache = True
+        """Use the frozen fast path (cached instruction keys/values, label-position logits)
+        when the captioner is frozen; ``False`` always runs the full pass (for comparisons)."""
+        self.length_buckets = 3
+        """Fast path: at most this many label-length groups per batch, 1–3 (1: one group)."""
+        self.bucket_rows = 16
+        """Fast path: at least this many rows per label-length group."""
+        self._all_parameters: list[nn.Parameter] | None = None
+        self._cache_kwarg: str | None = None
+        self._instruction_kv: tuple[tuple[int, ...], list[tuple[torch.Tensor, ...]]] | None = None
 
     @classmethod
     def create(
@@ -253,16 +309,175 @@ class Captioner(Critic):
         return torch.cat([instruction, token], dim=1)
 
     def loss(self, obs: torch.Tensor, action: torch.Tensor, targets: Targets) -> torch.Tensor:
-        """ℓ_CE per sample (B,): mean token cross-entropy of the label given (s, a)."""
+        """ℓ_CE per sample (B,): mean token cross-entropy of the label given (s, a) (Eq. ℓ_CE).
+
+        ``obs`` (B, O) and ``action`` (B, A) normalized; ``targets`` ``ids``/``mask`` (B, L).
+        Differentiable in ``action`` (and ``obs``); frozen, it takes the fast path.
+        """
         ids, mask = targets["ids"], targets["mask"]
         width = int(mask.sum(dim=1).max())
         ids, mask = ids[:, :width], mask[:, :width]
+        if self._fast_path():
+            return self._loss_cached(obs, action, ids, mask)
+        return self._loss_full(obs, action, ids, mask)
+
+    def _loss_full(
+        self, obs: torch.Tensor, action: torch.Tensor, ids: torch.Tensor, mask: torch.Tensor
+    ) -> torch.Tensor:
+        """The whole sequence through the LM, logits at every position (the reference path)."""
         prefix = self._prefix(obs, action)
         label_embeds = self.backbone.get_input_embeddings()(ids[:, :-1])
         logits = self.backbone(inputs_embeds=torch.cat([prefix, label_embeds], dim=1)).logits
         logits = logits[:, prefix.shape[1] - 1 :, :]  # position of the (s, a) token onward
         token_ce = F.cross_entropy(logits.transpose(1, 2), ids, reduction="none")
         return (token_ce * mask).sum(dim=1) / mask.sum(dim=1)
+
+    def _fast_path(self) -> bool:
+        return (
+            self.prefix_cache
+            and not self.training
+            and len(self.instruction_ids) > 0
+            and getattr(self.backbone.config, "model_type", "") in CACHED_PREFIX_MODELS
+            and not any(p.requires_grad for p in self._parameters_list())
+        )
+
+    def _parameters_list(self) -> list[nn.Parameter]:
+        if self._all_parameters is None:
+            self._all_parameters = list(self.parameters())
+        return self._all_parameters
+
+    def _base_kwarg(self) -> str:
+        """Name of the base model's cache argument (``cache`` from transformers 5.x)."""
+        if self._cache_kwarg is None:
+            names = inspect.signature(self.backbone.base_model.forward).parameters
+            self._cache_kwarg = "cache" if "cache" in names else "past_key_values"
+        return self._cache_kwarg
+
+    def _instruction_cache(self) -> list[tuple[torch.Tensor, ...]]:
+        """Per layer, the instruction's (key, value) of shape (1, H_kv, I, d) (computed once).
+
+        Recomputed whenever a weight changed in place (its version counter) or moved.
+        """
+        weights = self._parameters_list()
+        key = (
+            *(p._version for p in weights),
+            *(p.data_ptr() for p in weights),
+            self.instruction_ids.data_ptr(),
+        )
+        if self._instruction_kv is None or self._instruction_kv[0] != key:
+            from transformers import DynamicCache
+
+            with torch.no_grad():
+                embeds = self.backbone.get_input_embeddings()(self.instruction_ids)[None]
+                output = self.backbone.base_model(
+                    inputs_embeds=embeds, use_cache=True, **{self._base_kwarg(): DynamicCache()}
+                )
+                cache = getattr(output, "cache", None) or output.past_key_values
+                layers = [tuple(t for t in entry[:2]) for entry in cache]
+            self._instruction_kv = (key, layers)
+        return self._instruction_kv[1]
+
+    def _loss_cached(
+        self, obs: torch.Tensor, action: torch.Tensor, ids: torch.Tensor, mask: torch.Tensor
+    ) -> torch.Tensor:
+        """ℓ_CE (B,) from the cached instruction, rows grouped by label length.
+
+        Rows are sorted by label length and cut into at most :attr:`length_buckets` groups of
+        at least :attr:`bucket_rows` rows (the cuts that minimise the padded positions), each
+        trimmed to its own longest label, so short labels are not padded to the batch's
+        longest. Causal attention: a row's loss does not depend on its padding or its group.
+        """
+        counts = mask.sum(dim=1)
+        order = torch.argsort(counts, stable=True)
+        cuts = length_cuts(counts[order], self.length_buckets, self.bucket_rows)
+        if not cuts:
+            return self._suffix_loss(obs, action, ids, mask)
+        parts = []
+        for rows in order.tensor_split(cuts):
+            width = int(counts[rows].max())
+            parts.append(
+                self._suffix_loss(obs[rows], action[rows], ids[rows, :width], mask[rows, :width])
+            )
+        return torch.cat(parts)[torch.argsort(order)]
+
+    def _suffix_loss(
+        self, obs: torch.Tensor, action: torch.Tensor, ids: torch.Tensor, mask: torch.Tensor
+    ) -> torch.Tensor:
+        """ℓ_CE (B,): suffix ``[W(s, a)] [l_1 … l_{L−1}]`` after the cached instruction."""
+        b = len(obs)
+        token = self.projector(torch.cat([obs, action], dim=-1))[:, None, :]  # (B, 1, D)
+        label_embeds = self.backbone.get_input_embeddings()(ids[:, :-1])  # (B, L − 1, D)
+        if self.backbone.config.model_type == "llama":
+            hidden = self._llama_suffix(token, label_embeds, mask)
+        else:
+            from transformers import DynamicCache
+
+            prefix = self._instruction_cache()
+            past = DynamicCache(
+                [(k.expand(b, -1, -1, -1), v.expand(b, -1, -1, -1)) for k, v in prefix]
+            )
+            hidden = self.backbone.base_model(
+                inputs_embeds=torch.cat([token, label_embeds], dim=1),  # positions I … I + L − 1
+                use_cache=True,
+                **{self._base_kwarg(): past},
+            ).last_hidden_state[mask]
+        logits = self.backbone.get_output_embeddings()(hidden)  # (M, V), M label tokens
+        token_ce = F.cross_entropy(logits, ids[mask], reduction="none")
+        counts = mask.sum(dim=1)
+        rows = torch.repeat_interleave(torch.arange(b, device=ids.device), counts)
+        total = torch.zeros(b, dtype=token_ce.dtype, device=ids.device).index_add(0, rows, token_ce)
+        return total / counts
+
+    def _llama_suffix(
+        self, token: torch.Tensor, labels: torch.Tensor, mask: torch.Tensor
+    ) -> torch.Tensor:
+        """Final hidden states (M, D) of a Llama backbone at the M suffix positions in ``mask``.
+
+        ``token`` (B, 1, D) and ``labels`` (B, L − 1, D) are the suffix at positions I … I + L − 1.
+        The decoder layers of ``transformers``' Llama, called module by module: attention over
+        the cached instruction keys/values and the causal suffix, RoPE at the suffix positions.
+        In the first layer the label rows' norm and q/k/v projections are computed apart from
+        the (s, a) row (they do not depend on the action, so no gradient is formed for them);
+        after the last attention only the label positions go on (the MLP, the final norm).
+        """
+        from transformers.models.llama.modeling_llama import apply_rotary_pos_emb, repeat_kv
+
+        base = self.backbone.base_model
+        b, length = len(token), labels.shape[1] + 1
+        prefix = self._instruction_cache()
+        width = prefix[0][0].shape[2]
+        positions = torch.arange(width, width + length, device=token.device)[None]
+        cos, sin = base.rotary_emb(token, positions)
+        allowed = torch.ones(length, width + length, dtype=torch.bool, device=token.device)
+        allowed[:, width:] = torch.tril(allowed[:, width:])
+        x = torch.cat([token, labels], dim=1)
+        for layer, (past_k, past_v) in zip(base.layers, prefix, strict=True):
+            attention = layer.self_attn
+            heads_shape = (b, length, -1, attention.head_dim)
+            if layer is base.layers[0]:
+                normed = [layer.input_layernorm(token), layer.input_layernorm(labels)]
+                q, k, v = (
+                    torch.cat([proj(h) for h in normed], dim=1).view(heads_shape).transpose(1, 2)
+                    for proj in (attention.q_proj, attention.k_proj, attention.v_proj)
+                )
+            else:
+                normed = layer.input_layernorm(x)
+                q, k, v = (
+                    proj(normed).view(heads_shape).transpose(1, 2)
+                    for proj in (attention.q_proj, attention.k_proj, attention.v_proj)
+                )
+            q, k = apply_rotary_pos_emb(q, k, cos, sin)
+            k = torch.cat([past_k.expand(b, -1, -1, -1), k], dim=2)
+            v = torch.cat([past_v.expand(b, -1, -1, -1), v], dim=2)
+            groups = attention.num_key_value_groups
+            out = F.scaled_dot_product_attention(
+                q, repeat_kv(k, groups), repeat_kv(v, groups), allowed, scale=attention.scaling
+            )
+            x = x + attention.o_proj(out.transpose(1, 2).reshape(b, length, -1))
+            if layer is base.layers[-1]:
+                x = x[mask]
+            x = x + layer.mlp(layer.post_attention_layernorm(x))
+        return base.norm(x)
 
     def nll(self, obs: torch.Tensor, action: torch.Tensor, labels: list[str]) -> torch.Tensor:
         """ℓ_CE of given label strings for normalized (s, a); differentiable in ``action``."""

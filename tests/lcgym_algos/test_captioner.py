@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from lcgym_algos import make_learner
-from lcgym_algos.critics import CaptionerConfig, make_critic
+from lcgym_algos.critics import CaptionerConfig, make_critic, take
+from lcgym_algos.critics.captioner import length_cuts
 from lcgym_algos.data import Normalizer
 from lcgym_algos.loop import Batches
 from lcgym_algos.registry import learner_spec
@@ -103,3 +104,91 @@ def test_smollm2_backbone_loads_offline_and_scores_a_label(tmp_path, monkeypatch
     assert nll.shape == (2,) and torch.all(torch.isfinite(nll))
     nll.sum().backward()
     assert action.grad.abs().sum() > 0
+    # frozen: the fast path (cached instruction, label logits) scores the same. Over 30
+    # layers float32 rounding differs by ~1e-4 between the two; in float64 they agree, and
+    # the float32 fast path is within 1e-5 of the float64 value (the full pass: 2e-4)
+    critic.freeze()
+    targets = critic.encode(["You should fetch the lid.", "You should raise the lid."])
+    action = torch.linspace(-1, 1, 8).view(2, 4)
+    fast, fast_grad = _loss_and_grad(critic, obs, action, targets)
+    assert critic._fast_path() and critic._instruction_kv is not None
+    critic.double()
+    obs64, action64 = obs.double(), action.double()
+    fast64, fast64_grad = _loss_and_grad(critic, obs64, action64, targets)
+    critic.prefix_cache = False
+    full64, full64_grad = _loss_and_grad(critic, obs64, action64, targets)
+    torch.testing.assert_close(fast64, full64, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(fast64_grad, full64_grad, rtol=1e-8, atol=1e-10)
+    torch.testing.assert_close(fast, full64.float(), rtol=0, atol=2e-5)
+    torch.testing.assert_close(fast_grad, full64_grad.float(), rtol=0, atol=2e-5)
+
+
+def _loss_and_grad(critic, obs, action, targets):
+    action = action.detach().clone().requires_grad_(True)
+    loss = critic.loss(obs, action, targets)
+    (grad,) = torch.autograd.grad(loss.sum(), action)
+    return loss.detach(), grad
+
+
+def test_frozen_fast_path_equals_the_full_pass(tiny_captioner, tiny_data):
+    critic, normalizer, _ = tiny_captioner
+    _, general = tiny_data  # D_G: more rows and label lengths than the tiny D_E
+    critic.freeze()
+    index = torch.randperm(len(general), generator=torch.Generator().manual_seed(0))[:64]
+    targets = take(critic.targets(general), index, "cpu")
+    assert len(set(targets["mask"].sum(dim=1).tolist())) > 3  # labels of several lengths
+    obs = normalizer.obs(general.obs[index])
+    action = normalizer.action(general.action[index]) + 0.2 * torch.randn(
+        64, 4, generator=torch.Generator().manual_seed(1)
+    )
+    critic.prefix_cache = False
+    full, full_grad = _loss_and_grad(critic, obs, action, targets)
+    critic.prefix_cache = True
+    try:
+        for buckets, rows in ((1, 16), (2, 8), (3, 8), (3, 16)):
+            critic.length_buckets, critic.bucket_rows = buckets, rows
+            fast, fast_grad = _loss_and_grad(critic, obs, action, targets)
+            torch.testing.assert_close(fast, full, rtol=1e-5, atol=1e-5)
+            torch.testing.assert_close(fast_grad, full_grad, rtol=1e-4, atol=1e-7)
+        assert critic._instruction_kv is not None  # the fast path ran
+        # the generic transformers path (instruction as the model's key/value cache)
+        critic.backbone.config.model_type = "mistral"
+        try:
+            generic, generic_grad = _loss_and_grad(critic, obs, action, targets)
+        finally:
+            critic.backbone.config.model_type = "llama"
+        torch.testing.assert_close(generic, full, rtol=1e-5, atol=1e-5)
+        torch.testing.assert_close(generic_grad, full_grad, rtol=1e-4, atol=1e-7)
+        # weights changed in place (e.g. a loaded state): the cached prefix is recomputed
+        state = {k: v.clone() for k, v in critic.state_dict().items()}
+        with torch.no_grad():
+            critic.backbone.get_input_embeddings().weight.mul_(1.5)
+        changed, _ = _loss_and_grad(critic, obs, action, targets)
+        critic.prefix_cache = False
+        reference, _ = _loss_and_grad(critic, obs, action, targets)
+        torch.testing.assert_close(changed, reference, rtol=1e-5, atol=1e-5)
+    finally:
+        critic.load_state_dict(state)
+        critic.prefix_cache, critic.length_buckets, critic.bucket_rows = True, 3, 16
+
+
+def test_fast_path_only_when_frozen(tiny_captioner):
+    critic, _, _ = tiny_captioner
+    critic.freeze()
+    assert critic._fast_path()
+    critic.train()
+    assert not critic._fast_path()
+    critic.freeze()
+    critic.projector[0].weight.requires_grad_(True)
+    assert not critic._fast_path()
+    critic.freeze()
+
+
+def test_length_cuts_minimise_padded_positions():
+    lengths = torch.tensor([2] * 20 + [10] * 20 + [30] * 24)
+    assert length_cuts(lengths, 1, 8) == []
+    assert length_cuts(lengths, 2, 8) == [40]
+    assert length_cuts(lengths, 3, 8) == [20, 40]
+    assert length_cuts(lengths, 3, 30) == [34]  # ≥ 30 rows per group: 34 of length ≤ 10
+    assert length_cuts(torch.full((64,), 7), 3, 8) == []  # no gain: one group
+    assert length_cuts(lengths[:10], 3, 8) == []

@@ -102,3 +102,135 @@ def test_unet_predicts_noise_of_the_input_shape(dims, horizon):
     x = torch.zeros(4, horizon, 3)
     out = net(x, torch.tensor([0, 1, 2, 3]), torch.zeros(4, 5))
     assert out.shape == x.shape
+
+
+def _old_critique_loss(policy, expert, weight=None):
+    """The single-hinge loss before per-micro-batch hinges (kept here as the reference)."""
+    if weight is None:
+        weight = torch.ones_like(policy)
+    gap = (weight * policy).mean() - (weight * expert).detach().mean()
+    return torch.clamp(gap, min=0.0)
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+def test_one_group_is_bit_identical_to_the_single_hinge(weighted):
+    generator = torch.Generator().manual_seed(3)
+    for _ in range(20):
+        policy = (torch.rand(16, generator=generator) * 3).requires_grad_(True)
+        expert = torch.rand(16, generator=generator) * 3
+        weight = torch.rand(16, generator=generator) * 5 if weighted else None
+        new = critique_loss(policy, expert, weight, group=16)
+        (g_new,) = torch.autograd.grad(new, policy)
+        old = _old_critique_loss(policy, expert, weight)
+        (g_old,) = torch.autograd.grad(old, policy)
+        assert torch.equal(new, old) and torch.equal(g_new, g_old)
+        assert torch.equal(critique_loss(policy, expert, weight, group=0), old)
+
+
+def test_hinge_per_micro_batch_is_the_mean_of_the_group_hinges():
+    policy = torch.tensor([3.0, 3.0, 0.0, 0.0], requires_grad=True)
+    expert = torch.tensor([1.0, 1.0, 2.0, 2.0])
+    # groups of 2: [3 − 1]_+ = 2 and [0 − 2]_+ = 0 → 1; one hinge over 4: [1.5 − 1.5]_+ = 0
+    grouped = critique_loss(policy, expert, group=2)
+    assert float(grouped) == pytest.approx(1.0)
+    assert float(critique_loss(policy, expert, group=0)) == 0.0
+    grouped.backward()
+    torch.testing.assert_close(policy.grad, torch.tensor([0.25, 0.25, 0.0, 0.0]))
+    # a short last group is its own micro-batch
+    short = critique_loss(torch.tensor([2.0, 2.0, 5.0]), torch.tensor([1.0, 1.0, 1.0]), group=2)
+    assert float(short) == pytest.approx((1.0 + 4.0) / 2)
+
+
+def test_micro_batch_subset_scores_only_its_rows_and_is_unbiased(reward_critic, tiny_data):
+    critic, normalizer = reward_critic
+    expert, _ = tiny_data
+    term = CritiqueTerm(critic, expert, normalizer)
+    index = torch.randperm(len(expert), generator=torch.Generator().manual_seed(0))[:32]
+    obs = normalizer.obs(expert.obs[index])
+    action = (normalizer.action(expert.action[index]) + 0.3).clamp(-1, 1)
+    weight = torch.rand(32, generator=torch.Generator().manual_seed(1)) + 0.5
+    seen = []
+    original = critic.loss
+    critic.loss = lambda o, a, t: seen.append(len(o)) or original(o, a, t)
+    try:
+        part = term.loss(index, obs, action, weight, group=8, microbatches=2)
+    finally:
+        del critic.loss
+    assert seen == [16]
+    expected = critique_loss(
+        term.policy_loss(index[:16], obs[:16], action[:16]),
+        term.expert_loss(index[:16]),
+        weight[:16],
+        group=8,
+    )
+    assert torch.equal(part, expected)
+    # m = 1 averaged over which group comes first (a uniformly drawn group) = all 4 groups
+    full = term.loss(index, obs, action, weight, group=8)
+    assert float(full) > 0
+    singles = []
+    for g in range(4):
+        roll = torch.roll(torch.arange(32), -8 * g)
+        singles.append(
+            term.loss(index[roll], obs[roll], action[roll], weight[roll], group=8, microbatches=1)
+        )
+    torch.testing.assert_close(torch.stack(singles).mean(), full)
+    assert torch.equal(term.loss(index, obs, action, weight, group=8, microbatches=9), full)
+
+
+def test_lc_bc_at_batch_16_keeps_the_papers_loss_bit_for_bit(tiny_data):
+    from lcgym_algos import make_learner
+    from lcgym_algos.loop import Batches
+    from lcgym_algos.registry import learner_spec
+
+    expert, general = tiny_data
+    learner = make_learner(
+        "lc-bc",
+        task="boxclose",
+        device="cpu",
+        **{**learner_spec("lc-bc").tiny, "lc_weight": 10.0, "batch_size": 16},
+    )
+    learner.fit(expert, general, steps=1, progress=False)
+    assert learner.config.lc_group == 16 and learner.config.lc_microbatches == 0
+    batches = Batches(learner, {"expert": expert})
+    active = 0
+    for _ in range(3):
+        batch = batches.expert()
+        losses = learner.losses(batch)
+        new = torch.autograd.grad(losses["loss"], list(learner.policy.parameters()))
+        predicted = learner.policy(batch["obs"])
+        bc = ((predicted - batch["action"]) ** 2).sum(dim=-1).mean()
+        old_lc = _old_critique_loss(
+            learner.critique.policy_loss(batch["index"], batch["obs"], predicted),
+            learner.critique.expert_loss(batch["index"]),
+        )
+        old = bc + learner.config.lc_weight * old_lc
+        reference = torch.autograd.grad(old, list(learner.policy.parameters()))
+        assert torch.equal(losses["loss"], old) and torch.equal(losses["lc"], old_lc)
+        assert all(torch.equal(a, b) for a, b in zip(new, reference, strict=True))
+        active += float(old_lc) > 0
+    assert active  # the hinge was open, so the L_LC gradient was compared too
+
+
+def test_lc_dp_passes_omega_group_and_micro_batches(tiny_data, monkeypatch):
+    from lcgym_algos import make_learner
+    from lcgym_algos.loop import Batches
+    from lcgym_algos.registry import learner_spec
+
+    expert, general = tiny_data
+    learner = make_learner(
+        "lc-dp-reward",
+        task="boxclose",
+        device="cpu",
+        **{**learner_spec("lc-dp-reward").tiny, "lc_microbatches": 2},
+    )
+    learner.fit(expert, general, steps=1, progress=False)
+    calls = []
+    original = learner.critique.loss
+
+    def spy(index, obs, action, weight=None, group=0, microbatches=0):
+        calls.append((len(index), weight is not None, group, microbatches))
+        return original(index, obs, action, weight, group, microbatches)
+
+    monkeypatch.setattr(learner.critique, "loss", spy)
+    losses = learner.losses(Batches(learner, {"expert": expert}).expert())
+    assert calls == [(min(64, len(expert)), True, 16, 2)] and torch.isfinite(losses["lc"])
