@@ -232,4 +232,8 @@ class GradientLearner(Learner):
                 sums[key] = sums.get(key, 0.0) + float(value.detach()) / accum
         for optimizer in self.optimizers().values():
             optimizer.step()
+        self.after_update()
         return sums
+
+    def after_update(self) -> None:
+        """Called after every optimizer update, before ``step`` advances (e.g. EMA)."""

@@ -45,7 +45,9 @@ class LearnerConfig:
         steps: policy optimizer updates; 0 derives them from ``epochs``.
         batch_size: samples per forward pass.
         grad_accum: forward passes per optimizer update (effective batch = product).
-        lr: policy learning rate.
+        lr: policy learning rate (the base rate of every optimizer's param groups).
+        lr_schedule: ``"constant"`` or ``"cosine"`` (decay to 0 at the last update).
+        warmup_steps: linear learning-rate warm-up over this many updates (either schedule).
         eval_every: evaluate every this many steps (0: only at the end, if an evaluator is given).
         checkpoint_every: write a resumable checkpoint every this many steps (0: never).
         log_every: write a log row every this many steps.
@@ -73,6 +75,8 @@ class LearnerConfig:
     batch_size: int = 128
     grad_accum: int = 1
     lr: float = 1e-3
+    lr_schedule: str = "constant"
+    warmup_steps: int = 0
     eval_every: int = 0
     checkpoint_every: int = 0
     log_every: int = 50

@@ -11,6 +11,7 @@ Sampling: the full DDPM reverse process or DDIM with few steps (``sampler="ddim"
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import itertools
 import math
@@ -23,6 +24,7 @@ from lcgym_algos.config import LearnerConfig
 from lcgym_algos.data import TransitionData, normalized_batch
 from lcgym_algos.evaluation import PlanningSession
 from lcgym_algos.init import init_weights
+from lcgym_algos.schedule import EMA
 
 
 class DDPMSchedule(nn.Module):
@@ -210,6 +212,9 @@ class DPConfig(LearnerConfig):
         action_horizon: predicted actions executed before replanning at evaluation.
         sampler: ``"ddpm"`` (full reverse process) or ``"ddim"`` (fast, deterministic).
         sample_steps: DDIM steps.
+        ema: act with an exponential moving average of the weights (Chi et al.'s recipe; the
+            paper's DP family does not state one, so it is off by default).
+        ema_power / ema_max_decay: its warm-up decay 1 − (1 + k)^(−power), capped (0.75, 0.9999).
     """
 
     dims: tuple[int, ...] = (256, 512, 1024)
@@ -221,6 +226,9 @@ class DPConfig(LearnerConfig):
     sampler: str = "ddim"
     sample_steps: int = 10
     batch_size: int = 256
+    ema: bool = False
+    ema_power: float = 0.75
+    ema_max_decay: float = 0.9999
 
 
 def sequence_index(episode: torch.Tensor, offsets: range) -> torch.Tensor:
@@ -267,9 +275,27 @@ class DPLearner(GradientLearner):
             self.model.parameters(), lr=self.config.lr, weight_decay=1e-6
         )
         self._index_cache: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+        self.ema: EMA | None = None
+        if self.config.ema:
+            self.ema = EMA(
+                copy.deepcopy(self.model), self.config.ema_power, self.config.ema_max_decay
+            )
 
     def modules(self) -> dict[str, nn.Module]:
-        return {"model": self.model, "schedule": self.schedule}
+        modules = {"model": self.model, "schedule": self.schedule}
+        if self.ema is not None:
+            modules["ema_model"] = self.ema.average
+        return modules
+
+    def after_update(self) -> None:
+        """Fold the update into the EMA weights (update ``self.step``, 0-based)."""
+        if self.ema is not None:
+            self.ema.step(self.model, self.step)
+
+    @property
+    def acting_model(self) -> nn.Module:
+        """The noise predictor used to plan: the EMA weights when ``config.ema``."""
+        return self.ema.average if self.ema is not None else self.model
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {"model": self.optimizer}
@@ -332,16 +358,17 @@ class DPLearner(GradientLearner):
         x = row_noise(shape, generator).to(self.device)
         cond = obs.flatten(1)
         steps = self.schedule.steps
+        model = self.acting_model
         if self.config.sampler == "ddpm":
             for k in reversed(range(steps)):
                 kk = torch.full((b,), k, device=self.device, dtype=torch.long)
-                x = self.schedule.ddpm_step(x, self.model(x, kk, cond), k, generator)
+                x = self.schedule.ddpm_step(x, model(x, kk, cond), k, generator)
         else:
             ks = torch.linspace(steps - 1, 0, self.config.sample_steps).round().long().tolist()
             for i, k in enumerate(ks):
                 kk = torch.full((b,), k, device=self.device, dtype=torch.long)
                 k_prev = ks[i + 1] if i + 1 < len(ks) else -1
-                x = self.schedule.ddim_step(x, self.model(x, kk, cond), k, k_prev)
+                x = self.schedule.ddim_step(x, model(x, kk, cond), k, k_prev)
         return x.clamp(-1, 1)
 
     def session(self, n_envs: int) -> PlanningSession:

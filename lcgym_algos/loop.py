@@ -17,6 +17,7 @@ from tqdm.auto import tqdm
 
 from lcgym_algos.data import Normalizer, TransitionData
 from lcgym_algos.sampling import BatchSampler, epochs_to_steps
+from lcgym_algos.schedule import lr_factor, set_learning_rates
 
 if TYPE_CHECKING:
     from lcgym_algos.base import Learner
@@ -130,7 +131,16 @@ def fit(
         total=total, initial=learner.step, desc=learner.name, disable=None if progress else True
     )
     started = time.perf_counter()
+    optimizers = list(learner.optimizers().values())
+    scheduled = config.lr_schedule != "constant" or config.warmup_steps > 0
+    # the schedule spans the configured run, so a run stopped early (``steps``) resumes exactly
+    horizon = learner.total_steps(n)
     while learner.step < total:
+        if scheduled:
+            set_learning_rates(
+                optimizers,
+                lr_factor(learner.step, horizon, config.lr_schedule, config.warmup_steps),
+            )
         sums = learner.train_step(batches)
         learner.step += 1
         bar.update(1)
