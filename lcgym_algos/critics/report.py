@@ -413,7 +413,9 @@ def critic_report(
     Args:
         critic: a trained critic (any kind); left frozen, in eval mode.
         general: D_G (all of it: the held-out episodes are re-derived from the critic's
-            ``holdout``/``split_seed``, or :data:`REPORT_HOLDOUT` with ``in_sample`` True).
+            ``holdout``/``split_seed``, or :data:`REPORT_HOLDOUT` with ``in_sample`` True
+            when it trained on all of D_G: ``holdout`` 0, or a ``fit`` that ignores it
+            unless the critic class sets ``honours_holdout``).
         expert: D_E (the perturbation states).
         normalizer: the normaliser the critic was trained with.
         task: the task (label schema, <A> rule).
@@ -427,7 +429,10 @@ def critic_report(
         base rates), ``perturbation`` (per σ), ``gate``.
     """
     critic.freeze()
-    fraction = critic.config.holdout or REPORT_HOLDOUT
+    # A critic whose own fit ignores ``holdout`` (today's captioner) trained on all of D_G.
+    honours = type(critic).fit is Critic.fit or bool(getattr(critic, "honours_holdout", False))
+    in_sample = critic.config.holdout <= 0.0 or not honours
+    fraction = (critic.config.holdout if honours else 0.0) or REPORT_HOLDOUT
     _, held_mask = holdout_split(general, fraction, critic.config.split_seed)
     held_rows = torch.nonzero(held_mask).squeeze(1)
     if len(held_rows) > max_held_out:
@@ -439,7 +444,7 @@ def critic_report(
     report: dict[str, Any] = {
         "kind": critic.config.kind,
         "task": task.name,
-        "in_sample": critic.config.holdout <= 0.0,
+        "in_sample": in_sample,
         "holdout": fraction,
         "held_out": _held_out_report(
             critic, held, normalizer, task, chunk=chunk, max_generate=max_generate

@@ -91,3 +91,44 @@ def test_a_critic_trained_on_purpose_passes_the_gate(tiny_data):
     assert gate["a_balanced_accuracy"] >= 0.9, format_report(report)
     assert gate["cosine"] >= 0.5, format_report(report)
     assert gate["passed"]
+
+
+def test_the_captioner_report_and_its_in_sample_flag(tiny_data):
+    from lcgym_algos.critics import CaptionerConfig
+
+    expert, general = tiny_data
+    config = CaptionerConfig(
+        tiny_hidden=16,
+        tiny_layers=1,
+        tiny_heads=2,
+        tiny_vocab=300,
+        projector_hidden=(16,),
+        projector_steps=2,
+        steps=2,
+        batch_size=16,
+        projector_batch_size=16,
+        projector_grad_accum=1,
+        holdout=0.2,  # today's captioner fit ignores it: the report must say "in sample"
+    )
+    generator = torch.Generator().manual_seed(0)
+    critic = make_critic(config, "boxclose", general.labels, generator)
+    normalizer = Normalizer.fit(general)
+    critic.fit(general, normalizer, generator, progress=False)
+    report = critic_report(
+        critic,
+        general,
+        expert,
+        normalizer,
+        TASK,
+        torch.Generator().manual_seed(1),
+        max_held_out=64,
+        max_generate=4,
+        max_expert=16,
+    )
+    assert report["in_sample"] and report["holdout"] == 0.1
+    held = report["held_out"]
+    assert held["a_scored"] == held["transitions"] and 0 <= held["a_auc"] <= 1
+    assert held["generate"]["samples"] == 4
+    row = report["perturbation"]["sigmas"]["0.1"]
+    assert "loss_rise_nats" in row and -1 <= row["cosine"] <= 1
+    assert "generate:" in format_report(report)
