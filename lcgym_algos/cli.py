@@ -37,19 +37,10 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     return overrides
 
 
-def _flatten(table: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """``{"critic": {"steps": 5}}`` → ``{"critic.steps": 5}``."""
-    flat: dict[str, Any] = {}
-    for key, value in table.items():
-        if isinstance(value, dict):
-            flat.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            flat[f"{prefix}{key}"] = value
-    return flat
-
-
 def _config_file(path: str | None) -> dict[str, Any]:
-    return {} if path is None else _flatten(tomllib.loads(Path(path).read_text()))
+    from lcgym_algos.config import flatten
+
+    return {} if path is None else flatten(tomllib.loads(Path(path).read_text()))
 
 
 def config_layers(args: argparse.Namespace) -> list[tuple[str, dict[str, Any]]]:
