@@ -24,19 +24,25 @@ def make_critic(
 ) -> Critic:
     """Build (untrained) the critic of ``config`` for ``task``.
 
-    With ``config.features`` the reward model and the classifier take the task's
-    ``critic_features`` as extra inputs (the captioner does not read the flag yet).
+    With ``config.features`` the critic (captioner, reward model, classifier) takes the
+    task's ``critic_features`` as extra inputs.
     """
     spec = get_task(task)
     extra = extra or {}
     features = None
-    if config.features and not isinstance(config, CaptionerConfig):
+    if config.features:
         if spec.critic_features is None:
             raise ValueError(f"critic.features is on but task {spec.name!r} declares none")
         features = spec.critic_features
     if isinstance(config, CaptionerConfig):
         return Captioner.create(
-            config, spec.obs_dim, spec.act_dim, labels, generator, extra.get("tokenizer_json")
+            config,
+            spec.obs_dim,
+            spec.act_dim,
+            labels,
+            generator,
+            extra.get("tokenizer_json"),
+            features,
         )
     if isinstance(config, ClassifierConfig):
         classes = config.classes or tuple(len(h.classes) for h in spec.schema.heads)

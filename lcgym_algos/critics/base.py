@@ -69,7 +69,8 @@ class CriticConfig:
 
     ``holdout`` and the split are offered to every critic (:meth:`Critic.split`);
     ``schedule``, ``warmup_steps``, ``eval_every``, ``patience`` and ``features`` are read by
-    :meth:`Critic.fit` and :meth:`Critic.inputs` (the reward model and the classifier).
+    :meth:`Critic.fit` and :meth:`Critic.inputs` (the reward model and the classifier); the
+    captioner's two-stage fit reads ``holdout`` and ``features`` only.
     """
 
     kind: str = ""

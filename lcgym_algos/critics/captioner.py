@@ -50,7 +50,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from lcgym.utils import MissingDependencyError, require
-from lcgym_algos.critics.base import Critic, CriticConfig, Targets
+from lcgym_algos.critics.base import Critic, CriticConfig, FeatureFn, Targets
 from lcgym_algos.data import Normalizer, TransitionData
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
@@ -211,9 +211,15 @@ def length_cuts(lengths: torch.Tensor, groups: int, min_rows: int) -> list[int]:
 
 
 class Captioner(Critic):
-    """μ_φ(l | s, a). Build with :meth:`create` (needs the label corpus for ``tiny``)."""
+    """μ_φ(l | s, a). Build with :meth:`create` (needs the label corpus for ``tiny``).
+
+    Its two-stage :meth:`fit` trains on D_G less the ``holdout`` episodes (:meth:`split`), and
+    the projector reads :meth:`inputs` (the normalised (s, a) [+ the task features]).
+    """
 
     config: CaptionerConfig
+    honours_holdout = True
+    """:meth:`fit` keeps the held-out episodes out of training (the critic report reads it)."""
 
     def __init__(
         self,
@@ -223,13 +229,14 @@ class Captioner(Critic):
         backbone: nn.Module,
         tokenizer: Any,
         generator: torch.Generator,
+        features: FeatureFn | None = None,
     ) -> None:
-        super().__init__(config, obs_dim, act_dim)
+        super().__init__(config, obs_dim, act_dim, features)
         self.backbone = backbone
         self.tokenizer = tokenizer
         hidden = backbone.get_input_embeddings().weight.shape[1]
         self.projector = init_weights(
-            mlp(obs_dim + act_dim, config.projector_hidden, hidden, "gelu"), generator
+            mlp(self.input_dim, config.projector_hidden, hidden, "gelu"), generator
         )
         instruction = tokenizer(config.instruction, add_special_tokens=False)["input_ids"]
         self.register_buffer("instruction_ids", torch.tensor(instruction, dtype=torch.long))
@@ -255,6 +262,7 @@ class Captioner(Critic):
         labels: list[str],
         generator: torch.Generator,
         tokenizer_json: str | None = None,
+        features: FeatureFn | None = None,
     ) -> Captioner:
         """A captioner with the configured backbone; ``tiny`` trains its tokenizer on ``labels``."""
         if config.backbone == "tiny":
@@ -272,7 +280,7 @@ class Captioner(Critic):
             backbone = tiny_backbone(config, len(tokenizer), generator)
         else:
             backbone, tokenizer = load_pretrained(config.backbone)
-        return cls(config, obs_dim, act_dim, backbone, tokenizer, generator)
+        return cls(config, obs_dim, act_dim, backbone, tokenizer, generator, features)
 
     def extra_state(self) -> dict[str, Any]:
         if self.config.backbone == "tiny":
@@ -305,7 +313,7 @@ class Captioner(Critic):
         """Instruction embeddings + the projected (s, a) token: (B, I + 1, D)."""
         embed = self.backbone.get_input_embeddings()
         instruction = embed(self.instruction_ids)[None].expand(len(obs), -1, -1)
-        token = self.projector(torch.cat([obs, action], dim=-1))[:, None, :]
+        token = self.projector(self.inputs(obs, action))[:, None, :]
         return torch.cat([instruction, token], dim=1)
 
     def loss(self, obs: torch.Tensor, action: torch.Tensor, targets: Targets) -> torch.Tensor:
@@ -405,7 +413,7 @@ class Captioner(Critic):
     ) -> torch.Tensor:
         """ℓ_CE (B,): suffix ``[W(s, a)] [l_1 … l_{L−1}]`` after the cached instruction."""
         b = len(obs)
-        token = self.projector(torch.cat([obs, action], dim=-1))[:, None, :]  # (B, 1, D)
+        token = self.projector(self.inputs(obs, action))[:, None, :]  # (B, 1, D)
         label_embeds = self.backbone.get_input_embeddings()(ids[:, :-1])  # (B, L − 1, D)
         if self.backbone.config.model_type == "llama":
             hidden = self._llama_suffix(token, label_embeds, mask)
@@ -516,7 +524,14 @@ class Captioner(Critic):
         generator: torch.Generator,
         progress: bool = True,
     ) -> list[float]:
-        """Stage 1: the projector with the backbone frozen; stage 2: the whole model."""
+        """Stage 1: the projector with the backbone frozen; stage 2: the whole model.
+
+        Trained on ``data`` (D_G) less its ``holdout`` episodes; the task features' statistics
+        are fitted on the same training rows. ``eval_every``/``patience``/``schedule`` are
+        not read (fixed stage lengths, constant learning rates).
+        """
+        data, _ = self.split(data)
+        self.bind_features(data, normalizer)
         config = self.config
         device = next(self.parameters()).device
         targets = self.targets(data)

@@ -6,11 +6,12 @@ import pytest
 import torch
 
 from lcgym_algos import make_learner
-from lcgym_algos.critics import CaptionerConfig, make_critic, take
+from lcgym_algos.critics import CaptionerConfig, holdout_split, make_critic, take
 from lcgym_algos.critics.captioner import length_cuts
 from lcgym_algos.data import Normalizer
 from lcgym_algos.loop import Batches
 from lcgym_algos.registry import learner_spec
+from lcgym_algos.sampling import epochs_to_steps
 
 
 @pytest.fixture(scope="module")
@@ -192,3 +193,140 @@ def test_length_cuts_minimise_padded_positions():
     assert length_cuts(lengths, 3, 30) == [34]  # ≥ 30 rows per group: 34 of length ≤ 10
     assert length_cuts(torch.full((64,), 7), 3, 8) == []  # no gain: one group
     assert length_cuts(lengths[:10], 3, 8) == []
+
+
+# ---------------------------------------------------------------- holdout and task features
+SMALL = dict(
+    tiny_hidden=16,
+    tiny_layers=1,
+    tiny_heads=2,
+    tiny_vocab=300,
+    projector_hidden=(16,),
+    projector_steps=3,
+    steps=3,
+    batch_size=16,
+    projector_batch_size=16,
+    projector_grad_accum=1,
+)
+
+
+def reference_captioner_fit(critic, data, normalizer, generator):
+    """``Captioner.fit`` before it honoured ``holdout``/``features`` (verbatim body)."""
+    config = critic.config
+    device = next(critic.parameters()).device
+    targets = critic.targets(data)
+    n = len(data)
+    for parameter in critic.backbone.parameters():
+        parameter.requires_grad_(False)
+    for parameter in critic.projector.parameters():
+        parameter.requires_grad_(True)
+    stage1 = torch.optim.Adam(critic.projector.parameters(), lr=config.projector_lr)
+    per_update = config.projector_batch_size * config.projector_grad_accum
+    steps1 = config.projector_steps or epochs_to_steps(config.projector_epochs, n, per_update)
+    losses = critic._train(
+        data, normalizer, targets, stage1, steps1, config.projector_batch_size, generator,
+        device, False, "projector", config.projector_grad_accum,
+    )  # fmt: skip
+    for parameter in critic.parameters():
+        parameter.requires_grad_(True)
+    stage2 = torch.optim.Adam(
+        [
+            {"params": critic.backbone.parameters(), "lr": config.lr},
+            {"params": critic.projector.parameters(), "lr": config.finetune_projector_lr},
+        ]
+    )
+    steps2 = config.steps or epochs_to_steps(
+        config.epochs, n, config.batch_size * config.grad_accum
+    )
+    losses += critic._train(
+        data, normalizer, targets, stage2, steps2, config.batch_size, generator, device,
+        False, "finetune", config.grad_accum,
+    )  # fmt: skip
+    return losses
+
+
+def _pair(config, general):
+    out = []
+    for _ in range(2):
+        generator = torch.Generator().manual_seed(3)
+        out.append((make_critic(config, "boxclose", general.labels, generator), generator))
+    return out
+
+
+def test_defaults_train_and_score_bit_identically_to_before(tiny_data):
+    expert, general = tiny_data
+    config = CaptionerConfig(**SMALL)
+    assert config.holdout == 0.0 and not config.features
+    normalizer = Normalizer.fit(general)
+    (new, g_new), (old, g_old) = _pair(config, general)
+    assert new.projector[0].in_features == 9 + 4  # (s, a) only
+    assert set(new.state_dict()) == set(old.state_dict())  # no feature buffers when off
+    losses = new.fit(general, normalizer, g_new, progress=False)
+    assert losses == reference_captioner_fit(old, general, normalizer, g_old)
+    for key, value in new.state_dict().items():
+        assert torch.equal(value, old.state_dict()[key]), key
+    obs, action = normalizer.obs(expert.obs[:8]), normalizer.action(expert.action[:8])
+    assert torch.equal(new.inputs(obs, action), torch.cat([obs, action], dim=-1))
+    targets = new.encode(expert.labels[:8])
+    for critic in (new, old):
+        critic.freeze()
+    assert torch.equal(new.loss(obs, action, targets), old.loss(obs, action, targets))
+
+
+def test_holdout_episodes_are_never_trained_on(tiny_data):
+    _, general = tiny_data
+    config = CaptionerConfig(**SMALL, holdout=0.1, split_seed=2)
+    critic = make_critic(config, "boxclose", general.labels, torch.Generator().manual_seed(0))
+    seen = []
+
+    def record(data, *args, **kwargs):  # no training: only what each stage is given
+        seen.append(data)
+        return []
+
+    critic._train = record
+    critic.fit(general, Normalizer.fit(general), torch.Generator(), progress=False)
+    train, held = holdout_split(general, 0.1, seed=2)
+    assert held.any() and len(seen) == 2
+    held_episodes = set(general.episode[held].tolist())
+    for data in seen:
+        assert len(data) == int(train.sum())
+        assert torch.equal(data.episode, general.episode[train])
+        assert not set(data.episode.tolist()) & held_episodes
+
+
+def test_task_features_reach_the_projector_differentiably_in_the_action(tiny_data):
+    _, general = tiny_data
+    config = CaptionerConfig(**{**SMALL, "projector_steps": 1, "steps": 1}, features=True)
+    generator = torch.Generator().manual_seed(0)
+    critic = make_critic(config, "boxclose", general.labels, generator)
+    assert critic.input_dim == 9 + 4 + 3 and critic.projector[0].in_features == 16
+    normalizer = Normalizer.fit(general)
+    critic.fit(general, normalizer, generator, progress=False)
+    assert torch.all(critic.feature_std > 0) and critic.feature_mean.abs().sum() > 0
+    obs = normalizer.obs(general.obs[:16])
+    action = normalizer.action(general.action[:16])
+    targets = critic.encode(general.labels[:16])
+
+    features = critic.raw_features
+
+    def grad(cut_features):
+        a = action.clone().requires_grad_(True)
+        if cut_features:  # the same inputs, but no gradient into the action via the features
+            critic.raw_features = lambda o, act: features(o, act.detach())
+        try:
+            (g,) = torch.autograd.grad(critic.loss(obs, a, targets).sum(), a)
+        finally:
+            critic.__dict__.pop("raw_features", None)
+        return g
+
+    for fast in (False, True):
+        critic.prefix_cache = fast
+        assert critic._fast_path() == fast
+        through, cut = grad(False), grad(True)
+        assert torch.all(torch.isfinite(through)) and not torch.allclose(through, cut)
+    assert all(p.grad is None for p in critic.parameters())
+    # the features and their statistics travel with the weights
+    from lcgym_algos.critics import critic_from_state, critic_state
+
+    clone = critic_from_state(config, "boxclose", critic_state(critic))
+    assert torch.equal(clone.loss(obs, action, targets), critic.loss(obs, action, targets))

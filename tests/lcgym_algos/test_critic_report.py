@@ -108,7 +108,7 @@ def test_the_captioner_report_and_its_in_sample_flag(tiny_data):
         batch_size=16,
         projector_batch_size=16,
         projector_grad_accum=1,
-        holdout=0.2,  # today's captioner fit ignores it: the report must say "in sample"
+        holdout=0.1,  # the captioner's fit trains without these episodes: not "in sample"
     )
     generator = torch.Generator().manual_seed(0)
     critic = make_critic(config, "boxclose", general.labels, generator)
@@ -125,7 +125,7 @@ def test_the_captioner_report_and_its_in_sample_flag(tiny_data):
         max_generate=4,
         max_expert=16,
     )
-    assert report["in_sample"] and report["holdout"] == 0.1
+    assert not report["in_sample"] and report["holdout"] == 0.1
     held = report["held_out"]
     assert held["a_scored"] == held["transitions"] and 0 <= held["a_auc"] <= 1
     assert held["generate"]["samples"] == 4
