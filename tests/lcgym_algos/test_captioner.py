@@ -196,18 +196,6 @@ def test_length_cuts_minimise_padded_positions():
 
 
 # ---------------------------------------------------------------- holdout and task features
-SMALL = dict(
-    tiny_hidden=16,
-    tiny_layers=1,
-    tiny_heads=2,
-    tiny_vocab=300,
-    projector_hidden=(16,),
-    projector_steps=3,
-    steps=3,
-    batch_size=16,
-    projector_batch_size=16,
-    projector_grad_accum=1,
-)
 
 
 def reference_captioner_fit(critic, data, normalizer, generator):
@@ -253,9 +241,9 @@ def _pair(config, general):
     return out
 
 
-def test_defaults_train_and_score_bit_identically_to_before(tiny_data):
+def test_defaults_train_and_score_bit_identically_to_before(tiny_data, small_captioner):
     expert, general = tiny_data
-    config = CaptionerConfig(**SMALL)
+    config = CaptionerConfig(**small_captioner)
     assert config.holdout == 0.0 and not config.features
     normalizer = Normalizer.fit(general)
     (new, g_new), (old, g_old) = _pair(config, general)
@@ -273,9 +261,9 @@ def test_defaults_train_and_score_bit_identically_to_before(tiny_data):
     assert torch.equal(new.loss(obs, action, targets), old.loss(obs, action, targets))
 
 
-def test_holdout_episodes_are_never_trained_on(tiny_data):
+def test_holdout_episodes_are_never_trained_on(tiny_data, small_captioner):
     _, general = tiny_data
-    config = CaptionerConfig(**SMALL, holdout=0.1, split_seed=2)
+    config = CaptionerConfig(**small_captioner, holdout=0.1, split_seed=2)
     critic = make_critic(config, "boxclose", general.labels, torch.Generator().manual_seed(0))
     seen = []
 
@@ -294,9 +282,9 @@ def test_holdout_episodes_are_never_trained_on(tiny_data):
         assert not set(data.episode.tolist()) & held_episodes
 
 
-def test_task_features_reach_the_projector_differentiably_in_the_action(tiny_data):
+def test_task_features_reach_the_projector_differentiably_in_the_action(tiny_data, small_captioner):
     _, general = tiny_data
-    config = CaptionerConfig(**{**SMALL, "projector_steps": 1, "steps": 1}, features=True)
+    config = CaptionerConfig(**{**small_captioner, "projector_steps": 1, "steps": 1}, features=True)
     generator = torch.Generator().manual_seed(0)
     critic = make_critic(config, "boxclose", general.labels, generator)
     assert critic.input_dim == 9 + 4 + 3 and critic.projector[0].in_features == 16

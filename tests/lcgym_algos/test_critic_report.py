@@ -93,23 +93,13 @@ def test_a_critic_trained_on_purpose_passes_the_gate(tiny_data):
     assert gate["passed"]
 
 
-def test_the_captioner_report_and_its_in_sample_flag(tiny_data):
+def test_the_captioner_report_and_its_in_sample_flag(tiny_data, small_captioner):
     from lcgym_algos.critics import CaptionerConfig
 
     expert, general = tiny_data
-    config = CaptionerConfig(
-        tiny_hidden=16,
-        tiny_layers=1,
-        tiny_heads=2,
-        tiny_vocab=300,
-        projector_hidden=(16,),
-        projector_steps=2,
-        steps=2,
-        batch_size=16,
-        projector_batch_size=16,
-        projector_grad_accum=1,
-        holdout=0.1,  # the captioner's fit trains without these episodes: not "in sample"
-    )
+    fields = {**small_captioner, "projector_steps": 2, "steps": 2}
+    # the captioner's fit trains without the held-out episodes: not "in sample"
+    config = CaptionerConfig(**fields, holdout=0.1)
     generator = torch.Generator().manual_seed(0)
     critic = make_critic(config, "boxclose", general.labels, generator)
     normalizer = Normalizer.fit(general)

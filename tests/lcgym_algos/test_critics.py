@@ -106,20 +106,9 @@ def test_defaults_and_features_off_train_bit_identically_to_before(tiny_data, co
         assert torch.equal(value, old.state_dict()[key]), key
 
 
-def test_captioner_trains_as_before(tiny_data):
+def test_captioner_trains_as_before(tiny_data, small_captioner):
     _, general = tiny_data
-    config = CaptionerConfig(
-        tiny_hidden=16,
-        tiny_layers=1,
-        tiny_heads=2,
-        tiny_vocab=300,
-        projector_hidden=(16,),
-        projector_steps=3,
-        steps=3,
-        batch_size=16,
-        projector_batch_size=16,
-        projector_grad_accum=1,
-    )
+    config = CaptionerConfig(**small_captioner)
     normalizer = Normalizer.fit(general)
     (new, g_new), (old, g_old) = _pair(config, general)
     old._train = lambda *args, **kwargs: reference_train(old, *args, **kwargs)
