@@ -119,6 +119,10 @@ def fit(
     samplers: dict[str, Any] = {}
     if checkpoint is not None and checkpoint.exists():
         samplers = restore(learner, checkpoint)
+    scheduled = config.lr_schedule != "constant" or config.warmup_steps > 0
+    # the schedule spans the configured run, so a run stopped early (``steps``) resumes exactly
+    horizon = learner.total_steps(n)
+    lr_factor(0, horizon, config.lr_schedule, config.warmup_steps)  # bad names fail before training
     trains_critic = config.critic is not None and learner.critic is None
     learner.prepare(expert, general, progress)
     if trains_critic and checkpoint is not None:
@@ -132,9 +136,6 @@ def fit(
     )
     started = time.perf_counter()
     optimizers = list(learner.optimizers().values())
-    scheduled = config.lr_schedule != "constant" or config.warmup_steps > 0
-    # the schedule spans the configured run, so a run stopped early (``steps``) resumes exactly
-    horizon = learner.total_steps(n)
     while learner.step < total:
         if scheduled:
             set_learning_rates(

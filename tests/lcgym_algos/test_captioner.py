@@ -12,6 +12,7 @@ from lcgym_algos.data import Normalizer
 from lcgym_algos.loop import Batches
 from lcgym_algos.registry import learner_spec
 from lcgym_algos.sampling import epochs_to_steps
+from tests.lcgym_algos.critic_pairs import critic_pair
 
 
 @pytest.fixture(scope="module")
@@ -233,20 +234,12 @@ def reference_captioner_fit(critic, data, normalizer, generator):
     return losses
 
 
-def _pair(config, general):
-    out = []
-    for _ in range(2):
-        generator = torch.Generator().manual_seed(3)
-        out.append((make_critic(config, "boxclose", general.labels, generator), generator))
-    return out
-
-
 def test_defaults_train_and_score_bit_identically_to_before(tiny_data, small_captioner):
     expert, general = tiny_data
     config = CaptionerConfig(**small_captioner)
     assert config.holdout == 0.0 and not config.features
     normalizer = Normalizer.fit(general)
-    (new, g_new), (old, g_old) = _pair(config, general)
+    (new, g_new), (old, g_old) = critic_pair(config, general)
     assert new.projector[0].in_features == 9 + 4  # (s, a) only
     assert set(new.state_dict()) == set(old.state_dict())  # no feature buffers when off
     losses = new.fit(general, normalizer, g_new, progress=False)

@@ -21,6 +21,7 @@ from lcgym_algos.critics import (
 from lcgym_algos.critics.base import lr_lambda
 from lcgym_algos.data import Normalizer, normalized_batch
 from lcgym_algos.sampling import BatchSampler
+from tests.lcgym_algos.critic_pairs import critic_pair
 
 
 def reference_train(
@@ -79,14 +80,6 @@ def reference_fit(critic, data, normalizer, generator):
     )
 
 
-def _pair(config, general):
-    out = []
-    for _ in range(2):
-        generator = torch.Generator().manual_seed(3)
-        out.append((make_critic(config, "boxclose", general.labels, generator), generator))
-    return out
-
-
 @pytest.mark.parametrize(
     "config",
     [
@@ -98,7 +91,7 @@ def _pair(config, general):
 def test_defaults_and_features_off_train_bit_identically_to_before(tiny_data, config):
     _, general = tiny_data
     normalizer = Normalizer.fit(general)
-    (new, g_new), (old, g_old) = _pair(config, general)
+    (new, g_new), (old, g_old) = critic_pair(config, general)
     assert set(new.state_dict()) == set(old.state_dict())  # no feature buffers when off
     losses = new.fit(general, normalizer, g_new, progress=False)
     assert losses == reference_fit(old, general, normalizer, g_old)
@@ -110,7 +103,7 @@ def test_captioner_trains_as_before(tiny_data, small_captioner):
     _, general = tiny_data
     config = CaptionerConfig(**small_captioner)
     normalizer = Normalizer.fit(general)
-    (new, g_new), (old, g_old) = _pair(config, general)
+    (new, g_new), (old, g_old) = critic_pair(config, general)
     old._train = lambda *args, **kwargs: reference_train(old, *args, **kwargs)
     assert new.fit(general, normalizer, g_new, progress=False) == old.fit(
         general, normalizer, g_old, progress=False
