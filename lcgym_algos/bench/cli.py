@@ -68,12 +68,16 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _table(args: argparse.Namespace) -> int:
-    from lcgym_algos.bench.report import load_records, render, summarise
+    from lcgym_algos.bench.report import load_records, paired, render, render_paired, summarise
 
     records = load_records(args.out, args.protocol)
     if not records:
         raise ValueError(f"no records of protocol {args.protocol!r} under {args.out}")
     text = render(summarise(records), args.format)
+    pairs = paired(records)
+    if args.format == "md" and pairs:
+        text += "\nPaired differences to the critic-free learner (same seeds):\n\n"
+        text += render_paired(pairs)
     if args.write:
         Path(args.write).write_text(text)
     print(text, end="")

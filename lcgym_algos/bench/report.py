@@ -86,6 +86,90 @@ def summarise(records: list[dict]) -> dict[str, dict[str, Cell]]:
     }
 
 
+@dataclass(frozen=True)
+class Paired:
+    """Differences (points) of an LC learner to its critic-free learner, seed by seed."""
+
+    task: str
+    algo: str
+    baseline: str
+    differences: tuple[float, ...]
+    accuracy: float | None = None
+    """The critic's held-out <A> balanced accuracy (its report), if it has one."""
+    cosine: float | None = None
+    """The critic's mean gradient cosine at σ = 0.1 (its report), if it has one."""
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.differences))
+
+    def interval(self, level: float = 0.95) -> tuple[float, float] | None:
+        """Paired-t interval of the mean difference; None below two seeds."""
+        import scipy.stats
+
+        n = len(self.differences)
+        if n < 2:
+            return None
+        half = scipy.stats.t.ppf(0.5 + level / 2, n - 1) * np.std(self.differences, ddof=1)
+        half /= np.sqrt(n)
+        return self.mean - half, self.mean + half
+
+    @property
+    def verdict(self) -> str:
+        """``better`` / ``worse`` when the 95% interval excludes 0, else ``undecided``."""
+        bounds = self.interval()
+        if bounds is None:
+            return "undecided"
+        return "better" if bounds[0] > 0 else "worse" if bounds[1] < 0 else "undecided"
+
+
+def paired(records: list[dict]) -> list[Paired]:
+    """Every learner with a critic-free learner of its family (``bc``, ``dp``) against it, on
+    the seeds both have (same seed = same initial weights and batches: a paired design)."""
+    by: dict[tuple[str, str], dict[int, dict]] = defaultdict(dict)
+    for record in records:
+        by[record["task"], record["algo"]][record["seed"]] = record
+    rows = []
+    for (task, algo), runs in sorted(by.items()):
+        base = family(algo)
+        if base == algo or (task, base) not in by:
+            continue
+        seeds = sorted(set(runs) & set(by[task, base]))
+        if not seeds:
+            continue
+        diffs = tuple(100.0 * (runs[s]["success"] - by[task, base][s]["success"]) for s in seeds)
+        gate = ((runs[seeds[0]].get("critic") or {}).get("report") or {}).get("gate") or {}
+        rows.append(
+            Paired(task, algo, base, diffs, gate.get("a_balanced_accuracy"), gate.get("cosine"))
+        )
+    from lcgym_algos.registry import display_order
+
+    order = {a: i for i, a in enumerate(display_order())}
+    return sorted(rows, key=lambda r: (r.task, order.get(r.algo, len(order)), r.algo))
+
+
+def render_paired(rows: list[Paired]) -> str:
+    """Markdown table of :func:`paired`: mean Δ, 95% paired-t interval, seeds better / worse,
+    the verdict, and the critic's gate metrics beside it."""
+    lines = [
+        "| task | method − baseline | n | mean Δ (points) | 95% CI (paired t) | better / worse "
+        "| verdict | critic <A> bal. acc. | critic cos @0.1 |",
+        "|---|---|---:|---:|---|---|---|---:|---:|",
+    ]
+    for r in rows:
+        bounds = r.interval()
+        ci = "–" if bounds is None else f"[{bounds[0]:+.1f}, {bounds[1]:+.1f}]"
+        better = sum(d > 0 for d in r.differences)
+        worse = sum(d < 0 for d in r.differences)
+        acc = "–" if r.accuracy is None else f"{r.accuracy:.3f}"
+        cos = "–" if r.cosine is None else f"{r.cosine:.3f}"
+        lines.append(
+            f"| {r.task} | {r.algo} − {r.baseline} | {len(r.differences)} | {r.mean:+.1f} "
+            f"| {ci} | {better} / {worse} | {r.verdict} | {acc} | {cos} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def _ranks(cells: dict[str, Cell]) -> dict[str, int]:
     ranks: dict[str, int] = {}
     for fam in {family(a) for a in cells}:

@@ -40,12 +40,93 @@ class Protocol:
     reductions: tuple[str, ...]
     algos: dict[str, dict[str, Any]]
     eval_every: int = 0
+    final_episodes: int = 0
+    """Episodes of each of the last ``endpoint_evals`` evaluations (0: ``episodes``)."""
+    endpoint_evals: int = 1
+    """The reported success is the mean of the last this many evaluations (1: the final)."""
+    version: int = 1
+    """Bumped when the protocol's meaning changes; records of other versions are archived."""
 
     def overrides(self, algo: str) -> dict[str, Any]:
         """The protocol's flattened overrides of ``algo`` (``{"critic.epochs": 5, ...}``)."""
         from lcgym_algos.config import flatten
 
         return flatten(self.algos.get(algo, {}))
+
+    @property
+    def uses_endpoint(self) -> bool:
+        """Whether runs report the mean of the last evaluations (:class:`EndpointEvaluator`)
+        instead of one separate final evaluation."""
+        return self.endpoint_evals > 1 or self.final_episodes > 0
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` on settings that cannot work together."""
+        if self.endpoint_evals < 1 or self.final_episodes < 0 or self.episodes < 1:
+            raise ValueError(
+                f"protocol {self.name!r}: episodes and endpoint_evals must be ≥ 1, "
+                "final_episodes ≥ 0"
+            )
+        if self.uses_endpoint and self.eval_every < 1:
+            raise ValueError(
+                f"protocol {self.name!r}: endpoint_evals / final_episodes need eval_every > 0"
+            )
+
+
+def packaged_protocols() -> list[str]:
+    """Names of the protocols shipped in ``lcgym_algos/bench/protocols``."""
+    folder = resources.files("lcgym_algos.bench") / "protocols"
+    return sorted(
+        p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml")
+    )
+
+
+class EndpointEvaluator:
+    """Evaluations of a run whose reported success is the mean of the last few.
+
+    Every ``eval_every`` updates (the protocol's, or the algorithm's own) and at the last
+    update (the loop's schedule), ``episodes``
+    held-out episodes, or ``final_episodes`` for the last ``endpoint_evals`` evaluations (the
+    same seeds at each: a paired design across checkpoints and learners). The last
+    evaluation's per-episode records are the record's ``episodes``; no evaluation is repeated
+    after training.
+    """
+
+    def __init__(
+        self, protocol: Protocol, total: int, eval_every: int = 0, n_envs: int = 10
+    ) -> None:
+        every = eval_every or protocol.eval_every
+        steps = sorted({*range(every, total + 1, every), total})
+        self.endpoint_steps = steps[-protocol.endpoint_evals :]
+        self.episodes = protocol.episodes
+        self.final_episodes = protocol.final_episodes or protocol.episodes
+        self.n_envs = n_envs
+        self.last_records: list[Any] = []
+
+    def __call__(self, learner: Any) -> dict[str, float]:
+        from lcgym_algos.evaluation import evaluate, success_rate
+
+        final = learner.step >= self.endpoint_steps[0]
+        episodes = self.final_episodes if final else self.episodes
+        self.last_records = evaluate(learner, episodes=episodes, n_envs=self.n_envs)
+        lengths = [r.length for r in self.last_records]
+        return {
+            "success": success_rate(self.last_records),
+            "length": sum(lengths) / len(lengths),
+            "episodes": float(episodes),
+        }
+
+    def endpoint(self, history: list[dict[str, float]]) -> dict[str, Any]:
+        """The endpoint evaluations found in ``history``: steps, success each, their mean."""
+        rows = [r for r in history if "success" in r and r["step"] in self.endpoint_steps]
+        if [r["step"] for r in rows] != self.endpoint_steps:
+            raise RuntimeError(f"missing endpoint evaluations: want steps {self.endpoint_steps}")
+        values = [float(r["success"]) for r in rows]
+        return {
+            "steps": self.endpoint_steps,
+            "success_each": values,
+            "episodes_each": self.final_episodes,
+            "success": sum(values) / len(values),
+        }
 
 
 def load_protocol(name_or_path: str) -> Protocol:
@@ -56,10 +137,11 @@ def load_protocol(name_or_path: str) -> Protocol:
     else:
         resource = resources.files("lcgym_algos.bench") / "protocols" / f"{name_or_path}.toml"
         if not resource.is_file():
-            raise ValueError(f"unknown protocol {name_or_path!r}; packaged: cpu, paper")
+            known = ", ".join(packaged_protocols())
+            raise ValueError(f"unknown protocol {name_or_path!r}; packaged: {known}")
         text = resource.read_text()
     data = tomllib.loads(text)
-    return Protocol(
+    protocol = Protocol(
         name=data["name"],
         description=data.get("description", ""),
         dataset_scale=float(data.get("dataset_scale", 1.0)),
@@ -67,7 +149,12 @@ def load_protocol(name_or_path: str) -> Protocol:
         reductions=tuple(data.get("reductions", [])),
         algos=data.get("algos", {}),
         eval_every=int(data.get("eval_every", 0)),
+        final_episodes=int(data.get("final_episodes", 0)),
+        endpoint_evals=int(data.get("endpoint_evals", 1)),
+        version=int(data.get("version", 1)),
     )
+    protocol.validate()
+    return protocol
 
 
 @dataclasses.dataclass(frozen=True)
@@ -278,12 +365,21 @@ def run_job(job: Job) -> dict[str, Any]:
             "seed": CRITIC_SEED,
             "report": critic_rep,
         }
-    evaluator = None
-    if protocol.eval_every:
-        learner.config.eval_every = protocol.eval_every
+    evaluator: Any = None
+    every = int(overrides.get("eval_every", protocol.eval_every))  # an algo's own wins
+    if every:
+        learner.config.eval_every = every
         evaluator = make_evaluator(protocol.episodes)
+    if protocol.uses_endpoint:
+        n = len(expert if learner.epoch_data == "expert" else general)
+        evaluator = EndpointEvaluator(protocol, learner.total_steps(n), every)
     learner.fit(expert, general, evaluator=evaluator, progress=False)
-    records = evaluate(learner, episodes=protocol.episodes)
+    if protocol.uses_endpoint:
+        records, endpoint = evaluator.last_records, evaluator.endpoint(learner.history)
+        success = endpoint["success"]
+    else:
+        records, endpoint = evaluate(learner, episodes=protocol.episodes), None
+        success = success_rate(records)
     base = datasets_root(job.root)
     spec = get_task(job.task)
     record = {
@@ -301,8 +397,10 @@ def run_job(job: Job) -> dict[str, Any]:
             }
             for kind in ("expert", "general")
         },
+        "protocol_version": protocol.version,
         "episodes": [dataclasses.asdict(r) for r in records],
-        "success": success_rate(records),
+        "success": success,
+        "endpoint": endpoint,
         "history": learner.history,
         "critic": critic_info,
         "wall_time_s": time.perf_counter() - started,

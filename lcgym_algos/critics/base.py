@@ -67,10 +67,9 @@ class CriticConfig:
         features: append the task's critic features (``Task.critic_features``) to the
             normalised (s, a) (a deviation from the paper; see docs/algorithms.md).
 
-    ``holdout`` and the split are offered to every critic (:meth:`Critic.split`);
-    ``schedule``, ``warmup_steps``, ``eval_every``, ``patience`` and ``features`` are read by
-    :meth:`Critic.fit` and :meth:`Critic.inputs` (the reward model and the classifier); the
-    captioner's two-stage fit reads ``holdout`` and ``features`` only.
+    Every critic reads all of them (:meth:`Critic.split`, :meth:`Critic.fit`,
+    :meth:`Critic.inputs`); the captioner's two-stage fit applies ``schedule``,
+    ``eval_every`` and ``patience`` to its second stage (the whole model).
     """
 
     kind: str = ""

@@ -50,7 +50,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from lcgym.utils import MissingDependencyError, require
-from lcgym_algos.critics.base import Critic, CriticConfig, FeatureFn, Targets
+from lcgym_algos.critics.base import Critic, CriticConfig, FeatureFn, Targets, lr_lambda
 from lcgym_algos.data import Normalizer, TransitionData
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
@@ -71,7 +71,8 @@ class CaptionerConfig(CriticConfig):
         backbone: ``"tiny"``, ``"smollm2-135m"`` or a transformers model path / hub id.
         instruction: the text before the (s, a) token.
         projector_hidden: hidden sizes of the MLP projector W.
-        projector_epochs / projector_steps: stage 1 (projector only) length over D_G.
+        projector_epochs / projector_steps: stage 1 (projector only) length over D_G; both 0:
+            no stage 1 (the recipe for a randomly initialised backbone).
         projector_lr: stage-1 learning rate.
         projector_batch_size / projector_grad_accum: stage-1 batch (paper: 128 × 2).
         epochs / steps: stage 2 (whole model) length over D_G.
@@ -527,10 +528,14 @@ class Captioner(Critic):
         """Stage 1: the projector with the backbone frozen; stage 2: the whole model.
 
         Trained on ``data`` (D_G) less its ``holdout`` episodes; the task features' statistics
-        are fitted on the same training rows. ``eval_every``/``patience``/``schedule`` are
-        not read (fixed stage lengths, constant learning rates).
+        are fitted on the same training rows. Stage 1 (constant ``projector_lr``) has no
+        updates when ``projector_epochs`` and ``projector_steps`` are 0 — the recipe of a
+        randomly initialised backbone, where a projector into a random LM learns nothing
+        worth a stage. Stage 2 follows ``schedule``/``warmup_steps`` and, with ``holdout``,
+        scores the held-out episodes every ``eval_every`` updates, keeps the best weights and
+        stops after ``patience`` evaluations without improvement (:meth:`Critic._train`).
         """
-        data, _ = self.split(data)
+        data, held = self.split(data)
         self.bind_features(data, normalizer)
         config = self.config
         device = next(self.parameters()).device
@@ -542,20 +547,24 @@ class Captioner(Critic):
             parameter.requires_grad_(True)
         stage1 = torch.optim.Adam(self.projector.parameters(), lr=config.projector_lr)
         per_update = config.projector_batch_size * config.projector_grad_accum
-        steps1 = config.projector_steps or epochs_to_steps(config.projector_epochs, n, per_update)
-        losses = self._train(
-            data,
-            normalizer,
-            targets,
-            stage1,
-            steps1,
-            config.projector_batch_size,
-            generator,
-            device,
-            progress,
-            "projector",
-            config.projector_grad_accum,
-        )
+        steps1 = config.projector_steps
+        if steps1 == 0 and config.projector_epochs > 0:
+            steps1 = epochs_to_steps(config.projector_epochs, n, per_update)
+        losses: list[float] = []
+        if steps1 > 0:
+            losses += self._train(
+                data,
+                normalizer,
+                targets,
+                stage1,
+                steps1,
+                config.projector_batch_size,
+                generator,
+                device,
+                progress,
+                "projector",
+                config.projector_grad_accum,
+            )
         for parameter in self.parameters():
             parameter.requires_grad_(True)
         stage2 = torch.optim.Adam(
@@ -567,6 +576,11 @@ class Captioner(Critic):
         steps2 = config.steps or epochs_to_steps(
             config.epochs, n, config.batch_size * config.grad_accum
         )
+        scheduler = None
+        if config.schedule != "constant":
+            scheduler = torch.optim.lr_scheduler.LambdaLR(
+                stage2, lr_lambda(config.schedule, config.warmup_steps, steps2)
+            )
         losses += self._train(
             data,
             normalizer,
@@ -579,5 +593,7 @@ class Captioner(Critic):
             progress,
             "finetune",
             config.grad_accum,
+            scheduler=scheduler,
+            held=held,
         )
         return losses

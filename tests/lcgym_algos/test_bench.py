@@ -41,6 +41,58 @@ def test_packaged_protocols():
         load_protocol("gpu9")
 
 
+def test_protocol_v2_settles_every_learner_and_pairs_its_schedules():
+    from lcgym_algos import make_config
+    from lcgym_algos.registry import available_learners, family_of
+
+    v2 = load_protocol("cpu-v2")
+    assert v2.version == 2 and v2.endpoint_evals == 3 and v2.final_episodes == 100
+    for algo in available_learners():
+        if algo not in v2.algos:
+            continue
+        own = v2.overrides(algo)
+        assert own["lr_schedule"] == "cosine" and own["warmup_steps"] > 0
+        baseline = family_of(algo).lower()
+        for task in ("boxclose", "sweep"):
+            mine = make_config(algo, task=task, **own).to_dict()
+            theirs = make_config(baseline, task=task, **v2.overrides(baseline)).to_dict()
+            for key in ("steps", "lr", "lr_schedule", "warmup_steps", "batch_size", "eval_every"):
+                assert mine[key] == theirs[key], (task, algo, key)  # its baseline's schedule
+            assert mine.get("ema") == theirs.get("ema")
+        if "critic.kind" in own or "critic.epochs" in own:
+            assert own["critic.holdout"] == 0.1 and own["critic.schedule"] == "cosine"
+
+
+def test_protocol_settings_that_cannot_work_fail_on_load(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text('name = "bad"\nendpoint_evals = 3\n')
+    with pytest.raises(ValueError, match="need eval_every"):
+        load_protocol(str(path))
+    path.write_text('name = "bad"\nendpoint_evals = 0\neval_every = 2\n')
+    with pytest.raises(ValueError, match="must be ≥ 1"):
+        load_protocol(str(path))
+
+
+def test_endpoint_protocol_reports_the_mean_of_the_last_evaluations(tiny_root, tmp_path):
+    path = tmp_path / "endpoint.toml"
+    path.write_text(
+        PROTOCOL.replace('name = "test"', 'name = "endpoint"').replace(
+            "eval_every = 4", "eval_every = 3\nfinal_episodes = 3\nendpoint_evals = 2"
+        )
+    )
+    (job,) = make_jobs(["boxclose"], ["bc"], [0], str(path), str(tmp_path), str(tiny_root))
+    (record,) = run_local([job], workers=1)
+    evals = [(r["step"], r["success"], r["episodes"]) for r in record["history"] if "success" in r]
+    # evaluations at 3, 6 and the last update (8); the last two with final_episodes each
+    assert [(step, n) for step, _, n in evals] == [(3, 2.0), (6, 3.0), (8, 3.0)]
+    endpoint = record["endpoint"]
+    assert endpoint["steps"] == [6, 8] and endpoint["episodes_each"] == 3
+    assert endpoint["success_each"] == [evals[1][1], evals[2][1]]
+    assert record["success"] == pytest.approx((evals[1][1] + evals[2][1]) / 2)
+    assert len(record["episodes"]) == 3  # the last evaluation's episodes, none repeated
+    assert record["protocol_version"] == 1
+
+
 def test_runs_write_records_and_resume(tiny_root, tmp_path, protocol_file):
     out = str(tmp_path / "bench")
     jobs = make_jobs(
@@ -223,3 +275,26 @@ def test_cells_whose_critic_misses_the_gate_get_a_dagger():
     assert "†" in rows["lc-bc-reward"] and "†" not in rows["lc-bc-classifier"]
     assert "†" not in rows["bc"] and "misses the critic gate" in table
     assert "\\dagger" in render(summarise(records), "tex")
+
+
+def test_paired_differences_use_common_seeds_and_say_undecided_when_the_interval_holds_zero():
+    from lcgym_algos.bench.report import paired, render_paired
+
+    def record(algo, seed, success, accuracy=None):
+        critic = {"report": {"gate": {"a_balanced_accuracy": accuracy, "cosine": 0.6}}}
+        return {"task": "boxclose", "algo": algo, "seed": seed, "success": success,
+                "critic": critic if accuracy else None}  # fmt: skip
+
+    records = [record("bc", s, v) for s, v in enumerate([0.5, 0.6, 0.7, 0.8])]
+    records += [record("lc-bc", s, v, 0.91) for s, v in enumerate([0.6, 0.7, 0.8])]  # no seed 3
+    records += [record("lc-bc-reward", s, v, 0.8) for s, v in enumerate([0.4, 0.7, 0.6, 0.9])]
+    rows = {r.algo: r for r in paired(records)}
+    assert set(rows) == {"lc-bc", "lc-bc-reward"}
+    assert rows["lc-bc"].differences == pytest.approx((10.0, 10.0, 10.0))
+    assert rows["lc-bc"].verdict == "better"  # +10 on every seed: the interval is a point
+    assert rows["lc-bc-reward"].mean == pytest.approx(0.0)
+    assert rows["lc-bc-reward"].verdict == "undecided"
+    low, high = rows["lc-bc-reward"].interval()
+    assert low < 0 < high
+    text = render_paired(list(rows.values()))
+    assert "lc-bc − bc | 3 | +10.0" in text and "0.910" in text and "undecided" in text

@@ -311,3 +311,31 @@ def test_task_features_reach_the_projector_differentiably_in_the_action(tiny_dat
 
     clone = critic_from_state(config, "boxclose", critic_state(critic))
     assert torch.equal(clone.loss(obs, action, targets), critic.loss(obs, action, targets))
+
+
+def test_random_backbone_recipe_trains_the_whole_model_from_the_start(tiny_data, small_captioner):
+    """No projector stage; stage 2 follows the cosine schedule and stops on held-out loss."""
+    _, general = tiny_data
+    fields = {**small_captioner, "projector_steps": 0, "projector_epochs": 0, "steps": 8}
+    config = CaptionerConfig(
+        **fields, holdout=0.3, schedule="cosine", warmup_steps=2, eval_every=2, patience=2
+    )
+    critic = make_critic(config, "boxclose", general.labels, torch.Generator().manual_seed(0))
+    stages, train = [], critic._train
+
+    def spy(data, normalizer, targets, optimizer, *args, **kwargs):
+        stages.append((optimizer, kwargs.get("scheduler"), kwargs.get("held")))
+        return train(data, normalizer, targets, optimizer, *args, **kwargs)
+
+    critic._train = spy
+    losses = critic.fit(general, Normalizer.fit(general), torch.Generator().manual_seed(1), False)
+    assert len(stages) == 1  # the whole model, from the first update
+    optimizer, scheduler, held = stages[0]
+    assert len(optimizer.param_groups) == 2 and scheduler is not None and held is not None
+    history = critic.history
+    assert history["planned_steps"] == 8 and len(losses) == history["stopped_at"]
+    steps = [step for step, _ in history["evaluations"]]
+    assert steps[:2] == [2, 4] and history["best_step"] in steps
+    best = min(value for _, value in history["evaluations"])
+    critic.eval()
+    assert abs(critic.mean_loss(held, Normalizer.fit(general)) - best) < 1e-5  # best restored
