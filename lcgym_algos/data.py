@@ -125,6 +125,19 @@ class TransitionData:
         )
 
 
+def episode_fraction(data: TransitionData, fraction: float, seed: int) -> TransitionData:
+    """Whole episodes of ``data``: ``round(fraction · E)`` of its E episodes (at least one),
+    the first of a ``torch.randperm`` seeded with ``seed``; all of it at ``fraction`` 1."""
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"the expert fraction must be in (0, 1], got {fraction}")
+    episodes = data.episode.unique()
+    count = max(1, round(fraction * len(episodes)))
+    if count >= len(episodes):
+        return data
+    order = torch.randperm(len(episodes), generator=torch.Generator().manual_seed(seed))
+    return data.subset(torch.isin(data.episode, episodes[order[:count]]))
+
+
 def load_task_data(
     task: str | Task, kind: str = "general", root: str | Path | None = None
 ) -> TransitionData:

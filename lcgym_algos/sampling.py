@@ -11,6 +11,9 @@ import torch
 CRITIC_STREAM = 0xC217
 """Spawn key of the critic's random stream (separate from the policy's)."""
 
+EXPERT_SUBSET_STREAM = 0xE5B5
+"""Spawn key of the choice of expert episodes kept by a data-scarcity run."""
+
 
 def stream_seed(seed: int, stream: int) -> int:
     """Seed of random stream ``stream`` of a run seeded with ``seed`` (NumPy SeedSequence)."""

@@ -3,6 +3,8 @@
 lcgym bench run --tasks boxclose,sweep --algos bc,lc-bc --num-seeds 5 --protocol cpu
 lcgym bench table --protocol cpu --format md
 lcgym bench plot --protocol cpu --dest docs/results
+lcgym bench run --tasks boxclose --algos bc,lc-bc --expert-fractions 0.05,0.1,0.25,0.5 ...
+lcgym bench scarcity --protocol cpu-v2 --out docs/results/bench --dest docs/results
 """
 
 from __future__ import annotations
@@ -33,6 +35,15 @@ def _names(text: str | None, default: list[str], what: str) -> list[str]:
     return names
 
 
+def _fractions(text: str) -> list[float]:
+    try:
+        return [float(x) for x in _names(text, [], "expert-fractions")]
+    except ValueError as error:
+        if "empty" in str(error):
+            raise
+        raise ValueError(f"--expert-fractions: not a comma list of numbers: {text!r}") from None
+
+
 def _run(args: argparse.Namespace) -> int:
     from lcgym.core.task import list_tasks
     from lcgym_algos import available_learners
@@ -54,6 +65,7 @@ def _run(args: argparse.Namespace) -> int:
         args.root,
         extra,
         critics=args.critics,
+        expert_fractions=_fractions(args.expert_fractions),
     )
     for task in tasks:
         ensure_datasets(task, protocol.dataset_scale, args.root)
@@ -95,6 +107,23 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scarcity(args: argparse.Namespace) -> int:
+    from lcgym_algos.bench.report import load_scarcity_records, plot_scarcity, scarcity_table
+
+    records = load_scarcity_records(args.out, args.protocol)
+    if not any(r["expert_fraction"] < 1.0 for r in records):
+        raise ValueError(
+            f"no data-scarcity records of protocol {args.protocol!r} under {args.out} "
+            "(run `lcgym bench run --expert-fractions 0.05,0.1,...` first)"
+        )
+    text = scarcity_table(records)
+    if args.write:
+        Path(args.write).write_text(text)
+    print(text, end="")
+    print(plot_scarcity(records, args.dest))
+    return 0
+
+
 def add_bench_commands(parser: argparse.ArgumentParser) -> None:
     """The ``run``, ``table`` and ``plot`` subcommands of ``lcgym bench`` / ``lcgym-bench``."""
     sub = parser.add_subparsers(dest="bench_command", required=True)
@@ -116,19 +145,26 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
     add_root_argument(p)
     p.add_argument("--out", default="runs/bench", help="bench folder (records, critics)")
     p.add_argument("--critics", help="shared folder of trained critics (default <out>/critics)")
+    p.add_argument(
+        "--expert-fractions",
+        default="1",
+        help="shares of the D_E episodes, e.g. 0.05,0.1,0.25,0.5,1 (data-scarcity curve)",
+    )
     p.add_argument("overrides", nargs="*", help="extra config overrides key=value for every run")
     p.set_defaults(func=_run)
     for name, func, text in (
         ("table", _table, "summary table of the records"),
         ("plot", _plot, "plots of the records"),
+        ("scarcity", _scarcity, "data-scarcity curve: table and plot"),
     ):
         p = sub.add_parser(name, help=text)
         p.add_argument("--protocol", default="cpu", help="cpu, paper or a protocol TOML")
         p.add_argument("--out", default="runs/bench", help="bench folder to read")
         if name == "table":
             p.add_argument("--format", choices=("md", "csv", "tex"), default="md")
+        if name != "plot":
             p.add_argument("--write", help="also write the table to this file")
-        else:
+        if name != "table":
             p.add_argument("--dest", default="docs/results", help="folder for the plots")
         p.set_defaults(func=func)
 

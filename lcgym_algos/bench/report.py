@@ -64,6 +64,97 @@ def load_records(out: str | Path, protocol: str) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(base.glob("*/*/seed*.json"))]
 
 
+def load_scarcity_records(out: str | Path, protocol: str) -> list[dict]:
+    """The data-scarcity runs of a protocol (``<algo>/expert<f>/seed*.json``) and the main
+    table's runs (fraction 1), each with its ``expert_fraction``."""
+    from lcgym_algos.bench.runner import load_protocol
+
+    base = Path(out) / "records" / load_protocol(protocol).name
+    records = [json.loads(p.read_text()) for p in sorted(base.glob("*/*/expert*/seed*.json"))]
+    records += [{**r, "expert_fraction": 1.0} for r in load_records(out, protocol)]
+    return records
+
+
+def scarcity_table(records: list[dict]) -> str:
+    """Markdown: success per (task, D_E fraction, learner) — mean, 95% t-interval over seeds,
+    n — and the paired difference to BC of the same seeds with its interval and verdict."""
+    import scipy.stats
+
+    groups: dict[tuple[str, float], list[dict]] = defaultdict(list)
+    for record in records:
+        groups[record["task"], float(record["expert_fraction"])].append(record)
+    lines = [
+        "| task | D_E share | method | n | success (%) | 95% CI | Δ vs bc (paired) | 95% CI "
+        "| verdict |",
+        "|---|---:|---|---:|---:|---|---:|---|---|",
+    ]
+    for (task, fraction), group in sorted(groups.items()):
+        by_algo: dict[str, list[float]] = defaultdict(list)
+        for record in group:
+            by_algo[record["algo"]].append(100.0 * record["success"])
+        pairs = {r.algo: r for r in paired(group) if r.baseline == "bc"}
+        for algo in _ordered(set(by_algo)):
+            values = by_algo[algo]
+            n, mean = len(values), float(np.mean(values))
+            ci = "–"
+            if n > 1:
+                half = scipy.stats.t.ppf(0.975, n - 1) * np.std(values, ddof=1) / np.sqrt(n)
+                ci = f"[{mean - half:.1f}, {mean + half:.1f}]"
+            pair = pairs.get(algo)
+            delta, dci, verdict = "–", "–", ""
+            if pair is not None:
+                bounds = pair.interval()
+                delta = f"{pair.mean:+.1f}"
+                dci = "–" if bounds is None else f"[{bounds[0]:+.1f}, {bounds[1]:+.1f}]"
+                verdict = pair.verdict
+            lines.append(
+                f"| {task} | {fraction:g} | {algo} | {n} | {mean:.1f} | {ci} | {delta} | {dci} "
+                f"| {verdict} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def plot_scarcity(records: list[dict], out_dir: str | Path) -> Path:
+    """Success vs share of D_E per learner, one panel per task (mean, 95% t-interval)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import scipy.stats
+
+    values: dict[tuple[str, str, float], list[float]] = defaultdict(list)
+    for record in records:
+        key = (record["task"], record["algo"], float(record["expert_fraction"]))
+        values[key].append(100.0 * record["success"])
+    tasks = sorted({t for t, _, _ in values})
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 4), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        algos = sorted({a for t, a, _ in values if t == task})
+        for algo in algos:
+            fractions = sorted(f for t, a, f in values if t == task and a == algo)
+            means, halves = [], []
+            for f in fractions:
+                v = values[task, algo, f]
+                means.append(float(np.mean(v)))
+                n = len(v)
+                t = scipy.stats.t.ppf(0.975, n - 1) if n > 1 else 0.0
+                halves.append(t * np.std(v, ddof=1) / np.sqrt(n) if n > 1 else 0.0)
+            ax.errorbar(fractions, means, yerr=halves, marker="o", capsize=3, label=algo)
+        ax.set_xscale("log")
+        ax.set_xlabel("share of D_E episodes")
+        ax.set_ylabel("success (%)")
+        ax.set_ylim(0, 105)
+        ax.set_title(task)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = out_dir / "scarcity.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def paper_results() -> dict[str, dict[str, list[float]]]:
     text = (resources.files("lcgym_algos.bench") / "paper_results.toml").read_text()
     return tomllib.loads(text)
@@ -142,10 +233,8 @@ def paired(records: list[dict]) -> list[Paired]:
         rows.append(
             Paired(task, algo, base, diffs, gate.get("a_balanced_accuracy"), gate.get("cosine"))
         )
-    from lcgym_algos.registry import display_order
-
-    order = {a: i for i, a in enumerate(display_order())}
-    return sorted(rows, key=lambda r: (r.task, order.get(r.algo, len(order)), r.algo))
+    order = {a: i for i, a in enumerate(_ordered({r.algo for r in rows}))}
+    return sorted(rows, key=lambda r: (r.task, order[r.algo]))
 
 
 def render_paired(rows: list[Paired]) -> str:
@@ -179,12 +268,16 @@ def _ranks(cells: dict[str, Cell]) -> dict[str, int]:
     return ranks
 
 
-def _algos(summary: dict[str, dict[str, Cell]]) -> list[str]:
+def _ordered(present: set[str]) -> list[str]:
+    """``present`` in the registry's display order, unregistered names last."""
     from lcgym_algos.registry import display_order
 
     order = display_order()
-    present = {a for cells in summary.values() for a in cells}
     return [a for a in order if a in present] + sorted(present - set(order))
+
+
+def _algos(summary: dict[str, dict[str, Cell]]) -> list[str]:
+    return _ordered({a for cells in summary.values() for a in cells})
 
 
 def render(summary: dict[str, dict[str, Cell]], fmt: str) -> str:

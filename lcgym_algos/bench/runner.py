@@ -167,11 +167,16 @@ class Job:
     root: str | None = None
     extra: tuple[tuple[str, Any], ...] = ()
     critics: str | None = None
+    expert_fraction: float = 1.0
+    """Share of the D_E episodes the policy trains on (data-scarcity runs; D_G unchanged)."""
 
     @property
     def record_path(self) -> Path:
         name = load_protocol(self.protocol).name
-        return Path(self.out) / "records" / name / self.task / self.algo / f"seed{self.seed}.json"
+        folder = Path(self.out) / "records" / name / self.task / self.algo
+        if self.expert_fraction < 1.0:  # kept apart from the main table's records
+            folder = folder / f"expert{self.expert_fraction:g}"
+        return folder / f"seed{self.seed}.json"
 
 
 def versions() -> dict[str, str]:
@@ -342,6 +347,8 @@ def run_job(job: Job) -> dict[str, Any]:
     """
     from lcgym.data import datasets_root
     from lcgym_algos import evaluate, load_task_data, make_evaluator, make_learner, success_rate
+    from lcgym_algos.data import episode_fraction
+    from lcgym_algos.sampling import EXPERT_SUBSET_STREAM, stream_seed
 
     torch.set_num_threads(1)
     if job.record_path.exists():
@@ -353,6 +360,9 @@ def run_job(job: Job) -> dict[str, Any]:
     learner = make_learner(job.algo, task=job.task, seed=job.seed, **overrides)
     expert = load_task_data(job.task, "expert", job.root)
     general = load_task_data(job.task, "general", job.root)
+    policy_expert = episode_fraction(
+        expert, job.expert_fraction, stream_seed(job.seed, EXPERT_SUBSET_STREAM)
+    )
     critic_info = None
     if learner.config.critic is not None:
         critic, critic_file, critic_reused, critic_rep = shared_critic(
@@ -371,9 +381,9 @@ def run_job(job: Job) -> dict[str, Any]:
         learner.config.eval_every = every
         evaluator = make_evaluator(protocol.episodes)
     if protocol.uses_endpoint:
-        n = len(expert if learner.epoch_data == "expert" else general)
+        n = len(policy_expert if learner.epoch_data == "expert" else general)
         evaluator = EndpointEvaluator(protocol, learner.total_steps(n), every)
-    learner.fit(expert, general, evaluator=evaluator, progress=False)
+    learner.fit(policy_expert, general, evaluator=evaluator, progress=False)
     if protocol.uses_endpoint:
         records, endpoint = evaluator.last_records, evaluator.endpoint(learner.history)
         success = endpoint["success"]
@@ -398,6 +408,8 @@ def run_job(job: Job) -> dict[str, Any]:
             for kind in ("expert", "general")
         },
         "protocol_version": protocol.version,
+        "expert_fraction": job.expert_fraction,
+        "expert_episodes": int(policy_expert.episode.unique().numel()),
         "episodes": [dataclasses.asdict(r) for r in records],
         "success": success,
         "endpoint": endpoint,
@@ -421,11 +433,17 @@ def make_jobs(
     root: str | None = None,
     extra: dict[str, Any] | None = None,
     critics: str | None = None,
+    expert_fractions: Sequence[float] = (1.0,),
 ) -> list[Job]:
     """Seed-major job list; runs whose record exists are dropped.
 
     ``critics``: folder of trained critics shared across runs (default ``<out>/critics``).
+    ``expert_fractions``: shares of the D_E episodes (data-scarcity runs; 1.0 = the main
+    table's runs, shared with it).
     """
+    for fraction in expert_fractions:
+        if not 0.0 < fraction <= 1.0:
+            raise ValueError(f"expert fractions must be in (0, 1], got {fraction}")
     from lcgym_algos.registry import available_learners
 
     known = available_learners()
@@ -434,8 +452,9 @@ def make_jobs(
             raise ValueError(f"unknown algorithm {algo!r}; available: {', '.join(known)}")
     frozen = tuple(sorted((extra or {}).items()))
     jobs = [
-        Job(get_task(t).name, a, s, protocol, out, root, frozen, critics)
+        Job(get_task(t).name, a, s, protocol, out, root, frozen, critics, f)
         for s in seeds
+        for f in expert_fractions
         for t in tasks
         for a in algos
     ]

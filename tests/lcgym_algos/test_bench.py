@@ -4,6 +4,7 @@ import importlib.util
 import json
 
 import pytest
+import torch
 
 from lcgym_algos.bench import load_protocol, load_records, make_jobs, plot, render, run_local
 from lcgym_algos.bench.cli import main as bench_main
@@ -298,3 +299,43 @@ def test_paired_differences_use_common_seeds_and_say_undecided_when_the_interval
     assert low < 0 < high
     text = render_paired(list(rows.values()))
     assert "lc-bc − bc | 3 | +10.0" in text and "0.910" in text and "undecided" in text
+
+
+def test_data_scarcity_runs_keep_whole_expert_episodes_apart_from_the_main_table(
+    tiny_root, tmp_path, protocol_file
+):
+    from lcgym_algos import load_task_data
+    from lcgym_algos.bench.report import load_scarcity_records, scarcity_table
+
+    out = str(tmp_path / "bench")
+    with pytest.raises(ValueError, match="expert fractions"):
+        make_jobs(["boxclose"], ["bc"], [0], str(protocol_file), out, expert_fractions=[0.0])
+    jobs = make_jobs(
+        ["boxclose"], ["bc", "lc-bc-reward"], range(2), str(protocol_file), out, str(tiny_root),
+        expert_fractions=[0.5, 1.0],
+    )  # fmt: skip
+    assert len(jobs) == 8 and "expert0.5" in str(jobs[0].record_path)
+    run_local(jobs, workers=1)
+    assert len(load_records(out, str(protocol_file))) == 4  # the main table: fraction 1 only
+    records = load_scarcity_records(out, str(protocol_file))
+    episodes = load_task_data("boxclose", "expert", str(tiny_root)).episode.unique().numel()
+    half = [r for r in records if r["expert_fraction"] == 0.5]
+    assert len(half) == 4 and {r["expert_episodes"] for r in half} == {round(episodes / 2)}
+    text = scarcity_table(records)
+    assert "| boxclose | 0.5 | lc-bc-reward | 2 |" in text and "| boxclose | 1 | bc | 2 |" in text
+    assert bench_main(["scarcity", "--protocol", str(protocol_file), "--out", out,
+                       "--dest", str(tmp_path / "plots")]) == 0  # fmt: skip
+    assert (tmp_path / "plots" / "scarcity.png").exists()
+
+
+def test_expert_fraction_is_seeded_and_keeps_whole_episodes(tiny_data):
+    from lcgym_algos.data import episode_fraction
+
+    expert, _ = tiny_data
+    a, b = episode_fraction(expert, 0.5, 3), episode_fraction(expert, 0.5, 3)
+    assert torch.equal(a.episode, b.episode) and len(a) < len(expert)
+    for e in a.episode.unique():  # every kept episode whole
+        assert (a.episode == e).sum() == (expert.episode == e).sum()
+    assert episode_fraction(expert, 1.0, 3) is expert
+    with pytest.raises(ValueError, match=r"\(0, 1\]"):
+        episode_fraction(expert, 1.5, 0)
