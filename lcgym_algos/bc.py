@@ -68,5 +68,7 @@ class BCLearner(GradientLearner):
                 group=self.config.lc_group,
                 microbatches=self.config.lc_microbatches,
             )
-            losses.update(loss=bc + self.config.lc_weight * lc, lc=lc)
+            losses.update(
+                loss=bc + self.config.lc_weight * lc, lc=lc, lc_active=self.critique.active
+            )
         return losses

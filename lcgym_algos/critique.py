@@ -40,14 +40,24 @@ def critique_loss(
     consecutive runs of ``group`` samples are one micro-batch (the last may be shorter);
     ``group`` 0 (or ≥ B) is one hinge over the whole batch. Returns a scalar.
     """
+    return torch.clamp(critique_gaps(policy_loss, expert_loss, weight, group), min=0.0).mean()
+
+
+def critique_gaps(
+    policy_loss: torch.Tensor,
+    expert_loss: torch.Tensor,
+    weight: torch.Tensor | None = None,
+    group: int = 0,
+) -> torch.Tensor:
+    """Per-group gaps (G,) E_g[w·ℓ(π_θ)] − sg(E_g[w·ℓ(π_E)]) before the hinge; the share of
+    positive gaps is the hinge's activity (only those groups send a gradient)."""
     if weight is None:
         weight = torch.ones_like(policy_loss)
     policy = weight * policy_loss
     expert = (weight * expert_loss).detach()
     size = group if 0 < group < len(policy) else len(policy)
     pairs = zip(policy.split(size), expert.split(size), strict=True)
-    gaps = [p.mean() - e.mean() for p, e in pairs]
-    return torch.clamp(torch.stack(gaps), min=0.0).mean()
+    return torch.stack([p.mean() - e.mean() for p, e in pairs])
 
 
 def critique_rows(batch: int, group: int, microbatches: int) -> int:
@@ -76,6 +86,8 @@ class CritiqueTerm:
         self.normalizer = normalizer
         self.expert = expert
         self.cached: torch.Tensor | None = None
+        self.active = torch.zeros(())
+        """Share of the last :meth:`loss`'s groups with an active hinge (a positive gap)."""
         if not recompute:
             self.cached = self._expert_loss_all(chunk)
 
@@ -125,6 +137,8 @@ class CritiqueTerm:
         if rows < len(index):
             index, obs, action = index[:rows], obs[:rows], action[:rows]
             weight = None if weight is None else weight[:rows]
-        return critique_loss(
+        gaps = critique_gaps(
             self.policy_loss(index, obs, action), self.expert_loss(index), weight, group
         )
+        self.active = (gaps.detach() > 0).float().mean()
+        return torch.clamp(gaps, min=0.0).mean()

@@ -342,7 +342,9 @@ class DPLearner(GradientLearner):
                 group=self.config.lc_group,
                 microbatches=self.config.lc_microbatches,
             )
-            losses.update(loss=dp + self.config.lc_weight * lc, lc=lc)
+            losses.update(
+                loss=dp + self.config.lc_weight * lc, lc=lc, lc_active=self.critique.active
+            )
         return losses
 
     @torch.no_grad()

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from lcgym_algos.critics import RewardConfig, make_critic
-from lcgym_algos.critique import CritiqueTerm, critique_loss
+from lcgym_algos.critique import CritiqueTerm, critique_gaps, critique_loss
 from lcgym_algos.data import Normalizer
 from lcgym_algos.dp import DDPMSchedule
 
@@ -234,3 +234,20 @@ def test_lc_dp_passes_omega_group_and_micro_batches(tiny_data, monkeypatch):
     monkeypatch.setattr(learner.critique, "loss", spy)
     losses = learner.losses(Batches(learner, {"expert": expert}).expert())
     assert calls == [(min(64, len(expert)), True, 16, 2)] and torch.isfinite(losses["lc"])
+
+
+def test_hinge_activity_is_the_share_of_groups_with_a_positive_gap(reward_critic, tiny_data):
+    gaps = critique_gaps(
+        torch.tensor([3.0, 3.0, 0.0, 0.0]), torch.tensor([1.0, 1.0, 2.0, 2.0]), group=2
+    )
+    torch.testing.assert_close(gaps, torch.tensor([2.0, -2.0]))
+    expert, _ = tiny_data
+    critic, normalizer = reward_critic
+    term = CritiqueTerm(critic, expert, normalizer)
+    index = torch.arange(32)
+    obs = normalizer.obs(expert.obs[index])
+    exact = normalizer.action(expert.action[index])
+    term.loss(index, obs, exact, group=8)
+    assert float(term.active) == 0.0  # the expert's own actions: every gap is 0
+    term.loss(index, obs, exact + 0.5, group=8)
+    assert 0.0 < float(term.active) <= 1.0
