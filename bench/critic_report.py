@@ -47,14 +47,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--kinds", default="reward,classifier")
     parser.add_argument("--critics", default="runs/critics", help="shared critic cache")
     parser.add_argument("--write", default=None, help="also write the Markdown to this file")
+    parser.add_argument(
+        "--fresh",
+        action="store_true",
+        help="recompute the report of a cached critic (printed, not stored: records keep theirs)",
+    )
     parser.add_argument("overrides", nargs="*", help="critic.<field>=<value> overrides")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
     from lcgym.core.task import get_task
     from lcgym_algos import load_task_data, make_config
-    from lcgym_algos.bench.runner import Job, load_protocol, shared_critic
-    from lcgym_algos.critics.report import format_report
+    from lcgym_algos.bench.runner import (
+        CRITIC_SEED,
+        REPORT_STREAM,
+        Job,
+        load_protocol,
+        shared_critic,
+    )
+    from lcgym_algos.critics.report import critic_report, format_report
+    from lcgym_algos.data import Normalizer
+    from lcgym_algos.sampling import stream_seed
 
     task = get_task(args.task)
     protocol = load_protocol(args.protocol)
@@ -68,7 +81,12 @@ def main(argv: list[str] | None = None) -> int:
         config = make_config(algo, task=task.name, **overrides).critic
         job = Job(task.name, algo, 0, args.protocol, "unused", args.root, (), args.critics)
         started = time.perf_counter()
-        _, path, reused, report = shared_critic(job, config, expert, general, "cpu")
+        critic, path, reused, report = shared_critic(job, config, expert, general, "cpu")
+        if args.fresh:  # the same generator as the stored report's
+            generator = torch.Generator().manual_seed(stream_seed(CRITIC_SEED, REPORT_STREAM))
+            report = critic_report(
+                critic, general, expert, Normalizer.fit(general), task, generator
+            )
         wall = time.perf_counter() - started
         shown = " ".join(f"{k}={v}" for k, v in extra.items()) or "(protocol values)"
         head = (

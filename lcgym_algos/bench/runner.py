@@ -238,6 +238,10 @@ CRITIC_SEED = 0
 seeds vary the policy."""
 
 
+REPORT_STREAM = 0x2E907
+"""Spawn key of the critic report's random stream (states and perturbations it draws)."""
+
+
 def data_checksum(data: Any) -> str:
     """SHA-256 of a ``TransitionData``'s content a critic trains on: obs, action, labels,
     codes, label_reward and episode ids (deterministic: raw little-endian bytes)."""
@@ -330,7 +334,7 @@ def shared_critic(
         report = json.loads(report_file.read_text())
     else:
         started = time.perf_counter()
-        generator = torch.Generator().manual_seed(stream_seed(CRITIC_SEED, 0x2E907))
+        generator = torch.Generator().manual_seed(stream_seed(CRITIC_SEED, REPORT_STREAM))
         report = critic_report(critic, general, expert, normalizer, get_task(job.task), generator)
         report["wall_time_s"] = time.perf_counter() - started
         tmp = report_file.with_suffix(".tmp")

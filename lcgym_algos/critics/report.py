@@ -300,6 +300,10 @@ def _kinematic_oracle(task: Task) -> float | None:
     return float(labeler.reach_tolerance) if isinstance(labeler, MetaWorldLabeler) else None
 
 
+def _mean_or_nan(values: torch.Tensor) -> float:
+    return float(values.mean()) if len(values) else math.nan
+
+
 def _perturbation_report(
     critic: Critic,
     expert: TransitionData,
@@ -367,6 +371,9 @@ def _perturbation_report(
             ),
             "cosine": float(cosine[valid].mean()) if valid.any() else 0.0,
             "cosine_positive_share": float((cosine > 0).float().mean()),
+            # split by the oracle: where the label says "worse", and where it is flat
+            "cosine_oracle_worse": _mean_or_nan(cosine[valid & truly]),
+            "cosine_oracle_flat": _mean_or_nan(cosine[valid & ~truly]),
             "zero_gradient_share": float((~valid).float().mean()),
         }
         if tokens is not None:
@@ -506,8 +513,9 @@ def format_report(report: dict[str, Any]) -> str:
         f"(oracle: {perturbation['oracle']}):",
         "",
         "| σ | loss rise" + (" (nats, summed)" if nats else "") + " | judged worse | "
-        "oracle worse | agreement | balanced agreement | cos(−∇ₐℓ, a^E − a_σ) | cos > 0 |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "oracle worse | agreement | balanced agreement | cos(−∇ₐℓ, a^E − a_σ) | cos > 0 "
+        "| cos, oracle worse | cos, oracle flat |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for sigma, row in perturbation["sigmas"].items():
         rise = _f(row["loss_rise"], 4)
@@ -516,7 +524,9 @@ def format_report(report: dict[str, Any]) -> str:
         lines.append(
             f"| {sigma} | {rise} | {_f(row['worse_share'])} | {_f(row['oracle_worse_share'])} "
             f"| {_f(row['oracle_agreement'])} | {_f(row['oracle_balanced_agreement'])} "
-            f"| {_f(row['cosine'])} | {_f(row['cosine_positive_share'])} |"
+            f"| {_f(row['cosine'])} | {_f(row['cosine_positive_share'])} "
+            f"| {_f(row.get('cosine_oracle_worse', math.nan))} "
+            f"| {_f(row.get('cosine_oracle_flat', math.nan))} |"
         )
     verdict = "passes" if gate_row["passed"] else "misses"
     lines += [

@@ -76,6 +76,11 @@ def test_report_keys_and_ranges_and_an_untrained_critic_fails_the_gate(tiny_data
     for row in report["perturbation"]["sigmas"].values():
         assert -1 <= row["cosine"] <= 1 and 0 <= row["worse_share"] <= 1
         assert 0 <= row["oracle_agreement"] <= 1
+        share, worse, flat = (
+            row[k] for k in ("oracle_worse_share", "cosine_oracle_worse", "cosine_oracle_flat")
+        )
+        if row["zero_gradient_share"] == 0 and 0 < share < 1:  # the split recombines
+            assert share * worse + (1 - share) * flat == pytest.approx(row["cosine"], abs=1e-5)
     assert report["perturbation"]["oracle"] == "kinematic <A>"
     assert not report["gate"]["passed"]
     assert "Gate (misses)" in format_report(report)
