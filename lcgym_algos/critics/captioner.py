@@ -334,12 +334,19 @@ class Captioner(Critic):
         self, obs: torch.Tensor, action: torch.Tensor, ids: torch.Tensor, mask: torch.Tensor
     ) -> torch.Tensor:
         """The whole sequence through the LM, logits at every position (the reference path)."""
+        return (self.token_losses(obs, action, ids) * mask).sum(dim=1) / mask.sum(dim=1)
+
+    def token_losses(
+        self, obs: torch.Tensor, action: torch.Tensor, ids: torch.Tensor
+    ) -> torch.Tensor:
+        """Per-token cross-entropy (B, L) of label ``ids`` (B, L) given normalized (s, a),
+        through the full pass (no mask: padding positions are scored too); ℓ_CE is its mean
+        over the label mask. Differentiable in ``action``."""
         prefix = self._prefix(obs, action)
         label_embeds = self.backbone.get_input_embeddings()(ids[:, :-1])
         logits = self.backbone(inputs_embeds=torch.cat([prefix, label_embeds], dim=1)).logits
         logits = logits[:, prefix.shape[1] - 1 :, :]  # position of the (s, a) token onward
-        token_ce = F.cross_entropy(logits.transpose(1, 2), ids, reduction="none")
-        return (token_ce * mask).sum(dim=1) / mask.sum(dim=1)
+        return F.cross_entropy(logits.transpose(1, 2), ids, reduction="none")
 
     def _fast_path(self) -> bool:
         return (
