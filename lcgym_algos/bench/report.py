@@ -214,27 +214,58 @@ class Paired:
         return "better" if bounds[0] > 0 else "worse" if bounds[1] < 0 else "undecided"
 
 
-def paired(records: list[dict]) -> list[Paired]:
-    """Every learner with a critic-free learner of its family (``bc``, ``dp``) against it, on
-    the seeds both have (same seed = same initial weights and batches: a paired design)."""
+def critic_kind(algo: str) -> str | None:
+    """The critic kind of a registered learner's default config (None: critic-free)."""
+    from lcgym_algos import make_config
+
+    critic = make_config(algo).critic
+    return None if critic is None else critic.kind
+
+
+def comparisons(algos: set[str]) -> list[tuple[str, str]]:
+    """(method, baseline) pairs among ``algos``: every learner against the critic-free learner
+    of its family, and each captioner learner against its family's reward and classifier
+    learners (the paper's "language > reward" claim)."""
+    pairs = [(a, family(a)) for a in algos if family(a) in algos and family(a) != a]
+    kinds = {a: critic_kind(a) for a in algos}
+    for algo in algos:
+        if kinds[algo] == "captioner":
+            pairs += [
+                (algo, other)
+                for other in algos
+                if family(other) == family(algo) and kinds[other] in ("reward", "classifier")
+            ]
+    return pairs
+
+
+def paired(records: list[dict], pairs: list[tuple[str, str]] | None = None) -> list[Paired]:
+    """Per task, each (method, baseline) of ``pairs`` (default :func:`comparisons`) on the
+    seeds both have (same seed = same initial weights and batches: a paired design)."""
     by: dict[tuple[str, str], dict[int, dict]] = defaultdict(dict)
     for record in records:
         by[record["task"], record["algo"]][record["seed"]] = record
+    if pairs is None:
+        pairs = comparisons({algo for _, algo in by})
     rows = []
-    for (task, algo), runs in sorted(by.items()):
-        base = family(algo)
-        if base == algo or (task, base) not in by:
-            continue
-        seeds = sorted(set(runs) & set(by[task, base]))
-        if not seeds:
-            continue
-        diffs = tuple(100.0 * (runs[s]["success"] - by[task, base][s]["success"]) for s in seeds)
-        gate = ((runs[seeds[0]].get("critic") or {}).get("report") or {}).get("gate") or {}
-        rows.append(
-            Paired(task, algo, base, diffs, gate.get("a_balanced_accuracy"), gate.get("cosine"))
-        )
-    order = {a: i for i, a in enumerate(_ordered({r.algo for r in rows}))}
-    return sorted(rows, key=lambda r: (r.task, order[r.algo]))
+    for task in sorted({task for task, _ in by}):
+        for algo, base in pairs:
+            runs, other = by.get((task, algo)), by.get((task, base))
+            seeds = sorted(set(runs or {}) & set(other or {}))
+            if not seeds:
+                continue
+            assert runs is not None and other is not None
+            diffs = tuple(100.0 * (runs[s]["success"] - other[s]["success"]) for s in seeds)
+            gate = ((runs[seeds[0]].get("critic") or {}).get("report") or {}).get("gate") or {}
+            rows.append(
+                Paired(task, algo, base, diffs, gate.get("a_balanced_accuracy"), gate.get("cosine"))
+            )
+    names = {r.algo for r in rows} | {r.baseline for r in rows}
+    order = {a: i for i, a in enumerate(_ordered(names))}
+    # against the critic-free learners first, then method against method
+    return sorted(
+        rows,
+        key=lambda r: (r.task, r.baseline != family(r.baseline), order[r.algo], order[r.baseline]),
+    )
 
 
 def render_paired(rows: list[Paired]) -> str:

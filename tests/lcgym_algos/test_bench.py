@@ -289,15 +289,18 @@ def test_paired_differences_use_common_seeds_and_say_undecided_when_the_interval
     records = [record("bc", s, v) for s, v in enumerate([0.5, 0.6, 0.7, 0.8])]
     records += [record("lc-bc", s, v, 0.91) for s, v in enumerate([0.6, 0.7, 0.8])]  # no seed 3
     records += [record("lc-bc-reward", s, v, 0.8) for s, v in enumerate([0.4, 0.7, 0.6, 0.9])]
-    rows = {r.algo: r for r in paired(records)}
-    assert set(rows) == {"lc-bc", "lc-bc-reward"}
-    assert rows["lc-bc"].differences == pytest.approx((10.0, 10.0, 10.0))
-    assert rows["lc-bc"].verdict == "better"  # +10 on every seed: the interval is a point
-    assert rows["lc-bc-reward"].mean == pytest.approx(0.0)
-    assert rows["lc-bc-reward"].verdict == "undecided"
-    low, high = rows["lc-bc-reward"].interval()
+    found = paired(records)
+    rows = {(r.algo, r.baseline): r for r in found}
+    # each against bc, and language against reward (the paper's third claim)
+    assert list(rows) == [("lc-bc-reward", "bc"), ("lc-bc", "bc"), ("lc-bc", "lc-bc-reward")]
+    assert rows["lc-bc", "bc"].differences == pytest.approx((10.0, 10.0, 10.0))
+    assert rows["lc-bc", "bc"].verdict == "better"  # +10 on every seed: the interval is a point
+    assert rows["lc-bc-reward", "bc"].mean == pytest.approx(0.0)
+    assert rows["lc-bc-reward", "bc"].verdict == "undecided"
+    low, high = rows["lc-bc-reward", "bc"].interval()
     assert low < 0 < high
-    text = render_paired(list(rows.values()))
+    assert rows["lc-bc", "lc-bc-reward"].differences == pytest.approx((20.0, 0.0, 20.0))
+    text = render_paired(found)
     assert "lc-bc − bc | 3 | +10.0" in text and "0.910" in text and "undecided" in text
 
 
