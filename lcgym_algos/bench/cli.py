@@ -88,7 +88,10 @@ def _table(args: argparse.Namespace) -> int:
     text = render(summarise(records), args.format)
     pairs = paired(records)
     if args.format == "md" and pairs:
-        text += "\nPaired differences to the critic-free learner (same seeds):\n\n"
+        text += (
+            "\nPaired differences (same seeds; against the critic-free learner, then "
+            "language vs reward / classifier):\n\n"
+        )
         text += render_paired(pairs)
     if args.write:
         Path(args.write).write_text(text)
