@@ -104,7 +104,12 @@ def test_captioner_trains_as_before(tiny_data, small_captioner):
     config = CaptionerConfig(**small_captioner)
     normalizer = Normalizer.fit(general)
     (new, g_new), (old, g_old) = critic_pair(config, general)
-    old._train = lambda *args, **kwargs: reference_train(old, *args, **kwargs)
+
+    def reference(*args, scheduler=None, held=None, **kwargs):
+        assert scheduler is None and held is None  # the defaults: constant lr, no held-out
+        return reference_train(old, *args, **kwargs)
+
+    old._train = reference
     assert new.fit(general, normalizer, g_new, progress=False) == old.fit(
         general, normalizer, g_old, progress=False
     )
