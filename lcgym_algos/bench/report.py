@@ -65,13 +65,19 @@ def load_records(out: str | Path, protocol: str) -> list[dict]:
 
 
 def load_scarcity_records(out: str | Path, protocol: str) -> list[dict]:
-    """The data-scarcity runs of a protocol (``<algo>/expert<f>/seed*.json``) and the main
-    table's runs (fraction 1), each with its ``expert_fraction``."""
+    """The data-scarcity runs of a protocol (``<algo>/expert<f>/seed*.json``) and, for the
+    same tasks and learners, the main table's runs (fraction 1), each with its
+    ``expert_fraction``."""
     from lcgym_algos.bench.runner import load_protocol
 
     base = Path(out) / "records" / load_protocol(protocol).name
     records = [json.loads(p.read_text()) for p in sorted(base.glob("*/*/expert*/seed*.json"))]
-    records += [{**r, "expert_fraction": 1.0} for r in load_records(out, protocol)]
+    curves = {(r["task"], r["algo"]) for r in records}
+    records += [
+        {**r, "expert_fraction": 1.0}
+        for r in load_records(out, protocol)
+        if (r["task"], r["algo"]) in curves
+    ]
     return records
 
 
