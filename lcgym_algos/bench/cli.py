@@ -36,11 +36,10 @@ def _names(text: str | None, default: list[str], what: str) -> list[str]:
 
 
 def _fractions(text: str) -> list[float]:
+    names = _names(text, [], "expert-fractions")
     try:
-        return [float(x) for x in _names(text, [], "expert-fractions")]
-    except ValueError as error:
-        if "empty" in str(error):
-            raise
+        return [float(x) for x in names]
+    except ValueError:
         raise ValueError(f"--expert-fractions: not a comma list of numbers: {text!r}") from None
 
 

@@ -49,6 +49,16 @@ class Cell:
     """Some run of the cell used a critic whose report misses the gate."""
 
 
+def t_half_width(values: list[float] | tuple[float, ...], level: float = 0.95) -> float | None:
+    """Half-width of the t-interval of the mean of ``values``; None below two values."""
+    import scipy.stats
+
+    n = len(values)
+    if n < 2:
+        return None
+    return float(scipy.stats.t.ppf(0.5 + level / 2, n - 1) * np.std(values, ddof=1) / np.sqrt(n))
+
+
 def critic_below_gate(record: dict) -> bool:
     """The record's critic has a report and it misses the gate."""
     critic = record.get("critic") or {}
@@ -84,7 +94,6 @@ def load_scarcity_records(out: str | Path, protocol: str) -> list[dict]:
 def scarcity_table(records: list[dict]) -> str:
     """Markdown: success per (task, D_E fraction, learner) — mean, 95% t-interval over seeds,
     n — and the paired difference to BC of the same seeds with its interval and verdict."""
-    import scipy.stats
 
     groups: dict[tuple[str, float], list[dict]] = defaultdict(list)
     for record in records:
@@ -102,10 +111,8 @@ def scarcity_table(records: list[dict]) -> str:
         for algo in _ordered(set(by_algo)):
             values = by_algo[algo]
             n, mean = len(values), float(np.mean(values))
-            ci = "–"
-            if n > 1:
-                half = scipy.stats.t.ppf(0.975, n - 1) * np.std(values, ddof=1) / np.sqrt(n)
-                ci = f"[{mean - half:.1f}, {mean + half:.1f}]"
+            half = t_half_width(values)
+            ci = "–" if half is None else f"[{mean - half:.1f}, {mean + half:.1f}]"
             pair = pairs.get(algo)
             delta, dci, verdict = "–", "–", ""
             if pair is not None:
@@ -126,7 +133,6 @@ def plot_scarcity(records: list[dict], out_dir: str | Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import scipy.stats
 
     values: dict[tuple[str, str, float], list[float]] = defaultdict(list)
     for record in records:
@@ -144,9 +150,7 @@ def plot_scarcity(records: list[dict], out_dir: str | Path) -> Path:
             for f in fractions:
                 v = values[task, algo, f]
                 means.append(float(np.mean(v)))
-                n = len(v)
-                t = scipy.stats.t.ppf(0.975, n - 1) if n > 1 else 0.0
-                halves.append(t * np.std(v, ddof=1) / np.sqrt(n) if n > 1 else 0.0)
+                halves.append(t_half_width(v) or 0.0)
             ax.errorbar(fractions, means, yerr=halves, marker="o", capsize=3, label=algo)
         ax.set_xscale("log")
         ax.set_xlabel("share of D_E episodes")
@@ -202,14 +206,8 @@ class Paired:
 
     def interval(self, level: float = 0.95) -> tuple[float, float] | None:
         """Paired-t interval of the mean difference; None below two seeds."""
-        import scipy.stats
-
-        n = len(self.differences)
-        if n < 2:
-            return None
-        half = scipy.stats.t.ppf(0.5 + level / 2, n - 1) * np.std(self.differences, ddof=1)
-        half /= np.sqrt(n)
-        return self.mean - half, self.mean + half
+        half = t_half_width(self.differences, level)
+        return None if half is None else (self.mean - half, self.mean + half)
 
     @property
     def verdict(self) -> str:

@@ -383,10 +383,11 @@ def run_job(job: Job) -> dict[str, Any]:
     every = int(overrides.get("eval_every", protocol.eval_every))  # an algo's own wins
     if every:
         learner.config.eval_every = every
-        evaluator = make_evaluator(protocol.episodes)
     if protocol.uses_endpoint:
         n = len(policy_expert if learner.epoch_data == "expert" else general)
         evaluator = EndpointEvaluator(protocol, learner.total_steps(n), every)
+    elif every:
+        evaluator = make_evaluator(protocol.episodes)
     learner.fit(policy_expert, general, evaluator=evaluator, progress=False)
     if protocol.uses_endpoint:
         records, endpoint = evaluator.last_records, evaluator.endpoint(learner.history)
