@@ -13,6 +13,7 @@ import hashlib
 import json
 import os
 import platform
+import shutil
 import subprocess
 import time
 import tomllib
@@ -388,8 +389,16 @@ def run_job(job: Job) -> dict[str, Any]:
         evaluator = EndpointEvaluator(protocol, learner.total_steps(n), every)
     elif every:
         evaluator = make_evaluator(protocol.episodes)
-    learner.fit(policy_expert, general, evaluator=evaluator, progress=False)
+    # a killed run resumes from its last evaluation (checkpoints next to the record)
+    checkpoint_dir = job.record_path.with_suffix(".ckpt")
+    resumed = (checkpoint_dir / "checkpoint.pt").exists()
+    learner.config.checkpoint_every = every
+    learner.fit(
+        policy_expert, general, evaluator=evaluator, checkpoint_dir=checkpoint_dir, progress=False
+    )
     if protocol.uses_endpoint:
+        if not evaluator.last_records:  # killed after the last update, before the record
+            evaluator.last_records = evaluate(learner, episodes=evaluator.final_episodes)
         records, endpoint = evaluator.last_records, evaluator.endpoint(learner.history)
         success = endpoint["success"]
     else:
@@ -421,11 +430,13 @@ def run_job(job: Job) -> dict[str, Any]:
         "history": learner.history,
         "critic": critic_info,
         "wall_time_s": time.perf_counter() - started,
+        "resumed": resumed,
     }
     job.record_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = job.record_path.with_suffix(".tmp")
     tmp.write_text(json.dumps(record, indent=1))
     tmp.replace(job.record_path)
+    shutil.rmtree(checkpoint_dir, ignore_errors=True)
     return record
 
 

@@ -342,3 +342,47 @@ def test_expert_fraction_is_seeded_and_keeps_whole_episodes(tiny_data):
     assert episode_fraction(expert, 1.0, 3) is expert
     with pytest.raises(ValueError, match=r"\(0, 1\]"):
         episode_fraction(expert, 1.5, 0)
+
+
+def test_a_killed_bench_run_resumes_from_its_last_evaluation_bit_identically(
+    tiny_root, tmp_path, monkeypatch
+):
+    from lcgym_algos.bench.runner import EndpointEvaluator
+
+    path = tmp_path / "endpoint.toml"
+    path.write_text(
+        PROTOCOL.replace('name = "test"', 'name = "endpoint"').replace(
+            "eval_every = 4", "eval_every = 3\nfinal_episodes = 3\nendpoint_evals = 2"
+        )
+    )
+
+    def job(out):
+        (job,) = make_jobs(["boxclose"], ["bc"], [0], str(path), str(out), str(tiny_root))
+        return job
+
+    (whole,) = run_local([job(tmp_path / "whole")], workers=1)
+    calls = []
+    evaluate = EndpointEvaluator.__call__
+
+    def killed_at_second_evaluation(self, learner):
+        calls.append(learner.step)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return evaluate(self, learner)
+
+    monkeypatch.setattr(EndpointEvaluator, "__call__", killed_at_second_evaluation)
+    killed = job(tmp_path / "killed")
+    with pytest.raises(KeyboardInterrupt):
+        run_local([killed], workers=1)
+    assert not killed.record_path.exists()
+    assert (killed.record_path.with_suffix(".ckpt") / "checkpoint.pt").exists()
+    monkeypatch.setattr(EndpointEvaluator, "__call__", evaluate)
+    (resumed,) = run_local([killed], workers=1)
+
+    def strip(history):
+        return [{k: v for k, v in row.items() if k != "time"} for row in history]
+
+    assert resumed["resumed"] and not whole["resumed"]
+    assert strip(resumed["history"]) == strip(whole["history"])
+    assert resumed["episodes"] == whole["episodes"] and resumed["success"] == whole["success"]
+    assert not killed.record_path.with_suffix(".ckpt").exists()
