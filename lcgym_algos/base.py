@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -32,6 +33,7 @@ from lcgym_algos.data import RL_FIELDS, Normalizer, TransitionData, normalized_b
 from lcgym_algos.sampling import critic_seed, epochs_to_steps
 
 if TYPE_CHECKING:
+    from lcgym_algos.critics.base import CriticRun
     from lcgym_algos.loop import Batches, Evaluator
     from lcgym_algos.train_log import TrainLogger
 
@@ -79,8 +81,15 @@ class Learner(ABC):
         """Normalized actions (B, A) for normalized observations (B, O)."""
 
     # ------------------------------------------------------------------ hooks
-    def prepare(self, expert: TransitionData, general: TransitionData, progress: bool) -> None:
-        """Before the first update: train (or bind a loaded) critic on D_G, frozen.
+    def prepare(
+        self,
+        expert: TransitionData,
+        general: TransitionData,
+        progress: bool,
+        critic_run: CriticRun | None = None,
+    ) -> None:
+        """Before the first update: train (or bind a loaded) critic on D_G, frozen; with
+        ``critic_run`` its training checkpoints, logs and resumes.
 
         The critic draws from its own generator, so the policy's initialisation and batch order
         are the same whether the critic is trained here or loaded (and the same as the
@@ -94,6 +103,7 @@ class Learner(ABC):
                 self.config.critic, self.task.name, general.labels, self.critic_generator
             )
             self.critic.to(self.device)
+            self.critic.fit_run = critic_run
             self.critic.fit(general, self.normalizer, self.critic_generator, progress)
             self.critic.freeze()
         self.critique = CritiqueTerm(
@@ -140,12 +150,22 @@ class Learner(ABC):
         logger: TrainLogger | None = None,
         checkpoint_dir: str | Path | None = None,
         progress: bool = True,
+        announce: Callable[[str], None] | None = None,
     ) -> list[dict[str, float]]:
         """Train (see :func:`lcgym_algos.loop.fit`); returns the log rows."""
         from lcgym_algos.loop import fit
 
         return fit(
-            self, expert, general, steps, epochs, evaluator, logger, checkpoint_dir, progress
+            self,
+            expert,
+            general,
+            steps,
+            epochs,
+            evaluator,
+            logger,
+            checkpoint_dir,
+            progress,
+            announce,
         )
 
     @torch.no_grad()

@@ -109,11 +109,16 @@ def train(args: argparse.Namespace) -> int:
         logger=logger,
         checkpoint_dir=out,
         progress=show_progress(args.quiet),
+        announce=None if args.quiet else _announce,
     )
     logger.close()
     learner.save(out / "model")
     print(json.dumps({"model": str(out / "model"), **learner.history[-1]}))
     return 0
+
+
+def _announce(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
 
 
 def add_eval_arguments(parser: argparse.ArgumentParser) -> None:

@@ -49,7 +49,8 @@ class LearnerConfig:
         lr_schedule: ``"constant"`` or ``"cosine"`` (decay to 0 at the last update).
         warmup_steps: linear learning-rate warm-up over this many updates (either schedule).
         eval_every: evaluate every this many steps (0: only at the end, if an evaluator is given).
-        checkpoint_every: write a resumable checkpoint every this many steps (0: never).
+        checkpoint_every: write a resumable checkpoint every this many updates of the policy
+            and of the critic (0: only at the end of each stage); needs a checkpoint folder.
         log_every: write a log row every this many steps.
         critic: the critic of the LC variants (None: plain BC/DP); trained on D_G, frozen.
         lc_weight: λ of L + λ L_LC.
@@ -78,7 +79,7 @@ class LearnerConfig:
     lr_schedule: str = "constant"
     warmup_steps: int = 0
     eval_every: int = 0
-    checkpoint_every: int = 0
+    checkpoint_every: int = 500
     log_every: int = 50
     critic: Any = None
     lc_weight: float = 0.0

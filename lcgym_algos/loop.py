@@ -18,6 +18,7 @@ from tqdm.auto import tqdm
 from lcgym_algos.data import Normalizer, TransitionData
 from lcgym_algos.sampling import BatchSampler, epochs_to_steps
 from lcgym_algos.schedule import lr_factor, set_learning_rates
+from lcgym_algos.train_log import format_duration
 
 if TYPE_CHECKING:
     from lcgym_algos.base import Learner
@@ -98,11 +99,16 @@ def fit(
     logger: TrainLogger | None = None,
     checkpoint_dir: str | Path | None = None,
     progress: bool = True,
+    announce: Callable[[str], None] | None = None,
 ) -> list[dict[str, float]]:
     """Train ``learner`` on D_E (and D_G); resumes from ``checkpoint_dir`` if it holds one.
 
     The length is ``steps`` updates, else ``epochs`` over the learner's ``epoch_data``, else
-    the config's. The normalizer is fit on D_G. Returns the log rows (step, losses, metrics).
+    the config's. The normalizer is fit on D_G. With ``checkpoint_dir`` every stage is
+    resumable: the critic's training (``critic_checkpoint.pt``, every ``checkpoint_every``
+    critic updates) and the policy's (``checkpoint.pt``). With ``logger`` the critic's rows go
+    to a second logger in ``<logger dir>/critic``. ``announce`` gets the plan, ETAs and resume
+    points as lines of text. Returns the log rows (step, losses, metrics).
     """
     general = general if general is not None else expert
     _check_data(learner, expert, general)
@@ -116,25 +122,37 @@ def fit(
     if learner.normalizer is None:
         learner.normalizer = Normalizer.fit(general).to(learner.device)
         learner.create()
-    samplers: dict[str, Any] = {}
+    resumed: dict[str, Any] = {}
     if checkpoint is not None and checkpoint.exists():
-        samplers = restore(learner, checkpoint)
+        resumed = restore(learner, checkpoint)
+        if announce is not None:
+            announce(f"{learner.name}: resumed from {checkpoint} at update {learner.step}")
     scheduled = config.lr_schedule != "constant" or config.warmup_steps > 0
     # the schedule spans the configured run, so a run stopped early (``steps``) resumes exactly
     horizon = learner.total_steps(n)
     lr_factor(0, horizon, config.lr_schedule, config.warmup_steps)  # bad names fail before training
     trains_critic = config.critic is not None and learner.critic is None
-    learner.prepare(expert, general, progress)
+    if announce is not None and not resumed:
+        announce(plan(learner, total, expert, general, evaluator is not None))
+    if logger is not None:
+        logger.resume_at(learner.step)
+    critic_run = None
+    if trains_critic:
+        critic_run = _critic_run(learner, checkpoint, logger, announce)
+    learner.prepare(expert, general, progress, critic_run)
     if trains_critic and checkpoint is not None:
         save_checkpoint(learner, checkpoint)
+        if critic_run is not None and critic_run.checkpoint is not None:
+            critic_run.checkpoint.unlink(missing_ok=True)  # the learner's checkpoint holds it
     batches = Batches(learner, data)
-    batches.load_state_dict(samplers)
+    batches.load_state_dict(resumed.get("samplers", {}))
     for module in learner.modules().values():
         module.train()
     bar = tqdm(
         total=total, initial=learner.step, desc=learner.name, disable=None if progress else True
     )
-    started = time.perf_counter()
+    started, before = time.perf_counter(), float(resumed.get("elapsed", 0.0))
+    first = learner.step
     optimizers = list(learner.optimizers().values())
     while learner.step < total:
         if scheduled:
@@ -146,15 +164,22 @@ def fit(
         learner.step += 1
         bar.update(1)
         step = learner.step
+        elapsed = before + time.perf_counter() - started
+        if announce is not None and step - first == ETA_AFTER:
+            per = (time.perf_counter() - started) / ETA_AFTER
+            announce(
+                f"{learner.name}: {per * 1000:.0f} ms/update, about "
+                f"{format_duration(per * (total - step))} of updates left (+ evaluations)"
+            )
         row: dict[str, float] | None = None
         if step % config.log_every == 0 or step == total:
-            row = {"step": step, **sums, "time": time.perf_counter() - started}
+            row = {"step": step, **sums, "time": elapsed}
         evaluate = evaluator is not None and (
             step == total or (config.eval_every and step % config.eval_every == 0)
         )
         if evaluate:
             assert evaluator is not None
-            row = row or {"step": step, **sums}
+            row = row or {"step": step, **sums, "time": elapsed}
             row.update(evaluator(learner))
             for module in learner.modules().values():
                 module.train()
@@ -167,15 +192,69 @@ def fit(
         if checkpoint is not None and (
             step == total or (config.checkpoint_every and step % config.checkpoint_every == 0)
         ):
-            save_checkpoint(learner, checkpoint, batches)
+            save_checkpoint(learner, checkpoint, batches, before + time.perf_counter() - started)
     bar.close()
     for module in learner.modules().values():
         module.eval()
     return learner.history
 
 
-def save_checkpoint(learner: Learner, path: Path, batches: Batches | None = None) -> None:
-    """Write a resumable checkpoint: weights, optimizers, step, history, random state."""
+ETA_AFTER = 20
+"""Policy updates timed before :func:`fit` announces its estimate."""
+
+
+def plan(
+    learner: Learner,
+    total: int,
+    expert: TransitionData,
+    general: TransitionData,
+    evaluates: bool,
+) -> str:
+    """What :func:`fit` is about to train, as text: the critic's stages and the policy's run."""
+    config = learner.config
+    lines = [f"{learner.name} on {learner.task.name}: D_E {len(expert)} / D_G {len(general)} steps"]
+    if config.critic is not None and learner.critic is None:
+        critic = config.critic
+        stages = critic.stages(critic.training_rows(general))
+        text = ", ".join(f"{name} {updates} updates" for name, updates in stages)
+        lines.append(f"  critic {critic.kind}: {text} (early stopping may end it sooner)")
+    elif config.critic is not None:
+        lines.append(f"  critic {config.critic.kind}: given (not trained)")
+    evaluation = (
+        f", evaluation every {config.eval_every} updates and at the end" if evaluates else ""
+    )
+    lines.append(
+        f"  policy: {total} updates of batch {config.batch_size} x {config.grad_accum}{evaluation}"
+    )
+    return "\n".join(lines)
+
+
+def _critic_run(
+    learner: Learner,
+    checkpoint: Path | None,
+    logger: TrainLogger | None,
+    announce: Callable[[str], None] | None,
+) -> Any:
+    from lcgym_algos.critics.base import CriticRun
+
+    critic_logger = None
+    if logger is not None:
+        from lcgym_algos.train_log import TrainLogger
+
+        critic_logger = TrainLogger(logger.directory / "critic", tensorboard=logger.tensorboard)
+    return CriticRun(
+        checkpoint=checkpoint.with_name("critic_checkpoint.pt") if checkpoint else None,
+        every=learner.config.checkpoint_every,
+        logger=critic_logger,
+        announce=announce,
+    )
+
+
+def save_checkpoint(
+    learner: Learner, path: Path, batches: Batches | None = None, elapsed: float = 0.0
+) -> None:
+    """Write a resumable checkpoint: weights, optimizers, step, history, random state and the
+    training seconds so far (the log's clock continues across resumes)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {
         **learner.state(),
@@ -185,6 +264,7 @@ def save_checkpoint(learner: Learner, path: Path, batches: Batches | None = None
         "generator": learner.generator.get_state(),
         "samplers": batches.state_dict() if batches is not None else {},
         "config": learner.config.to_dict(),
+        "elapsed": elapsed,
     }
     tmp = path.with_suffix(".tmp")
     torch.save(state, tmp)
@@ -192,14 +272,27 @@ def save_checkpoint(learner: Learner, path: Path, batches: Batches | None = None
 
 
 def restore(learner: Learner, path: Path) -> dict[str, Any]:
-    """Load a checkpoint of the same config into ``learner``; returns the samplers' state."""
-    state = torch.load(path, map_location=learner.device, weights_only=False)
-    if state["config"] != learner.config.to_dict():
-        raise ValueError(f"checkpoint {path} was written with a different config")
+    """Load a checkpoint of the same config into ``learner``; returns the samplers' state and
+    the training seconds before it. A different config or an unreadable file: ValueError."""
+    try:
+        state = torch.load(path, map_location=learner.device, weights_only=False)
+    except Exception as err:
+        raise ValueError(
+            f"checkpoint {path} is unreadable ({err.__class__.__name__}); "
+            "delete it to train from the start"
+        ) from err
+    saved, current = state["config"], learner.config.to_dict()
+    if saved != current:
+        fields = sorted(k for k in {*saved, *current} if saved.get(k) != current.get(k))
+        changes = "; ".join(f"{k}: {saved.get(k)!r} -> {current.get(k)!r}" for k in fields)
+        raise ValueError(
+            f"checkpoint {path} was written with a different config ({changes}); "
+            "use another --out or delete the checkpoint"
+        )
     learner.load_state(state)
     for key, optimizer in learner.optimizers().items():
         optimizer.load_state_dict(state["optimizers"][key])
     learner.step = int(state["step"])
     learner.history = list(state["history"])
     learner.generator.set_state(state["generator"])
-    return dict(state.get("samplers", {}))
+    return {"samplers": dict(state.get("samplers", {})), "elapsed": state.get("elapsed", 0.0)}

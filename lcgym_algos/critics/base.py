@@ -28,8 +28,10 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,10 +41,56 @@ from tqdm.auto import tqdm
 
 from lcgym_algos.data import Normalizer, TransitionData, normalized_batch
 from lcgym_algos.sampling import BatchSampler, epochs_to_steps
+from lcgym_algos.train_log import format_duration
 
 Targets = dict[str, torch.Tensor]
 FeatureFn = Callable[[Any, Any], Any]
 """``Task.critic_features``: (obs (B, O), action (B, A)) → (B, F), array-generic."""
+
+
+@dataclasses.dataclass
+class CriticRun:
+    """Bookkeeping of one :meth:`Critic.fit`, all optional: a resumable checkpoint, a log, ETAs.
+
+    Attributes:
+        checkpoint: file rewritten every ``every`` updates and at the end of each stage; a
+            fit that finds it continues from it (bit-identical to an uninterrupted fit).
+        every: updates between checkpoints (0: only at the end of each stage).
+        logger: gets ``{step, <stage>_loss, lr, time}`` every ``log_every`` updates and
+            ``held_out_loss`` at each held-out evaluation (``step`` counts over all stages).
+        log_every: updates per logged row.
+        announce: prints one line per stage: its length, then the measured time per update
+            and the stage's estimated duration after ``eta_after`` updates.
+        eta_after: updates timed before the estimate.
+    """
+
+    checkpoint: Path | None = None
+    every: int = 0
+    logger: Any = None
+    log_every: int = 50
+    announce: Callable[[str], None] | None = None
+    eta_after: int = 20
+
+    def load(self) -> dict[str, Any] | None:
+        """The saved state, or None."""
+        if self.checkpoint is None or not self.checkpoint.exists():
+            return None
+        try:
+            return torch.load(self.checkpoint, map_location="cpu", weights_only=False)
+        except Exception as err:  # a truncated file: say which, do not start over silently
+            raise ValueError(
+                f"critic checkpoint {self.checkpoint} is unreadable ({err.__class__.__name__}); "
+                "delete it to retrain the critic from the start"
+            ) from err
+
+    def save(self, state: dict[str, Any]) -> None:
+        """Write ``state`` atomically."""
+        if self.checkpoint is None:
+            return
+        self.checkpoint.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.checkpoint.with_suffix(".tmp")
+        torch.save(state, tmp)
+        tmp.replace(self.checkpoint)
 
 
 @dataclasses.dataclass
@@ -90,6 +138,29 @@ class CriticConfig:
         if self.steps > 0:
             return self.steps
         return epochs_to_steps(self.epochs, n, self.batch_size)
+
+    def stages(self, n: int) -> list[tuple[str, int]]:
+        """Planned (stage, updates) of :meth:`Critic.fit` on ``n`` training rows (D_G less its
+        held-out episodes); early stopping may end a stage sooner."""
+        return [("critic", self.total_steps(n))]
+
+    def training_rows(self, data: TransitionData) -> int:
+        """Rows of ``data`` (D_G) the critic trains on: all but the held-out episodes."""
+        if self.holdout <= 0.0:
+            return len(data)
+        return len(holdout_split(data, self.holdout, self.split_seed)[0])
+
+
+@dataclasses.dataclass
+class _StageState:
+    """Progress of one training stage (losses so far, held-out evaluations, best weights)."""
+
+    losses: list[float] = dataclasses.field(default_factory=list)
+    evaluations: list[tuple[int, float]] = dataclasses.field(default_factory=list)
+    best: float = math.inf
+    best_state: dict[str, Any] | None = None
+    best_step: int = 0
+    stale: int = 0
 
 
 def take(targets: Targets, index: torch.Tensor, device: torch.device) -> Targets:
@@ -154,6 +225,10 @@ class Critic(nn.Module, ABC):
         self.feature_dim = 0
         self.history: dict[str, Any] = {}
         """What the last :meth:`fit` did: held-out evaluations, best step, stop step."""
+        self.fit_run: CriticRun | None = None
+        """Checkpoint, log and ETAs of :meth:`fit` (set by the learner; None: none)."""
+        self._done: dict[str, list[float]] = {}  # finished stages of this fit: their losses
+        self._elapsed = 0.0  # training seconds of this fit so far, across resumes
         if features is not None:
             sample = np.asarray(features(np.zeros((1, obs_dim)), np.zeros((1, act_dim))))
             self.feature_dim = int(sample.shape[-1])
@@ -283,17 +358,45 @@ class Critic(nn.Module, ABC):
     ) -> list[float]:
         """``steps`` updates on ``data``; with ``held`` and ``config.eval_every``, the held-out
         mean loss every ``eval_every`` updates, the best weights restored at the end, and an
-        early stop after ``config.patience`` evaluations without improvement."""
+        early stop after ``config.patience`` evaluations without improvement.
+
+        With :attr:`fit_run` the stage (named ``desc``) checkpoints, logs and resumes: a
+        finished stage is skipped, an interrupted one continues at its last checkpoint.
+        """
+        run = self.fit_run or CriticRun()
+        saved = run.load()
+        if saved is not None:
+            self._done, self._elapsed = dict(saved["done"]), float(saved["elapsed"])
+        if desc in self._done:  # finished before an interruption
+            if saved is not None and saved["stage"] == desc:
+                self._restore(saved, generator)
+            self.freeze()
+            return list(self._done[desc])
         self.train()
-        losses: list[float] = []
+        offset = sum(len(v) for v in self._done.values())
         sampler = BatchSampler(len(data), batch_size, generator)
-        bar = tqdm(
-            range(steps), desc=f"{self.config.kind} {desc}", disable=None if progress else True
-        )
         every = self.config.eval_every if held is not None and len(held) else 0
-        best, best_state, best_step, stale = math.inf, None, 0, 0
-        evaluations: list[tuple[int, float]] = []
-        for step in bar:
+        loop = _StageState()
+        if saved is not None and saved["stage"] == desc:
+            self._restore(saved, generator)
+            optimizer.load_state_dict(saved["optimizer"])
+            if scheduler is not None:
+                scheduler.load_state_dict(saved["scheduler"])
+            sampler.load_state_dict(saved["sampler"])
+            loop = saved["loop"]
+            if run.announce is not None:
+                run.announce(f"{self.config.kind} {desc}: resumed at update {len(loop.losses)}")
+        elif run.announce is not None:
+            run.announce(f"{self.config.kind} {desc}: {steps} updates (batch {batch_size})")
+        bar = tqdm(
+            total=steps,
+            initial=len(loop.losses),
+            desc=f"{self.config.kind} {desc}",
+            disable=None if progress else True,
+        )
+        started, start_step = time.perf_counter(), len(loop.losses)
+        since = self._elapsed
+        for step in range(len(loop.losses), steps):
             optimizer.zero_grad(set_to_none=True)
             total = 0.0
             for _ in range(grad_accum):
@@ -306,32 +409,95 @@ class Critic(nn.Module, ABC):
             optimizer.step()
             if scheduler is not None:
                 scheduler.step()
-            losses.append(total)
-            if every and ((step + 1) % every == 0 or step + 1 == steps):
+            loop.losses.append(total)
+            bar.update(1)
+            self._elapsed = since + time.perf_counter() - started
+            done = step + 1
+            if run.announce is not None and done - start_step == run.eta_after:
+                per = (time.perf_counter() - started) / run.eta_after
+                run.announce(
+                    f"{self.config.kind} {desc}: {per * 1000:.0f} ms/update, about "
+                    f"{format_duration(per * (steps - done))} left for this stage"
+                )
+            if run.logger is not None and (done % run.log_every == 0 or done == steps):
+                recent = loop.losses[-run.log_every :]
+                run.logger.log(
+                    {
+                        "step": offset + done,
+                        f"{desc}_loss": sum(recent) / len(recent),
+                        "lr": optimizer.param_groups[0]["lr"],
+                        "time": self._elapsed,
+                    }
+                )
+            stop = False
+            if every and (done % every == 0 or done == steps):
                 assert held is not None
                 self.eval()
                 value = self.mean_loss(held, normalizer)
                 self.train()
-                evaluations.append((step + 1, value))
-                if value < best:
-                    best, best_step, stale = value, step + 1, 0
-                    best_state = copy.deepcopy(self.state_dict())
+                loop.evaluations.append((done, value))
+                if run.logger is not None:
+                    run.logger.log({"step": offset + done, "held_out_loss": value})
+                if value < loop.best:
+                    loop.best, loop.best_step, loop.stale = value, done, 0
+                    loop.best_state = copy.deepcopy(self.state_dict())
                 else:
-                    stale += 1
-                    if self.config.patience and stale >= self.config.patience:
-                        break
-        if best_state is not None:
-            self.load_state_dict(best_state)
+                    loop.stale += 1
+                    stop = bool(self.config.patience and loop.stale >= self.config.patience)
+            if stop:
+                break
+            if run.every and done % run.every == 0 and done < steps:
+                run.save(self._state(desc, False, generator, optimizer, scheduler, sampler, loop))
+        bar.close()
+        if loop.best_state is not None:
+            self.load_state_dict(loop.best_state)
         if every:
             self.history = {
-                "evaluations": evaluations,
-                "best_step": best_step,
-                "best_held_out_loss": best,
-                "stopped_at": len(losses),
+                "evaluations": loop.evaluations,
+                "best_step": loop.best_step,
+                "best_held_out_loss": loop.best,
+                "stopped_at": len(loop.losses),
                 "planned_steps": steps,
             }
         self.freeze()
-        return losses
+        self._done[desc] = loop.losses
+        run.save(self._state(desc, True, generator))
+        return list(loop.losses)
+
+    def _state(
+        self,
+        stage: str,
+        finished: bool,
+        generator: torch.Generator,
+        optimizer: torch.optim.Optimizer | None = None,
+        scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
+        sampler: BatchSampler | None = None,
+        loop: _StageState | None = None,
+    ) -> dict[str, Any]:
+        """What :class:`CriticRun` saves: weights, random state, stage progress."""
+        state: dict[str, Any] = {
+            "stage": stage,
+            "finished": finished,
+            "weights": self.state_dict(),
+            "generator": generator.get_state(),
+            "history": self.history,
+            "done": self._done,
+            "elapsed": self._elapsed,
+        }
+        if not finished:
+            assert optimizer is not None and sampler is not None and loop is not None
+            state.update(
+                optimizer=optimizer.state_dict(),
+                scheduler=scheduler.state_dict() if scheduler is not None else None,
+                sampler=sampler.state_dict(),
+                loop=loop,
+            )
+        return state
+
+    def _restore(self, saved: dict[str, Any], generator: torch.Generator) -> None:
+        self.load_state_dict(saved["weights"])
+        generator.set_state(saved["generator"])
+        self.history = saved["history"]
 
     def freeze(self) -> None:
         """Eval mode and no gradients into the critic's parameters."""

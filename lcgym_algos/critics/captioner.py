@@ -104,6 +104,20 @@ class CaptionerConfig(CriticConfig):
     tiny_heads: int = 4
     tiny_vocab: int = 400
 
+    def stage_steps(self, n: int) -> tuple[int, int]:
+        """Updates of stage 1 (projector) and stage 2 (whole model) over ``n`` training rows."""
+        steps1 = self.projector_steps
+        if steps1 == 0 and self.projector_epochs > 0:
+            per_update = self.projector_batch_size * self.projector_grad_accum
+            steps1 = epochs_to_steps(self.projector_epochs, n, per_update)
+        steps2 = self.steps or epochs_to_steps(self.epochs, n, self.batch_size * self.grad_accum)
+        return steps1, steps2
+
+    def stages(self, n: int) -> list[tuple[str, int]]:
+        """Planned (stage, updates): ``projector`` (if any), then ``finetune``."""
+        steps1, steps2 = self.stage_steps(n)
+        return [("projector", steps1)] * (steps1 > 0) + [("finetune", steps2)]
+
 
 def cache_dir() -> Path:
     """Where converted backbones live (``$LCGYM_CACHE`` or ``~/.cache/lcgym``)."""
@@ -543,20 +557,16 @@ class Captioner(Critic):
         stops after ``patience`` evaluations without improvement (:meth:`Critic._train`).
         """
         data, held = self.split(data)
+        steps1, steps2 = self.config.stage_steps(len(data))
         self.bind_features(data, normalizer)
         config = self.config
         device = next(self.parameters()).device
         targets = self.targets(data)
-        n = len(data)
         for parameter in self.backbone.parameters():
             parameter.requires_grad_(False)
         for parameter in self.projector.parameters():
             parameter.requires_grad_(True)
         stage1 = torch.optim.Adam(self.projector.parameters(), lr=config.projector_lr)
-        per_update = config.projector_batch_size * config.projector_grad_accum
-        steps1 = config.projector_steps
-        if steps1 == 0 and config.projector_epochs > 0:
-            steps1 = epochs_to_steps(config.projector_epochs, n, per_update)
         losses: list[float] = []
         if steps1 > 0:
             losses += self._train(
@@ -579,9 +589,6 @@ class Captioner(Critic):
                 {"params": self.backbone.parameters(), "lr": config.lr},
                 {"params": self.projector.parameters(), "lr": config.finetune_projector_lr},
             ]
-        )
-        steps2 = config.steps or epochs_to_steps(
-            config.epochs, n, config.batch_size * config.grad_accum
         )
         scheduler = None
         if config.schedule != "constant":

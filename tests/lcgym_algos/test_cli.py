@@ -160,3 +160,135 @@ def test_bad_demo_input(tiny_root, capsys):
         assert code == 2 and "--episodes at least 1" in err
         code, err = _bad(run, [*prefix, "--root", str(tiny_root)], capsys)
         assert code == 2 and "another recipe" in err
+
+
+class _KilledAt:
+    """A BatchSampler whose ``n``-th draw (counted over all instances) raises KeyboardInterrupt."""
+
+    def __init__(self, base, n):
+        self.base, self.n, self.calls = base, n, 0
+
+    def __call__(self, *args, **kwargs):
+        sampler, killer = self.base(*args, **kwargs), self
+
+        class Killed:
+            def next(self):
+                killer.calls += 1
+                if killer.calls == killer.n:
+                    raise KeyboardInterrupt
+                return sampler.next()
+
+            def state_dict(self):
+                return sampler.state_dict()
+
+            def load_state_dict(self, state):
+                sampler.load_state_dict(state)
+
+        return Killed()
+
+
+def _weights(model_dir):
+    import torch
+
+    state = torch.load(model_dir / "model.pt", weights_only=False)
+
+    def flat(tree, prefix=""):
+        if isinstance(tree, dict):
+            for key, value in tree.items():
+                yield from flat(value, f"{prefix}{key}.")
+        elif isinstance(tree, torch.Tensor):
+            yield prefix, tree
+
+    return dict(flat(state))
+
+
+def _rows(path):
+    import csv
+
+    with open(path, newline="") as file:
+        return [{k: v for k, v in row.items() if k != "time"} for row in csv.DictReader(file)]
+
+
+@pytest.mark.parametrize("where", ["critic", "policy"])
+def test_a_killed_train_resumes_bit_identically_in_every_stage(
+    where, tiny_root, tmp_path, monkeypatch, capsys
+):
+    import torch
+
+    from lcgym_algos import loop
+    from lcgym_algos.critics import base as critic_base
+
+    settings = [
+        "--task", "boxclose", "--algo", "lc-bc-reward", "--root", str(tiny_root),
+        "--episodes", "0", "steps=12", "hidden=(16,)", "log_every=2", "checkpoint_every=3",
+        "critic.hidden=(16,)", "critic.steps=9", "critic.holdout=0.3", "critic.eval_every=2",
+        "critic.patience=0", "device='cpu'",
+    ]  # fmt: skip
+    whole = tmp_path / "whole"
+    assert lcgym_main(["train", *settings, "--out", str(whole)]) == 0
+    err = capsys.readouterr().err
+    assert "critic reward: critic 9 updates" in err and "policy: 12 updates" in err
+    killed = tmp_path / "killed"
+    module = critic_base if where == "critic" else loop
+    monkeypatch.setattr(module, "BatchSampler", _KilledAt(module.BatchSampler, 8))
+    with pytest.raises(KeyboardInterrupt):
+        lcgym_main(["train", *settings, "--out", str(killed)])
+    stage_file = "critic_checkpoint.pt" if where == "critic" else "checkpoint.pt"
+    assert (killed / stage_file).exists()
+    monkeypatch.undo()
+    capsys.readouterr()
+    assert lcgym_main(["train", *settings, "--out", str(killed)]) == 0
+    err = capsys.readouterr().err
+    assert ("resumed at update 6" if where == "critic" else "resumed from") in err
+    a, b = _weights(whole / "model"), _weights(killed / "model")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    for log in ("log.csv", "critic/log.csv"):
+        assert _rows(whole / log) == _rows(killed / log)  # no step twice, none missing
+    times = [float(r["time"]) for r in __import__("csv").DictReader(open(killed / "log.csv"))]
+    assert times == sorted(times)  # one clock across the resume
+    assert not (killed / "critic_checkpoint.pt").exists()
+
+
+def test_a_changed_config_on_resume_names_the_field(tiny_root, tmp_path, capsys):
+    settings = ["--task", "boxclose", "--algo", "bc", "--root", str(tiny_root), "--episodes", "0"]
+    out = ["--out", str(tmp_path / "run"), "hidden=(8,)", "device='cpu'"]
+    assert lcgym_main(["train", *settings, *out, "steps=4"]) == 0
+    code, err = _bad(lcgym_main, ["train", *settings, *out, "steps=4", "lr=0.5"], capsys)
+    assert code == 2 and "lr: 0.01 -> 0.5" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("draw", "message"),
+    # stage 1: 3 updates x 2 draws (grad_accum); finetune: 1 draw per update, checkpoint at 2, 4
+    [(7, "captioner finetune: 5 updates"), (11, "finetune: resumed at update 4")],
+)
+def test_a_captioner_killed_in_its_second_stage_resumes_bit_identically(
+    draw, message, tiny_root, tmp_path, monkeypatch, capsys
+):
+    import torch
+
+    from lcgym_algos.critics import base as critic_base
+
+    settings = [
+        "--task", "boxclose", "--algo", "lc-bc", "--root", str(tiny_root), "--episodes", "0",
+        "steps=4", "hidden=(16,)", "checkpoint_every=2", "critic.backbone='tiny'",
+        "critic.tiny_hidden=16", "critic.tiny_layers=1", "critic.tiny_heads=2",
+        "critic.projector_steps=3", "critic.steps=5", "critic.batch_size=16",
+        "critic.projector_batch_size=16", "critic.holdout=0.3", "critic.eval_every=2",
+        "critic.patience=0", "device='cpu'",
+    ]  # fmt: skip
+    whole = tmp_path / "whole"
+    assert lcgym_main(["train", *settings, "--out", str(whole)]) == 0
+    assert "projector 3 updates, finetune 5 updates" in capsys.readouterr().err
+    killed = tmp_path / "killed"
+    monkeypatch.setattr(critic_base, "BatchSampler", _KilledAt(critic_base.BatchSampler, draw))
+    with pytest.raises(KeyboardInterrupt):
+        lcgym_main(["train", *settings, "--out", str(killed)])
+    monkeypatch.undo()
+    capsys.readouterr()
+    assert lcgym_main(["train", *settings, "--out", str(killed)]) == 0
+    err = capsys.readouterr().err
+    assert message in err and "projector: " not in err  # the finished stage is not redone
+    a, b = _weights(whole / "model"), _weights(killed / "model")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert _rows(whole / "critic/log.csv") == _rows(killed / "critic/log.csv")
