@@ -7,10 +7,30 @@
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(info["expert_action"])
     info["critique"]  # "You should fetch the lid. Also, the action is good for the state. Yet, ..."
+
+Rendering on a server: with no display (``$DISPLAY`` unset) and no ``$MUJOCO_GL`` set before
+``import lcgym``, lcgym sets ``MUJOCO_GL=egl`` (headless OpenGL through Mesa or a GPU driver),
+so ``env.render()`` works without a window system; set ``MUJOCO_GL`` yourself (``glfw``,
+``osmesa``) to choose otherwise. It must be set before MuJoCo is first imported.
 """
 
-from lcgym import tasks
-from lcgym.core import (
+import os
+import sys
+
+
+def headless_gl_default() -> str | None:
+    """Set ``MUJOCO_GL=egl`` on a Linux machine without a display unless it is set; returns
+    the value in effect."""
+    if "MUJOCO_GL" not in os.environ and sys.platform.startswith("linux"):
+        if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+            os.environ["MUJOCO_GL"] = "egl"
+    return os.environ.get("MUJOCO_GL")
+
+
+headless_gl_default()
+
+from lcgym import tasks  # noqa: E402  (after the GL default: MuJoCo reads it on import)
+from lcgym.core import (  # noqa: E402
     Critique,
     InvalidActionError,
     LanguageLabelWrapper,
@@ -33,6 +53,7 @@ __all__ = [
     "UnknownTaskError",
     "__version__",
     "get_task",
+    "headless_gl_default",
     "list_tasks",
     "make_labelled_env",
     "tasks",

@@ -16,6 +16,8 @@ The label text is drawn from a dedicated language generator seeded by ``reset(se
 
 from __future__ import annotations
 
+import atexit
+import weakref
 from collections.abc import Callable, Sequence
 from typing import Any, SupportsFloat
 
@@ -37,6 +39,19 @@ LANGUAGE_STREAM = 0x1A6C
 def language_rng(seed: int) -> np.random.Generator:
     """The language generator for an episode reset with ``seed``."""
     return np.random.default_rng(np.random.SeedSequence([int(seed), LANGUAGE_STREAM]))
+
+
+_RENDERING: weakref.WeakSet[gym.Env] = weakref.WeakSet()
+"""Envs that rendered and are not closed: closed at exit, while OpenGL can still free its
+contexts (else MuJoCo's EGL context reports errors from ``__del__`` at interpreter exit)."""
+
+
+_exit_hook = False  # registered (after the first frame)
+
+
+def _close_rendering_envs() -> None:
+    for env in list(_RENDERING):
+        env.close()
 
 
 class LanguageLabelWrapper(gym.Wrapper, RecordConstructorArgs):
@@ -74,6 +89,22 @@ class LanguageLabelWrapper(gym.Wrapper, RecordConstructorArgs):
 
     def _expert(self) -> np.ndarray:
         return np.asarray(self.expert(self.env.unwrapped), dtype=np.float32)
+
+    def render(self) -> Any:
+        """The base env's frame (headless by default: see ``lcgym.headless_gl_default``)."""
+        global _exit_hook
+        frame = self.env.render()
+        if not _exit_hook:
+            # registered after the first frame, i.e. after MuJoCo's GL backend registered its
+            # own exit hook (eglTerminate): exit hooks run last-in first-out, so ours is first
+            atexit.register(_close_rendering_envs)
+            _exit_hook = True
+        _RENDERING.add(self)
+        return frame
+
+    def close(self) -> None:
+        _RENDERING.discard(self)
+        super().close()
 
     def _features(self) -> dict[str, Any]:
         features = getattr(self.expert, "label_features", None)

@@ -48,3 +48,27 @@ def test_language_stream_is_independent_of_the_simulator():
         np.testing.assert_array_equal(obs_a, obs_b)
         np.testing.assert_array_equal(info_a["critique_codes"], info_b["critique_codes"])
     assert plain[1][1]["critique"] != verbose[1][1]["critique"]
+
+
+def test_rendering_works_headless_by_default_and_exits_cleanly():
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import gymnasium as gym, lcgym, os\n"
+        "from gymnasium.utils.env_checker import check_env\n"
+        "assert os.environ['MUJOCO_GL'] == 'egl'\n"
+        "for name in ('Sweep', 'BoxClose'):\n"
+        "    env = gym.make(f'lcgym/{name}-v0', render_mode='rgb_array')\n"
+        "    env.reset(seed=0)\n"
+        "    frame = env.render()\n"
+        "    assert frame.shape == (480, 480, 3) and frame.std() > 0\n"
+        "    check_env(env)\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
+    done = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "Exception ignored" not in done.stderr and "EGLError" not in done.stderr
