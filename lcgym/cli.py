@@ -58,7 +58,12 @@ def run_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> in
     if hasattr(args, "root"):
         args.root = resolve_root(args.root)
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
+        sys.stdout.flush()
+        return code
+    except BrokenPipeError:  # `lcgym list | head`: the reader left; stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except BAD_INPUT as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else err
         parser.exit(2, f"{parser.prog}: error: {message}\n")
@@ -123,7 +128,13 @@ def _cmd_show(args: argparse.Namespace) -> int:
     from lcgym.data.collection import use_datasets_root
     from lcgym.data.episodes import load_episodes
 
-    with use_datasets_root(Path(args.root).resolve()):
+    root = Path(args.root).resolve()
+    if not (root / args.dataset / "data" / "metadata.json").exists():
+        raise ValueError(
+            f"no dataset {args.dataset!r} under {root} (`lcgym list --root {args.root}` shows "
+            "what is there; `lcgym build <task>` makes one)"
+        )
+    with use_datasets_root(root):
         dataset = minari.load_dataset(args.dataset)
         episodes = load_episodes(dataset)
     meta = dataset.storage.metadata

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,12 @@ def load_learner(directory: str | Path, device: str | None = None) -> Learner:
     meta_path = directory / "config.json"
     if not meta_path.exists():
         raise FileNotFoundError(f"no saved learner in {directory} (config.json missing)")
-    meta = json.loads(meta_path.read_text())
+    try:
+        meta = json.loads(meta_path.read_text())
+    except ValueError:
+        raise ValueError(
+            f"{meta_path} is not valid JSON (truncated?); re-save the learner"
+        ) from None
     version = meta.get("config_version")
     if version != CONFIG_VERSION:
         raise ValueError(
@@ -36,8 +42,17 @@ def load_learner(directory: str | Path, device: str | None = None) -> Learner:
     if device is not None:
         config["device"] = device
     learner = make_learner(meta["algorithm"], **flatten(config))
-    state = torch.load(directory / "model.pt", map_location=learner.device, weights_only=False)
-    learner.load_state(state)
+    weights = directory / "model.pt"
+    try:
+        state = torch.load(weights, map_location=learner.device, weights_only=False)
+        learner.load_state(state)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{weights} is missing; re-save the learner") from None
+    except (RuntimeError, EOFError, KeyError, pickle.UnpicklingError) as err:
+        raise ValueError(
+            f"{weights} is unreadable ({err.__class__.__name__}: truncated or not written by "
+            "Learner.save); re-save or re-train the learner"
+        ) from None
     learner.step = int(meta.get("step", 0))
     for module in learner.modules().values():
         module.eval()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import ast
 import json
+import os
 import sys
 import tomllib
 from collections.abc import Sequence
@@ -100,6 +101,7 @@ def train(args: argparse.Namespace) -> int:
     expert = load_task_data(learner.task, "expert", args.root)
     general = load_task_data(learner.task, "general", args.root)
     out = Path(args.out or f"runs/{learner.task.name}/{args.algo}/seed{learner.config.seed}")
+    writable_folder(out, "--out")
     logger = TrainLogger(out)
     evaluator = make_evaluator(args.episodes) if args.episodes > 0 else None
     learner.fit(
@@ -115,6 +117,16 @@ def train(args: argparse.Namespace) -> int:
     learner.save(out / "model")
     print(json.dumps({"model": str(out / "model"), **learner.history[-1]}))
     return 0
+
+
+def writable_folder(folder: Path, flag: str) -> None:
+    """Create ``folder`` if needed; a folder that cannot be written: ValueError naming ``flag``."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"{flag}: cannot create {folder} ({err.strerror})") from None
+    if not os.access(folder, os.W_OK):
+        raise ValueError(f"{flag}: {folder} is not writable")
 
 
 def _announce(text: str) -> None:
@@ -139,6 +151,8 @@ def evaluate_model(args: argparse.Namespace) -> int:
 
     if args.episodes < 1 or args.envs < 1:
         raise ValueError("--episodes and --envs must be at least 1")
+    if args.records:
+        writable_folder(Path(args.records).resolve().parent, "--records")
     torch.set_num_threads(args.threads)
     learner = load_learner(args.model)
     records = evaluate(learner, episodes=args.episodes, n_envs=args.envs)

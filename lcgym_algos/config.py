@@ -12,7 +12,9 @@ for every flattened field path (``"critic.epochs"``), the layer that set it last
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
+import typing
 from collections.abc import Mapping, Sequence
 from importlib import resources
 from typing import Any
@@ -111,14 +113,83 @@ def apply_overrides(config: Any, overrides: Mapping[str, Any]) -> Any:
             raise ValueError(
                 f"{type(config).__name__} has no field {head!r}; fields: {sorted(names)}"
             )
+        kind = typing.get_type_hints(type(config)).get(head, Any)
         if rest:
-            apply_overrides(getattr(config, head), {rest: value})
+            nested = getattr(config, head)
+            if not dataclasses.is_dataclass(nested):
+                raise ValueError(
+                    f"{key!r}: {type(config).__name__}.{head} is {nested!r}, not a config "
+                    f"with fields (a {head}.* key applies only where there is a {head})"
+                )
+            apply_overrides(nested, {rest: value})
         else:
-            current = getattr(config, head)
-            if isinstance(current, tuple) and isinstance(value, list):
-                value = tuple(value)
-            setattr(config, head, value)
+            setattr(config, head, _typed(key, kind, value))
     return config
+
+
+def _typed(key: str, kind: Any, value: Any) -> Any:
+    """``value`` checked against the field's declared type ``kind`` (ValueError naming ``key``);
+    lists become tuples, integral floats of int fields ints; other values are kept as given."""
+
+    def bad(expected: str) -> ValueError:
+        return ValueError(f"{key}={value!r}: expected {expected}, got {type(value).__name__}")
+
+    origin = typing.get_origin(kind) or kind
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise bad("True or False")
+    elif kind is int:
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad("an integer")
+    elif kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad("a number")
+    elif kind is str:
+        if not isinstance(value, str):
+            raise bad("a string (quote it: key='text')")
+    elif origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise bad("a list, e.g. (64, 64)")
+        value = tuple(value)
+    return value
+
+
+POSITIVE = frozenset(
+    "batch_size grad_accum lr log_every projector_batch_size projector_grad_accum projector_lr "
+    "finetune_projector_lr max_tokens tiny_hidden tiny_layers tiny_heads tiny_vocab "
+    "diffusion_steps sample_steps kernel action_horizon obs_horizon pred_horizon".split()
+)
+"""Numeric fields (of any learner or critic config) that must be > 0; all others ≥ 0."""
+FRACTIONS = {"holdout": (0.0, 1.0, False), "ema_max_decay": (0.0, 1.0, True)}
+"""Fields in [low, high) (or [low, high] with the flag)."""
+
+
+def check_config(config: Any) -> None:
+    """Every numeric field finite and in range, every size tuple of positive integers; a
+    ValueError names the first field that is not."""
+    for path, value in _values(config).items():
+        name = path.rsplit(".", 1)[-1]
+        if isinstance(value, bool):
+            continue
+        if isinstance(value, (int, float)):
+            if not math.isfinite(value):
+                raise ValueError(f"{path}={value!r}: must be finite")
+            if name in FRACTIONS:
+                low, high, closed = FRACTIONS[name]
+                if not (low <= value < high or (closed and value == high)):
+                    raise ValueError(
+                        f"{path}={value!r}: must be in [{low:g}, {high:g}{']' if closed else ')'}"
+                    )
+            elif name in POSITIVE and value <= 0:
+                raise ValueError(f"{path}={value!r}: must be positive")
+            elif value < 0:
+                raise ValueError(f"{path}={value!r}: must not be negative")
+        elif isinstance(value, tuple) and any(
+            isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in value
+        ):
+            raise ValueError(f"{path}={value!r}: sizes must be positive integers")
 
 
 def task_defaults(task: str, name: str) -> dict[str, Any]:
@@ -168,6 +239,7 @@ def resolve_config(
     for layer, values in flat_layers:
         if "task" in values:
             sources["task"] = layer
+    check_config(config)
     return config, sources
 
 

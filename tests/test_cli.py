@@ -66,7 +66,9 @@ def test_build_and_show_a_recipe_file(tmp_path, capsys, minari_root):
         (["build", "hammerr"], "unknown task 'hammerr'"),
         (["build"], "no task given"),
         (["build", "sweep", "--task", "boxclose"], "two tasks given"),
-        (["show", "lcgym/nope/general-v0"], "lcgym: error:"),
+        (["show", "lcgym/nope/general-v0"], "no dataset 'lcgym/nope/general-v0'"),
+        (["build", "sweep", "--scale", "nan"], "scale must be a positive finite number"),
+        (["build", "sweep", "--scale", "0"], "scale must be a positive finite number"),
     ],
 )
 def test_bad_build_and_show_input_is_one_error_line(argv, message, capsys, minari_root):
@@ -139,3 +141,24 @@ def test_demo_data_only_table(tmp_path, capsys):
 def test_demo_keeps_datasets_of_another_recipe(tiny_sweep, capsys):
     code, err = _exit_code(["demo", "--data-only", "--tasks", "sweep"], capsys)
     assert code == 2 and "--overwrite" in err
+
+
+def test_listing_and_showing_create_no_folders(tmp_path, capsys):
+    root = tmp_path / "absent"
+    assert main(["list", "--root", str(root)]) == 0
+    code, _ = _exit_code(["show", SWEEP_GENERAL, "--root", str(root)], capsys)
+    assert code == 2 and not root.exists()
+
+
+def test_a_reader_that_leaves_early_gets_no_broken_pipe_error():
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        f"{sys.executable} -m lcgym.cli list | head -c 10",
+        shell=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.stdout == "task      " and "Error" not in done.stderr, done.stderr

@@ -52,8 +52,8 @@ class Recipe:
 
     def scaled(self, factor: float) -> Recipe:
         """A smaller (or larger) recipe with the same mixture proportions."""
-        if factor <= 0:
-            raise ValueError(f"scale must be positive, got {factor}")
+        if not math.isfinite(factor) or factor <= 0:
+            raise ValueError(f"scale must be a positive finite number, got {factor}")
         mixture = tuple(
             replace(entry, steps=max(1, math.ceil(entry.steps * factor))) for entry in self.mixture
         )

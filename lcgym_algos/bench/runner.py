@@ -36,7 +36,8 @@ class Protocol:
 
     name: str
     description: str
-    dataset_scale: float
+    dataset_scale: float | None
+    """Scale of the packaged recipe the datasets must come from (None: any datasets)."""
     episodes: int
     reductions: tuple[str, ...]
     algos: dict[str, dict[str, Any]]
@@ -145,7 +146,7 @@ def load_protocol(name_or_path: str) -> Protocol:
     protocol = Protocol(
         name=data["name"],
         description=data.get("description", ""),
-        dataset_scale=float(data.get("dataset_scale", 1.0)),
+        dataset_scale=float(data["dataset_scale"]) if "dataset_scale" in data else None,
         episodes=int(data.get("episodes", 50)),
         reductions=tuple(data.get("reductions", [])),
         algos=data.get("algos", {}),
@@ -215,16 +216,42 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def ensure_datasets(task: str, scale: float, root: str | None) -> None:
-    """Build the task's datasets (recipe × ``scale``) if they are missing."""
+def ensure_datasets(task: str, scale: float | None, root: str | None) -> None:
+    """Build the task's datasets (recipe × ``scale``) if they are missing; refuse datasets
+    built from another recipe (e.g. a 5%-scale build under a full-scale protocol). With
+    ``scale`` None any existing datasets are used (missing ones are built at full scale)."""
     from lcgym.data import build, datasets_root, load_recipe
 
     spec = get_task(task)
     base = datasets_root(root)
-    if all((base / spec.dataset_id(k)).exists() for k in ("expert", "general")):
-        return
     recipe = load_recipe(spec.name)
-    build(recipe if scale == 1.0 else recipe.scaled(scale), root=base, overwrite=True)
+    recipe = recipe if scale in (None, 1.0) else recipe.scaled(scale)
+    if all((base / spec.dataset_id(k)).exists() for k in ("expert", "general")):
+        if scale is not None:
+            _check_recipe(spec, base, recipe, scale)
+        return
+    build(recipe, root=base, overwrite=True)
+
+
+def _check_recipe(spec: Any, base: Path, recipe: Any, scale: float) -> None:
+    """The stored datasets' recipe (their metadata) must be the one the protocol asks for."""
+    for kind in ("expert", "general"):
+        meta_file = base / spec.dataset_id(kind) / "data" / "metadata.json"
+        try:
+            stored = json.loads(meta_file.read_text())["lcgym"]["recipe"]
+        except (OSError, ValueError, KeyError) as err:
+            raise ValueError(
+                f"{meta_file}: no readable lcgym recipe ({err.__class__.__name__}); rebuild "
+                f"with `lcgym build {spec.name} --overwrite --root {base}`"
+            ) from None
+        if stored != recipe.to_dict():
+            raise ValueError(
+                f"{spec.dataset_id(kind)} under {base} was built from another recipe "
+                f"({stored['expert_episodes']} expert episodes) than the protocol's "
+                f"dataset_scale {scale:g} ({recipe.expert_episodes}); rebuild with `lcgym build "
+                f"{spec.name} --overwrite{'' if scale == 1.0 else f' --scale {scale:g}'} "
+                f"--root {base}` or use another --root"
+            )
 
 
 CRITIC_CACHE_VERSION = 3

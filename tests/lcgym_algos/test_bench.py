@@ -386,3 +386,18 @@ def test_a_killed_bench_run_resumes_from_its_last_evaluation_bit_identically(
     assert strip(resumed["history"]) == strip(whole["history"])
     assert resumed["episodes"] == whole["episodes"] and resumed["success"] == whole["success"]
     assert not killed.record_path.with_suffix(".ckpt").exists()
+
+
+def test_a_protocol_refuses_datasets_built_from_another_recipe(tiny_root, tmp_path, capsys):
+    # tiny_root holds a 6-episode BoxClose build; a protocol with dataset_scale wants the
+    # packaged recipe at that scale
+    path = tmp_path / "scaled.toml"
+    path.write_text(PROTOCOL.replace('name = "test"', 'name = "scaled"\ndataset_scale = 1.0'))
+    argv = ["run", "--tasks", "boxclose", "--algos", "bc", "--num-seeds", "1"]
+    argv += ["--protocol", str(path), "--root", str(tiny_root), "--out", str(tmp_path / "b")]
+    with pytest.raises(SystemExit) as exit_info:
+        bench_main(argv)
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "built from another recipe (6 expert episodes)" in err
+    assert "lcgym build boxclose --overwrite" in err
+    assert load_protocol(str(path)).dataset_scale == 1.0

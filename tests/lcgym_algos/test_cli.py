@@ -74,6 +74,13 @@ def test_train_alias_writes_a_run(tiny_root, tmp_path, capsys):
         (["--task", "hammerr", "--algo", "bc"], "unknown task 'hammerr'"),
         (["--task", "boxclose", "--algo", "bc", "steps"], "not key=value"),
         (["--task", "boxclose", "--algo", "bc", "--protocol", "gpu9"], "unknown protocol"),
+        (["--task", "boxclose", "--algo", "bc", "steps=abc"], "steps='abc': expected an integer"),
+        (["--task", "boxclose", "--algo", "bc", "lr=-1"], "lr=-1: must be positive"),
+        (["--task", "boxclose", "--algo", "bc", "lr=nan"], "lr='nan': expected a number"),
+        (["--task", "boxclose", "--algo", "bc", "batch_size=0"], "batch_size=0: must be positive"),
+        (["--task", "boxclose", "--algo", "bc", "hidden=(0,)"], "sizes must be positive"),
+        (["--task", "boxclose", "--algo", "bc", "critic.epochs=5"], "critic.* key applies only"),
+        (["--task", "boxclose", "--algo", "bc", "--out", "/proc/no/run"], "--out: cannot create"),
     ],
 )
 def test_bad_train_input(argv, message, tiny_root, capsys):
@@ -101,10 +108,24 @@ def test_print_config_names_each_layer(tmp_path, capsys):
     assert code == 2 and "unknown algorithm 'nope'" in err
 
 
-def test_bad_eval_input(tmp_path, capsys):
+def test_bad_eval_input(tiny_root, tmp_path, capsys):
     for run, prefix in ((eval_main, []), (lcgym_main, ["eval"])):
         code, err = _bad(run, [*prefix, "--model", str(tmp_path)], capsys)
         assert code == 2 and "no saved learner" in err
+    out = tmp_path / "run"
+    argv = ["train", "--task", "boxclose", "--algo", "bc", "--root", str(tiny_root)]
+    assert lcgym_main([*argv, "--out", str(out), "--episodes", "0", "steps=2", "hidden=(8,)"]) == 0
+    model = out / "model"
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    code, err = _bad(
+        lcgym_main, ["eval", "--model", str(model), "--records", f"{blocked}/r.json"], capsys
+    )
+    assert code == 2 and "--records: cannot create" in err
+    weights = (model / "model.pt").read_bytes()
+    (model / "model.pt").write_bytes(weights[: len(weights) // 2])
+    code, err = _bad(lcgym_main, ["eval", "--model", str(model)], capsys)
+    assert code == 2 and "model.pt is unreadable" in err and "Traceback" not in err
 
 
 def test_bench_run_defaults_come_from_the_registries(monkeypatch, tmp_path, capsys):
