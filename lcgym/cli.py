@@ -122,21 +122,11 @@ def _cmd_build(args: argparse.Namespace) -> int:
 def _cmd_show(args: argparse.Namespace) -> int:
     import json
 
-    import minari
-
     from lcgym.data.card import LabelStats
-    from lcgym.data.collection import use_datasets_root
-    from lcgym.data.episodes import load_episodes
+    from lcgym.data.verify import CHECKSUM_KEY, read_episodes
 
     root = Path(args.root).resolve()
-    if not (root / args.dataset / "data" / "metadata.json").exists():
-        raise ValueError(
-            f"no dataset {args.dataset!r} under {root} (`lcgym list --root {args.root}` shows "
-            "what is there; `lcgym build <task>` makes one)"
-        )
-    with use_datasets_root(root):
-        dataset = minari.load_dataset(args.dataset)
-        episodes = load_episodes(dataset)
+    dataset, episodes, checksum = read_episodes(args.dataset, root)
     meta = dataset.storage.metadata
     task = get_task(meta["lcgym"]["task"]) if "lcgym" in meta else None
     print(f"{args.dataset}: {dataset.total_episodes} episodes, {dataset.total_steps} steps")
@@ -150,6 +140,10 @@ def _cmd_show(args: argparse.Namespace) -> int:
         print(f"good <A>: {100 * stats.good_share:.1f}%  stages: {stats.stage_shares}")
     for text in episodes[0].labels[: args.labels]:
         print("  ", text)
+    if args.verify:
+        recorded = meta.get("lcgym", {}).get(CHECKSUM_KEY)
+        state = "matches the build's" if recorded else "none recorded at build time to compare"
+        print(f"content sha256 {checksum} ({state}; every file read)")
     return 0
 
 
@@ -275,6 +269,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("dataset", help="e.g. lcgym/boxclose/general-v1")
     add_root_argument(p)
     p.add_argument("--labels", type=int, default=5, help="labels of the first episode to print")
+    p.add_argument(
+        "--verify", action="store_true", help="print the content checksum (checked on every load)"
+    )
     p.set_defaults(func=_cmd_show)
 
     p = sub.add_parser("relabel", help="re-label a dataset with other label settings, new id")

@@ -30,7 +30,7 @@ import torch
 from torch import nn
 
 from lcgym.core.task import Task, get_task
-from lcgym.data.episodes import Episode, load_episodes
+from lcgym.data.episodes import Episode
 
 
 @dataclass
@@ -142,21 +142,18 @@ def load_task_data(
     task: str | Task, kind: str = "general", root: str | Path | None = None
 ) -> TransitionData:
     """Load ``lcgym/<task>/<kind>-vN`` (the task's current dataset version) into tensors."""
-    import minari
-
-    from lcgym.data.collection import datasets_root, use_datasets_root
+    from lcgym.data.collection import datasets_root
+    from lcgym.data.verify import read_episodes
 
     spec = get_task(task)
     dataset_id = spec.dataset_id(kind)
-    with use_datasets_root(datasets_root(root)):
-        try:
-            dataset = minari.load_dataset(dataset_id)
-        except FileNotFoundError as err:
-            raise FileNotFoundError(
-                f"{dataset_id} not found under {datasets_root(root)}; build it with "
-                f"`lcgym build {spec.name}`"
-            ) from err
-    return TransitionData.from_episodes(spec, load_episodes(dataset))
+    base = datasets_root(root)
+    if not (base / dataset_id).exists():
+        raise FileNotFoundError(
+            f"{dataset_id} not found under {base}; build it with `lcgym build {spec.name}`"
+        )
+    _, episodes, _ = read_episodes(dataset_id, base)  # verified against its build checksum
+    return TransitionData.from_episodes(spec, episodes)
 
 
 RL_FIELDS = ("next_obs", "label_reward", "terminals", "timeouts")

@@ -8,7 +8,10 @@
   draws its behaviour noise from ``default_rng([recipe.seed, i, BEHAVIOUR_STREAM])``; the
   label text comes from the env's seeded language generator.
 * **Atomic.** Datasets are written into a hidden staging folder beside the final location and
-  renamed into place only when complete; an interrupted build leaves no partial dataset.
+  renamed into place only when complete; an interrupted build leaves no partial dataset, and
+  the staging folder of a killed one is removed by the next write.
+* **Locked.** A build holds a lock per (root, task): a second build of the same datasets
+  refuses, naming the running one's pid; writes under one root take turns.
 * **Resumable.** Each finished recipe entry is cached under ``.lcgym-cache/``; a rerun of the
   same recipe picks up after the last finished entry. The cache is removed after the write.
 """
@@ -36,6 +39,7 @@ from lcgym.core.task import get_task
 from lcgym.data.behaviours import Behaviour
 from lcgym.data.episodes import Episode, stack_infos, to_minari_buffer
 from lcgym.data.recipe import Recipe
+from lcgym.data.verify import CHECKSUM_KEY, content_checksum
 
 BEHAVIOUR_STREAM = 0xBE4A
 SEEDS_PER_BUILD = 1_000_000
@@ -197,6 +201,7 @@ def _metadata(recipe: Recipe, kind: str, episodes: list[Episode]) -> dict[str, A
             "episodes": len(episodes),
             "seeds": [min(e.seed for e in episodes), max(e.seed for e in episodes)],
             LABEL_CONFIG_KEY: {"components": "TAM", "verbose": False},
+            CHECKSUM_KEY: content_checksum(episodes),
         },
     }
 
@@ -244,36 +249,86 @@ def _create(dataset_id: str, recipe: Recipe, kind: str, episodes: list[Episode])
     )
 
 
-def write_atomically(root: Path, create: Callable[[str], None], dataset_ids: list[str]) -> None:
+@contextlib.contextmanager
+def file_lock(path: Path, blocking: bool, what: str) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``path`` (released when the process dies, even killed).
+
+    Not ``blocking``: if another process holds it, a FileExistsError saying ``what`` runs and
+    that process's pid.
+    """
+    import fcntl
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            handle.seek(0)
+            holder = handle.read().strip() or "?"
+            raise FileExistsError(
+                f"{what} is already running (pid {holder}, lock {path}); wait for it to finish"
+            ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(str(os.getpid()))
+        handle.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+LOCKS = ".lcgym-locks"
+"""Folder under a datasets root of the lock files of builds and writes."""
+STAGING_PREFIX = ".lcgym-staging-"
+
+
+def write_atomically(
+    root: Path,
+    create: Callable[[str], None],
+    dataset_ids: list[str],
+    overwrite: bool = False,
+) -> None:
     """Create datasets with ``create(dataset_id)`` in a staging folder, then move them in.
 
     The staging folder is a hidden sibling under ``root``; the datasets are renamed into
     place only once all of them are complete, so an interruption leaves no partial dataset.
-    Existing datasets with the same ids are replaced (the caller checks ``overwrite``).
+    Writes under one root hold its write lock: staging folders left by a killed write are
+    removed by the next one, and existing datasets are replaced only with ``overwrite`` (checked
+    under the lock, so two concurrent writers cannot both replace).
     """
-    staging = Path(tempfile.mkdtemp(prefix=".lcgym-staging-", dir=root))
-    try:
-        with use_datasets_root(staging):
+    with file_lock(root / LOCKS / "write.lock", blocking=True, what="a dataset write"):
+        for stale in root.glob(f"{STAGING_PREFIX}*"):  # no live writer: we hold the lock
+            shutil.rmtree(stale, ignore_errors=True)
+        existing = [i for i in dataset_ids if (root / i).exists()]
+        if existing and not overwrite:
+            raise FileExistsError(
+                f"{', '.join(existing)} already exist(s) under {root}; rebuild with "
+                "overwrite=True (lcgym build --overwrite)"
+            )
+        staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=root))
+        try:
+            with use_datasets_root(staging):
+                for dataset_id in dataset_ids:
+                    create(dataset_id)
             for dataset_id in dataset_ids:
-                create(dataset_id)
-        for dataset_id in dataset_ids:
-            final = root / dataset_id
-            final.parent.mkdir(parents=True, exist_ok=True)
-            if final.exists():
-                os.replace(final, staging / f"replaced-{final.name}")
-            os.replace(staging / dataset_id, final)
-        namespaces = {
-            "/".join(i.split("/")[:depth])
-            for i in dataset_ids
-            for depth in range(1, i.count("/") + 1)
-        }
-        for namespace in sorted(namespaces):
-            meta = root / namespace / "namespace_metadata.json"
-            staged = staging / namespace / "namespace_metadata.json"
-            if not meta.exists() and staged.exists():
-                shutil.copyfile(staged, meta)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+                final = root / dataset_id
+                final.parent.mkdir(parents=True, exist_ok=True)
+                if final.exists():
+                    os.replace(final, staging / f"replaced-{final.name}")
+                os.replace(staging / dataset_id, final)
+            namespaces = {
+                "/".join(i.split("/")[:depth])
+                for i in dataset_ids
+                for depth in range(1, i.count("/") + 1)
+            }
+            for namespace in sorted(namespaces):
+                meta = root / namespace / "namespace_metadata.json"
+                staged = staging / namespace / "namespace_metadata.json"
+                if not meta.exists() and staged.exists():
+                    shutil.copyfile(staged, meta)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
 
 
 def write_datasets(
@@ -286,17 +341,12 @@ def write_datasets(
     parts = {"expert": [e for e in episodes if e.is_expert], "general": episodes}
     if not parts["expert"]:
         raise ValueError("recipe produced no expert episodes")
-    existing = [i for i in ids.values() if (root / i).exists()]
-    if existing and not overwrite:
-        raise FileExistsError(
-            f"{', '.join(existing)} already exist(s) under {root}; rebuild with overwrite=True "
-            "(lcgym build --overwrite)"
-        )
     kinds = {dataset_id: kind for kind, dataset_id in ids.items()}
     write_atomically(
         root,
         lambda dataset_id: _create(dataset_id, recipe, kinds[dataset_id], parts[kinds[dataset_id]]),
         list(ids.values()),
+        overwrite,
     )
     return ids
 
@@ -315,9 +365,11 @@ def build(
         raise FileExistsError(
             f"{' / '.join(ids)} already exist under {root}; pass overwrite=True (--overwrite)"
         )
-    cache_dir = root / ".lcgym-cache" / f"{task.name}-{recipe_hash(recipe)}"
-    cache_dir.mkdir(parents=True, exist_ok=True)
-    episodes = collect(recipe, cache_dir=cache_dir, progress=progress)
-    written = write_datasets(recipe, episodes, root=root, overwrite=overwrite)
-    shutil.rmtree(cache_dir, ignore_errors=True)
+    what = f"a build of {task.name} under {root}"
+    with file_lock(root / LOCKS / f"build-{task.name}.lock", blocking=False, what=what):
+        cache_dir = root / ".lcgym-cache" / f"{task.name}-{recipe_hash(recipe)}"
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        episodes = collect(recipe, cache_dir=cache_dir, progress=progress)
+        written = write_datasets(recipe, episodes, root=root, overwrite=overwrite)
+        shutil.rmtree(cache_dir, ignore_errors=True)
     return written, episodes

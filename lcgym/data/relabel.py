@@ -26,10 +26,10 @@ from lcgym.data.collection import (
     code_digest,
     create_dataset,
     datasets_root,
-    use_datasets_root,
     write_atomically,
 )
-from lcgym.data.episodes import INFO_FIELDS, Episode, load_episodes
+from lcgym.data.episodes import INFO_FIELDS, Episode
+from lcgym.data.verify import CHECKSUM_KEY, content_checksum, read_episodes
 
 
 def relabel_critiques(task: str, episode: Episode, style: Style | None = None) -> list[Critique]:
@@ -109,7 +109,6 @@ def relabel_dataset(
     Returns:
         ``target_id``.
     """
-    import minari
     from gymnasium.envs.registration import EnvSpec
 
     style = Style.make(components, verbose)
@@ -118,9 +117,7 @@ def relabel_dataset(
     base = datasets_root(root)
     if (base / target_id).exists():
         raise FileExistsError(f"{target_id} already exists under {base}; choose another id")
-    with use_datasets_root(base):
-        source = minari.load_dataset(source_id)
-        episodes = load_episodes(source)
+    source, episodes, _ = read_episodes(source_id, base)
     metadata = source.storage.metadata
     block = metadata.get("lcgym")
     if not isinstance(block, dict) or "task" not in block:
@@ -139,6 +136,7 @@ def relabel_dataset(
         "code": code_digest(),
         LABEL_CONFIG_KEY: config,
         "relabelled_from": source_id,
+        CHECKSUM_KEY: content_checksum(episodes),
     }
     extra = {
         key: metadata[key]

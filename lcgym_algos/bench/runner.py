@@ -378,6 +378,7 @@ def run_job(job: Job) -> dict[str, Any]:
     shared across seeds); its report is copied into the record (``record["critic"]``).
     """
     from lcgym.data import datasets_root
+    from lcgym.data.verify import dataset_checksum
     from lcgym_algos import evaluate, load_task_data, make_evaluator, make_learner, success_rate
     from lcgym_algos.data import episode_fraction
     from lcgym_algos.sampling import EXPERT_SUBSET_STREAM, stream_seed
@@ -445,6 +446,7 @@ def run_job(job: Job) -> dict[str, Any]:
             kind: {
                 "id": spec.dataset_id(kind),
                 "sha256": file_sha256(base / spec.dataset_id(kind) / "data" / "main_data.hdf5"),
+                "content_sha256": dataset_checksum(spec.dataset_id(kind), base),
             }
             for kind in ("expert", "general")
         },

@@ -245,3 +245,35 @@ def test_relabel_dataset_writes_a_new_dataset_with_the_other_labels(minari_root)
         relabel_dataset(GENERAL_ID, target)
     with pytest.raises(ValueError, match="subset of 'TAM'"):
         relabel_dataset(GENERAL_ID, "lcgym/boxclose/general-x-v0", components="X")
+
+
+def test_a_killed_write_leaves_staging_that_the_next_write_removes(minari_root):
+    stale = minari_root / f"{collect_module.STAGING_PREFIX}killed"
+    (stale / "lcgym").mkdir(parents=True)
+    build(tiny(), progress=False)
+    assert not stale.exists() and not list(minari_root.glob(".lcgym-staging-*"))
+
+
+def test_a_second_build_of_the_same_datasets_refuses_while_the_first_runs(minari_root):
+    import multiprocessing
+
+    lock = minari_root / collect_module.LOCKS / "build-boxclose.lock"
+    ready, release = multiprocessing.Event(), multiprocessing.Event()
+
+    def hold():
+        with collect_module.file_lock(lock, blocking=False, what="test"):
+            ready.set()
+            release.wait(60)
+
+    holder = multiprocessing.get_context("fork").Process(target=hold)
+    holder.start()
+    try:
+        assert ready.wait(60)
+        with pytest.raises(FileExistsError, match=rf"a build of boxclose .* \(pid {holder.pid},"):
+            build(tiny(), progress=False)
+        assert not (minari_root / GENERAL_ID).exists()
+    finally:
+        release.set()
+        holder.join(60)
+    build(tiny(), progress=False)  # the lock went with its process
+    assert (minari_root / GENERAL_ID).exists()
