@@ -234,7 +234,59 @@ def create_dataset(
     dataset.storage.update_metadata({"lcgym": lcgym_metadata})
 
 
-def _create(dataset_id: str, recipe: Recipe, kind: str, episodes: list[Episode]) -> None:
+def reference_scores(episodes: list[Episode], recipe: Recipe) -> tuple[float, float]:
+    """(ref_min_score, ref_max_score) for ``minari.get_normalized_score``: the mean return of
+    the build's random-behaviour episodes (else of its worst behaviour) and of its expert
+    episodes, measured on the collected episodes themselves."""
+    returns: dict[int, list[float]] = {}
+    for episode in episodes:
+        returns.setdefault(episode.behaviour, []).append(float(np.sum(episode.rewards)))
+    means = {b: float(np.mean(r)) for b, r in returns.items()}
+    expert = [float(np.sum(e.rewards)) for e in episodes if e.is_expert]
+    kinds = {i: b.kind for i, b in enumerate(recipe.behaviours)}
+    random = [b for b in means if kinds.get(b) == "random"]
+    low = float(np.mean([means[b] for b in random])) if random else min(means.values())
+    return low, float(np.mean(expert))
+
+
+def provenance() -> dict[str, str]:
+    """``code_permalink`` and (when known) ``author_email`` of a build.
+
+    The permalink names the exact code: lcgym's version, the git commit of the source tree
+    when it is a checkout (``+dirty`` with uncommitted changes) and the hash of lcgym's source
+    files. The contact is ``$LCGYM_AUTHOR_EMAIL``, else the checkout's ``git config user.email``.
+    """
+    import subprocess
+
+    here = Path(lcgym.__file__).resolve().parent
+
+    def git(*args: str) -> str:
+        try:
+            done = subprocess.run(["git", *args], capture_output=True, text=True, cwd=here)
+        except OSError:
+            return ""
+        return done.stdout.strip() if done.returncode == 0 else ""
+
+    commit = git("rev-parse", "HEAD")
+    if commit and git("status", "--porcelain", "--", "."):
+        commit += "+dirty"
+    permalink = f"lcgym {lcgym.__version__}, source sha256 {code_digest()[:16]}"
+    if commit:
+        permalink += f", git {commit}"
+    info = {"code_permalink": permalink}
+    email = os.environ.get("LCGYM_AUTHOR_EMAIL") or git("config", "user.email")
+    if email:
+        info["author_email"] = email
+    return info
+
+
+def _create(
+    dataset_id: str,
+    recipe: Recipe,
+    kind: str,
+    episodes: list[Episode],
+    scores: tuple[float, float],
+) -> None:
     task = get_task(recipe.task)
     meta = _metadata(recipe, kind, episodes)
     create_dataset(
@@ -246,6 +298,10 @@ def _create(dataset_id: str, recipe: Recipe, kind: str, episodes: list[Episode])
         author="lcgym developers",
         description=meta["description"],
         requirements=[f"lcgym=={lcgym.__version__}", *task.requirements],
+        ref_min_score=scores[0],
+        ref_max_score=scores[1],
+        num_episodes_average_score=sum(e.is_expert for e in episodes),
+        **provenance(),
     )
 
 
@@ -342,9 +398,12 @@ def write_datasets(
     if not parts["expert"]:
         raise ValueError("recipe produced no expert episodes")
     kinds = {dataset_id: kind for kind, dataset_id in ids.items()}
+    scores = reference_scores(episodes, recipe)
     write_atomically(
         root,
-        lambda dataset_id: _create(dataset_id, recipe, kinds[dataset_id], parts[kinds[dataset_id]]),
+        lambda dataset_id: _create(
+            dataset_id, recipe, kinds[dataset_id], parts[kinds[dataset_id]], scores
+        ),
         list(ids.values()),
         overwrite,
     )

@@ -140,8 +140,16 @@ def relabel_dataset(
     }
     extra = {
         key: metadata[key]
-        for key in ("algorithm_name", "author", "author_email", "code_permalink")
-        if metadata.get(key)
+        for key in (
+            "algorithm_name",
+            "author",
+            "author_email",
+            "code_permalink",
+            "ref_min_score",
+            "ref_max_score",
+            "num_episodes_average_score",
+        )
+        if metadata.get(key) is not None
     }
     description = f"{metadata.get('description', '')} Relabelled from {source_id} with " + (
         f"label components {config['components']}{', verbose' if verbose else ''}."

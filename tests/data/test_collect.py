@@ -72,11 +72,20 @@ def test_minari_round_trip_keeps_text_codes_and_behaviours(minari_root):
     assert sorted({e.behaviour for e in loaded}) == [0, 1, 2]
 
 
-def test_metadata_and_recovered_environment(minari_root):
-    build(tiny(), progress=False)
+def test_metadata_and_recovered_environment(minari_root, monkeypatch):
+    monkeypatch.setenv("LCGYM_AUTHOR_EMAIL", "someone@example.org")
+    _, episodes = build(tiny(), progress=False)
     dataset = minari.load_dataset(GENERAL_ID)
     meta = dataset.storage.metadata
     assert meta["author"] == {"lcgym developers"}
+    assert meta["author_email"] == {"someone@example.org"}
+    assert meta["code_permalink"].startswith("lcgym ") and "source sha256" in meta["code_permalink"]
+    # reference scores measured on the build: random episodes → 0, expert episodes → 1
+    expert = np.mean([e.rewards.sum() for e in episodes if e.is_expert])
+    random = np.mean([e.rewards.sum() for e in episodes if e.behaviour == 2])
+    assert meta["ref_max_score"] == pytest.approx(expert)
+    assert meta["ref_min_score"] == pytest.approx(random)
+    assert minari.get_normalized_score(dataset, np.array([expert, random])) == pytest.approx([1, 0])
     assert "general dataset" in meta["description"]
     assert any(r.startswith("metaworld") for r in meta["requirements"])
     assert meta["lcgym"]["behaviours"] == ["expert", "noisy-0.05", "random"]
