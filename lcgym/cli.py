@@ -4,6 +4,7 @@
   lcgym build --task boxclose [--scale 0.05]     collect lcgym/<task>/{expert,general}-vN
   lcgym show lcgym/boxclose/general-v1           summarise a dataset
   lcgym relabel SRC --components TA --to DST     re-label a dataset into a new id
+  lcgym combine SRC SRC ... --to DST             combine datasets of one task (lcgym metadata kept)
   lcgym play --task boxclose --seed 3            roll out the expert (or --model) with critiques
   lcgym train --task boxclose --algo lc-bc       train a learner (--print-config: show config)
   lcgym eval --model runs/.../model              evaluate a saved learner
@@ -163,6 +164,13 @@ def _cmd_relabel(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_combine(args: argparse.Namespace) -> int:
+    from lcgym.data.combine import combine_datasets
+
+    print(f"wrote {combine_datasets(args.datasets, args.to, root=args.root)}")
+    return 0
+
+
 def _format_action(action: Sequence[float]) -> str:
     return "[" + " ".join(f"{float(a):+.2f}" for a in action) + "]"
 
@@ -281,6 +289,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--verbose", action="store_true", help="paraphrased (verbose) label text")
     add_root_argument(p)
     p.set_defaults(func=_cmd_relabel)
+
+    p = sub.add_parser("combine", help="combine lcgym datasets of one task (keeps lcgym metadata)")
+    p.add_argument("datasets", nargs="+", help="source datasets, e.g. lcgym/sweep/general-v1 ...")
+    p.add_argument("--to", required=True, help="new dataset id, e.g. lcgym/sweep/combined-v1")
+    add_root_argument(p)
+    p.set_defaults(func=_cmd_combine)
 
     p = sub.add_parser("play", help="roll out the expert or a saved model, print each critique")
     p.add_argument("--task", help="task of the expert (default with --model: the model's)")

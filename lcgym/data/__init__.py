@@ -11,7 +11,13 @@ from lcgym.data.collection import (
     use_datasets_root,
     write_datasets,
 )
-from lcgym.data.episodes import INFO_FIELDS, Episode, MissingLabelsError, load_episodes
+from lcgym.data.episodes import (
+    INFO_FIELDS,
+    Episode,
+    MissingLabelsError,
+    load_episodes,
+    to_arrays,
+)
 from lcgym.data.recipe import MixtureEntry, Recipe, load_recipe
 from lcgym.data.relabel import relabel_dataset
 
@@ -32,6 +38,7 @@ __all__ = [
     "load_recipe",
     "relabel_dataset",
     "render_card",
+    "to_arrays",
     "use_datasets_root",
     "write_datasets",
 ]

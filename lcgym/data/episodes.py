@@ -163,3 +163,40 @@ def load_episodes(dataset: Any) -> list[Episode]:
     return [
         from_minari_episode(ep, dataset_id, seed) for ep, seed in zip(episodes, seeds, strict=True)
     ]
+
+
+def to_arrays(dataset: Any) -> dict[str, Any]:
+    """Aligned per-transition arrays of a dataset (id, :class:`minari.MinariDataset` or a list
+    of :class:`Episode`), N = Σ_episodes T:
+
+    ``observations`` (N, O) s_t, ``next_observations`` (N, O) s_{t+1}, ``actions`` (N, A) a_t,
+    ``rewards`` (N,) the label reward of (s_t, a_t) (``critique_reward`` of infos[t + 1]),
+    ``env_rewards`` (N,), ``terminals`` / ``timeouts`` (N,) bool (a step can be both
+    terminated and truncated: ``timeouts`` is truncated and not terminated), ``labels`` (N,)
+    label text (str), ``codes`` (N, H), ``episode`` (N,) episode index, ``is_expert`` (N,).
+
+    Minari stores T+1 observations per episode; converters that pair ``observations[t + 1]``
+    with ``actions[t]`` misalign every transition by one step — these arrays do not.
+    """
+    episodes = dataset if isinstance(dataset, list) else load_episodes(dataset)
+    if not episodes:
+        raise ValueError("no episodes")
+
+    def cat(parts: list[np.ndarray]) -> np.ndarray:
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    terminals = cat([np.asarray(e.terminations, dtype=bool) for e in episodes])
+    truncations = cat([np.asarray(e.truncations, dtype=bool) for e in episodes])
+    return {
+        "observations": cat([e.observations[:-1] for e in episodes]),
+        "next_observations": cat([e.observations[1:] for e in episodes]),
+        "actions": cat([e.actions for e in episodes]),
+        "rewards": cat([np.asarray(e.infos["critique_reward"])[1:] for e in episodes]),
+        "env_rewards": cat([e.rewards for e in episodes]),
+        "terminals": terminals,
+        "timeouts": truncations & ~terminals,
+        "labels": np.array([text for e in episodes for text in e.labels], dtype=object),
+        "codes": cat([e.codes for e in episodes]),
+        "episode": cat([np.full(e.steps, i, dtype=np.int64) for i, e in enumerate(episodes)]),
+        "is_expert": cat([np.full(e.steps, e.is_expert) for e in episodes]),
+    }
