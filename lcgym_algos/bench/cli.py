@@ -140,7 +140,7 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
         action=_DeprecatedSeeds,
         help="deprecated alias of --num-seeds",
     )
-    p.add_argument("--protocol", default="cpu-v2", help="cpu-v2 (default), cpu, paper or a TOML")
+    p.add_argument("--protocol", default="cpu-v2", help="cpu-v2 (default), cpu, paper, TOML")
     p.add_argument("--executor", choices=("local", "ray"), default="local")
     p.add_argument("--workers", type=int, help="local processes (default: CPU cores)")
     p.add_argument("--ray-address", help="existing Ray cluster (default: start a local one)")
@@ -160,7 +160,7 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
         ("scarcity", _scarcity, "data-scarcity curve: table and plot"),
     ):
         p = sub.add_parser(name, help=text)
-        p.add_argument("--protocol", default="cpu-v2", help="cpu-v2 (default), cpu, paper or a TOML")
+        p.add_argument("--protocol", default="cpu-v2", help="cpu-v2 (default), cpu, paper, TOML")
         p.add_argument("--out", default="runs/bench", help="bench folder to read")
         if name == "table":
             p.add_argument("--format", choices=("md", "csv", "tex"), default="md")

@@ -266,6 +266,9 @@ CRITIC_SEED = 0
 seeds vary the policy."""
 
 
+CRITIC_CHECKPOINT_EVERY = 500
+"""Critic updates between the bench's critic checkpoints."""
+
 REPORT_STREAM = 0x2E907
 """Spawn key of the critic report's random stream (states and perturbations it draws)."""
 
@@ -341,6 +344,7 @@ def shared_critic(
     Returns (frozen critic, its file, whether it was reused, its report).
     """
     from lcgym_algos.critics import load_critic, make_critic, save_critic
+    from lcgym_algos.critics.base import CriticRun
     from lcgym_algos.critics.report import critic_report
     from lcgym_algos.data import Normalizer
     from lcgym_algos.sampling import critic_seed, stream_seed
@@ -354,9 +358,13 @@ def shared_critic(
         generator = torch.Generator().manual_seed(critic_seed(CRITIC_SEED))
         critic = make_critic(critic_config, job.task, general.labels, generator)
         critic.to(device)
+        # a killed bench resumes the critic's training too (checkpoint beside the cache file)
+        checkpoint = path.with_name(path.name + ".ckpt")
+        critic.fit_run = CriticRun(checkpoint=checkpoint, every=CRITIC_CHECKPOINT_EVERY)
         critic.fit(general, normalizer, generator, progress)
         critic.freeze()
         save_critic(critic, path)
+        checkpoint.unlink(missing_ok=True)
     report_file = report_path(path)
     if report_file.exists():
         report = json.loads(report_file.read_text())
