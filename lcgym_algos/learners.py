@@ -1,4 +1,5 @@
-"""Built-in learners by name: {BC, DP} × {none, captioner, reward, classifier}.
+"""Built-in learners by name: {BC, DP} × {none, captioner, reward, classifier}, and the
+paper's imitation baselines (DWBC, DemoDICE, ILID beside BC; LPB-Offline beside DP).
 
 Presets hold only what the task files (``lcgym_algos/configs/<task>.toml``, applied by
 ``make_config`` for every task) do not set: the paper's LC-BC / LC-DP batch of 16 × 8 / 16 × 16
@@ -13,7 +14,11 @@ from typing import Any
 from lcgym_algos.bc import BCConfig, BCLearner
 from lcgym_algos.config import LearnerConfig
 from lcgym_algos.critics import CaptionerConfig, ClassifierConfig, RewardConfig
+from lcgym_algos.demodice import DemoDICEConfig, DemoDICELearner
 from lcgym_algos.dp import DPConfig, DPLearner
+from lcgym_algos.dwbc import DWBCConfig, DWBCLearner
+from lcgym_algos.ilid import ILIDConfig, ILIDLearner
+from lcgym_algos.lpb import LPBConfig, LPBLearner
 from lcgym_algos.registry import register_learner
 
 TINY_CAPTIONER = {
@@ -67,18 +72,19 @@ def _register(
     )
 
 
-# display order within a family: plain, reward, classifier, captioner (the paper's table)
+# display order within a family: plain, the IL baselines, reward, classifier, captioner (the
+# paper's Table 1)
 _register("bc", BCLearner, BCConfig, None, 0, TINY_BC)
-_register("lc-bc-reward", BCLearner, BCConfig, RewardConfig, 1, {**TINY_BC, **TINY_MLP_CRITIC})
+_register("lc-bc-reward", BCLearner, BCConfig, RewardConfig, 4, {**TINY_BC, **TINY_MLP_CRITIC})
 _register(
-    "lc-bc-classifier", BCLearner, BCConfig, ClassifierConfig, 2, {**TINY_BC, **TINY_MLP_CRITIC}
+    "lc-bc-classifier", BCLearner, BCConfig, ClassifierConfig, 5, {**TINY_BC, **TINY_MLP_CRITIC}
 )
 _register(
     "lc-bc",
     BCLearner,
     BCConfig,
     CaptionerConfig,
-    3,
+    6,
     {**TINY_BC, "batch_size": 16, "grad_accum": 1, **TINY_CAPTIONER},
     batch_size=16,
     grad_accum=8,
@@ -89,19 +95,53 @@ _register(
     DPLearner,
     DPConfig,
     RewardConfig,
-    1,
+    2,
     {**TINY_DP, "lc_weight": 1e-4, "critic.hidden": (32,), "critic.steps": 30},
 )
 _register(
-    "lc-dp-classifier", DPLearner, DPConfig, ClassifierConfig, 2, {**TINY_DP, **TINY_MLP_CRITIC}
+    "lc-dp-classifier", DPLearner, DPConfig, ClassifierConfig, 3, {**TINY_DP, **TINY_MLP_CRITIC}
 )
 _register(
     "lc-dp",
     DPLearner,
     DPConfig,
     CaptionerConfig,
-    3,
+    4,
     {**TINY_DP, "grad_accum": 1, **TINY_CAPTIONER},
     batch_size=16,
     grad_accum=16,
+)
+
+register_learner(
+    "dwbc",
+    DWBCLearner,
+    DWBCConfig,
+    family="BC",
+    order=1,
+    tiny={**TINY_BC, "disc_hidden": 16, "lr": 1e-3, "disc_lr": 1e-3},
+)
+register_learner(
+    "demodice",
+    DemoDICELearner,
+    DemoDICEConfig,
+    family="BC",
+    order=2,
+    tiny={**TINY_BC, "critic_hidden": (32, 32), "lr": 1e-3, "critic_lr": 1e-3},
+)
+register_learner(
+    "ilid",
+    ILIDLearner,
+    ILIDConfig,
+    family="BC",
+    order=3,
+    data=("expert", "general"),
+    tiny={**TINY_BC, "disc_hidden": (32,), "disc_steps": 50, "disc_lr": 1e-3},
+)
+register_learner(
+    "lpb-offline",
+    LPBLearner,
+    LPBConfig,
+    family="DP",
+    order=1,
+    tiny={**TINY_DP, "dynamics_hidden": (32,), "refine_steps": 2, "dynamics_lr": 1e-3},
 )

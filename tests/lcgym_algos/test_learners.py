@@ -20,6 +20,9 @@ from lcgym_algos.config import CONFIG_VERSION
 from lcgym_algos.train_log import TrainLogger
 
 ALGOS = available_learners()
+IL_BASELINES = ("dwbc", "demodice", "ilid", "lpb-offline")
+PRIMARY = {"dwbc": "nll_expert", "demodice": "loss", "ilid": "bc_expert", "lpb-offline": "dp"}
+"""The imitation term each learner logs (L_LC and the discriminators' terms move)."""
 
 
 def tiny(name, **extra):
@@ -36,7 +39,13 @@ def test_the_paper_learners_are_registered_with_metadata():
     for name in ALGOS:
         spec = learner_spec(name)
         assert spec.tiny, f"{name} registers no tiny config"
-        assert ("general" in spec.data) == (make_learner(name).config.critic is not None)
+        if make_learner(name).config.critic is not None:
+            assert "general" in spec.data
+        elif name in IL_BASELINES:  # each learns from D_G as well as D_E
+            assert {"general", "dataset"} & set(spec.data) and "expert" in spec.data
+        else:
+            assert spec.data == ("expert",)
+    assert {learner_spec(n).family for n in IL_BASELINES} == {"BC", "DP"}
 
 
 @pytest.mark.parametrize("name", ALGOS)
@@ -44,7 +53,7 @@ def test_fit_lowers_the_loss_and_save_load_keeps_predictions(name, tiny_data, tm
     expert, general = tiny_data
     learner = tiny(name, steps=80)
     history = learner.fit(expert, general, progress=False)
-    primary = "dp" if "dp" in name else "bc"  # the imitation term; L_LC is a moving hinge
+    primary = PRIMARY.get(name, "dp" if "dp" in name else "bc")
     losses = [row[primary] for row in history]
     assert np.mean(losses[-4:]) < np.mean(losses[:4])
     if name.startswith("lc-"):

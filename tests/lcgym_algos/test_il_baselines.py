@@ -1,0 +1,81 @@
+"""The paper's imitation baselines learn on tiny data and log the diagnostics they are known
+for (the fit / save / load / resume contract is in test_learners.py, for every learner)."""
+
+import pytest
+import torch
+
+from lcgym_algos import learner_spec, make_learner
+
+
+def _trained(name, tiny_data, steps, **extra):
+    expert, general = tiny_data
+    overrides = {**learner_spec(name).tiny, **extra}
+    learner = make_learner(name, task="boxclose", device="cpu", log_every=10, **overrides)
+    untrained_error = None
+    history = []
+    if steps:
+        learner.fit(expert, general, steps=1, progress=False)
+        untrained_error = _action_error(learner, expert)
+        learner = make_learner(name, task="boxclose", device="cpu", log_every=10, **overrides)
+        history = learner.fit(expert, general, steps=steps, progress=False)
+    return learner, history, untrained_error
+
+
+def _action_error(learner, expert):
+    """Mean L2 distance (normalised units) of the policy's action to D_E's actions."""
+    predicted = torch.as_tensor(learner.predict(expert.obs.numpy()))
+    scale = learner.normalizer
+    return float((scale.action(predicted) - scale.action(expert.action)).norm(dim=-1).mean())
+
+
+@pytest.mark.parametrize("name", ["dwbc", "demodice", "ilid", "lpb-offline"])
+def test_each_baseline_moves_its_actions_to_the_experts(name, tiny_data):
+    learner, _, before = _trained(name, tiny_data, 300)
+    after = _action_error(learner, tiny_data[0])
+    assert after < 0.7 * before, (name, before, after)
+
+
+def test_dwbc_discriminator_separates_expert_from_other_steps(tiny_data):
+    _, history, _ = _trained("dwbc", tiny_data, 300)
+    last = history[-1]
+    assert last["d_general_expert"] > last["d_general_other"] + 0.05
+    assert {"d_accuracy", "d_base_rate"} <= set(last)
+
+
+def test_demodice_weights_expert_steps_above_the_others(tiny_data):
+    _, history, _ = _trained("demodice", tiny_data, 300)
+    late = history[-5:]
+    expert = sum(r["w_expert"] for r in late) / len(late)
+    other = sum(r["w_other"] for r in late) / len(late)
+    assert expert > other, (expert, other)
+
+
+def test_ilid_selects_mostly_expert_steps(tiny_data):
+    learner, history, _ = _trained("ilid", tiny_data, 20, disc_steps=300, threshold=0.6)
+    selection = learner.selection
+    assert 0 < selection["selected_share"] < 1
+    assert selection["selected_expert_share"] > selection["general_expert_share"]
+    assert history[-1]["selected_share"] == selection["selected_share"]
+
+
+def test_ilid_rollback_weights_decay_before_each_selected_step():
+    from lcgym_algos.ilid import rollback_weights
+
+    episode = torch.tensor([0, 0, 0, 0, 1, 1, 1])
+    selected = torch.tensor([False, False, False, True, False, False, True])
+    weights = rollback_weights(selected, episode, rollback=2, decay=0.5)
+    assert weights.tolist() == [0.0, 0.25, 0.5, 1.0, 0.25, 0.5, 1.0]
+
+
+def test_lpb_refinement_pulls_predicted_states_toward_the_experts(tiny_data):
+    learner, _, _ = _trained("lpb-offline", tiny_data, 200)
+    expert = tiny_data[0]
+    obs = learner.normalizer.obs(expert.obs[:32])[:, None]
+    refined = learner.plan(obs)[:, 0]
+    learner.config.refine_steps = 0
+    plain = learner.plan(obs)[:, 0]
+    dynamics = learner.dynamics
+    with torch.no_grad():
+        gap_refined = dynamics.barrier(dynamics(obs[:, -1], refined)).mean()
+        gap_plain = dynamics.barrier(dynamics(obs[:, -1], plain)).mean()
+    assert gap_refined < gap_plain
