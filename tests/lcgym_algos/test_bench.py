@@ -54,10 +54,13 @@ def test_protocol_v2_settles_every_learner_and_pairs_its_schedules():
         own = v2.overrides(algo)
         assert own["lr_schedule"] == "cosine" and own["warmup_steps"] > 0
         baseline = family_of(algo).lower()
+        keys = ["steps", "lr_schedule", "warmup_steps", "eval_every"]
+        if make_config(algo).critic is not None:  # an LC variant: exactly its baseline's run
+            keys += ["lr", "batch_size"]
         for task in ("boxclose", "sweep"):
             mine = make_config(algo, task=task, **own).to_dict()
             theirs = make_config(baseline, task=task, **v2.overrides(baseline)).to_dict()
-            for key in ("steps", "lr", "lr_schedule", "warmup_steps", "batch_size", "eval_every"):
+            for key in keys:
                 assert mine[key] == theirs[key], (task, algo, key)  # its baseline's schedule
             assert mine.get("ema") == theirs.get("ema")
         if "critic.kind" in own or "critic.epochs" in own:
