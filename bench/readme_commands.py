@@ -67,6 +67,7 @@ def main() -> int:
     parser.add_argument("--readme", default=str(ROOT / "README.md"))
     parser.add_argument("--list", action="store_true", help="print the commands, run nothing")
     parser.add_argument("--out", help="also write the table (Markdown) here")
+    parser.add_argument("--load", default="", help="what else ran meanwhile, for the --out note")
     args = parser.parse_args()
     commands = timed_commands(Path(args.readme))
     if args.list:
@@ -85,7 +86,12 @@ def main() -> int:
             print(rows[-1], flush=True)
             if code:
                 print(f"    {tail}", flush=True)
-    table = "| command | bound s | wall s | exit | within |\n|---|---:|---:|---:|---|\n"
+    note = (
+        f"`python bench/readme_commands.py` on {time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores"
+    )
+    note += f"; meanwhile: {args.load}" if args.load else ""
+    table = f"# The README's timed commands, measured\n\n{note}.\n\n"
+    table += "| command | bound s | wall s | exit | within |\n|---|---:|---:|---:|---|\n"
     table += "\n".join(rows) + "\n"
     if args.out:
         Path(args.out).write_text(table)

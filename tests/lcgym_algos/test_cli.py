@@ -160,9 +160,12 @@ def test_bench_run_defaults_come_from_the_registries(monkeypatch, tmp_path, caps
 )
 def test_bad_bench_input(argv, message, tmp_path, capsys):
     out = ["--out", str(tmp_path / "bench")]
+    if argv[0] == "plot":
+        out += ["--dest", str(tmp_path / "plots")]
     for run, prefix in ((bench_main, []), (lcgym_main, ["bench"])):
         code, err = _bad(run, [*prefix, *argv, *out], capsys)
         assert code == 2 and message in err and "Traceback" not in err
+    assert not (tmp_path / "plots").exists()  # a failed plot leaves no empty folder
 
 
 def test_demo_main_job_on_tiny_settings(monkeypatch, tmp_path, capsys):
