@@ -95,6 +95,7 @@ class Learner(ABC):
         are the same whether the critic is trained here or loaded (and the same as the
         critic-free learner of the same family and seed: paired comparisons).
         """
+        self.use_data(expert, general)
         if self.config.critic is None:
             return
         assert self.normalizer is not None
@@ -109,6 +110,10 @@ class Learner(ABC):
         self.critique = CritiqueTerm(
             self.critic, expert, self.normalizer, self.config.recompute_expert_loss
         )
+
+    def use_data(self, expert: TransitionData, general: TransitionData) -> None:  # noqa: B027
+        """Optional hook, before the first update with the normalizer fitted: what a learner
+        derives from the data besides batches (initial states, a selection, expert states)."""
 
     def batch_tensors(
         self, data: TransitionData, index: torch.Tensor, kind: str = "expert"

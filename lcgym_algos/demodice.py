@@ -35,7 +35,6 @@ from lcgym_algos.init import init_weights
 from lcgym_algos.nets import TanhGaussianPolicy, mlp
 
 if TYPE_CHECKING:
-    from lcgym_algos.critics.base import CriticRun
     from lcgym_algos.loop import Batches
 
 EPS = 1e-3  # inside log(1/D − 1), as in the official code
@@ -102,15 +101,8 @@ class DemoDICELearner(Learner):
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         return self.policy.mode(obs)
 
-    def prepare(
-        self,
-        expert: TransitionData,
-        general: TransitionData,
-        progress: bool,
-        critic_run: CriticRun | None = None,
-    ) -> None:
+    def use_data(self, expert: TransitionData, general: TransitionData) -> None:
         """Keep D_G's initial states s₀ (the first step of each episode), normalised."""
-        super().prepare(expert, general, progress, critic_run)
         assert self.normalizer is not None
         episode = general.episode
         first = torch.ones(len(episode), dtype=torch.bool)

@@ -36,7 +36,6 @@ from lcgym_algos.nets import mlp
 from lcgym_algos.sampling import BatchSampler
 
 if TYPE_CHECKING:
-    from lcgym_algos.critics.base import CriticRun
     from lcgym_algos.loop import Batches
 
 
@@ -115,13 +114,7 @@ class ILIDLearner(Learner):
         """d(s) (B,) of normalised states."""
         return torch.sigmoid(self.discriminator(obs).squeeze(-1))
 
-    def prepare(
-        self,
-        expert: TransitionData,
-        general: TransitionData,
-        progress: bool,
-        critic_run: CriticRun | None = None,
-    ) -> None:
+    def use_data(self, expert: TransitionData, general: TransitionData) -> None:
         """Train the discriminator (unless a resumed run has it), then select D_G steps."""
         assert self.normalizer is not None
         if not bool(self.discriminator.trained):

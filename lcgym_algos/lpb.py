@@ -31,7 +31,6 @@ from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
 
 if TYPE_CHECKING:
-    from lcgym_algos.critics.base import CriticRun
     from lcgym_algos.loop import Batches
 
 
@@ -101,15 +100,8 @@ class LPBLearner(DPLearner):
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {**super().optimizers(), "dynamics": self.dynamics_optimizer}
 
-    def prepare(
-        self,
-        expert: TransitionData,
-        general: TransitionData,
-        progress: bool,
-        critic_run: CriticRun | None = None,
-    ) -> None:
+    def use_data(self, expert: TransitionData, general: TransitionData) -> None:
         """Store D_E's next states (normalised) as the barrier's expert states."""
-        super().prepare(expert, general, progress, critic_run)
         assert self.normalizer is not None
         self.dynamics.expert_states = self.normalizer.obs(expert.next_obs.to(self.device))
 
