@@ -7,13 +7,16 @@ s₀ of D_G's episodes):
   fake, plus a gradient penalty (‖∇ₓ cost‖ − 1)² on interpolated inputs; the cost of a D_G
   step is cost(s, a) = log(1/D − 1) (low for expert-like steps);
 * ν(s): minimises (1 − γ) E_{s₀}[ν(s₀)] + (1 + α) log Σ_g exp(A_g / (1 + α)) with the
-  advantage A = −cost(s, a) + γ (1 − terminal) ν(s') − ν(s), plus a small gradient penalty
+  advantage A = −cost(s, a) + γ ν(s') − ν(s), plus a small gradient penalty
   ‖∇ₛ ν‖² on D_G and interpolated states;
 * π: weighted BC on D_G, −E_g[w log π(a|s)] with w = exp((A − max A)/(1 + α)) normalised to
   mean 1 (detached).
 
-α is the KL weight toward D_G (the paper's per-task α). The terminal mask (no ν(s') after a
-terminal step) follows the objective; the official code bootstraps through every step.
+α is the KL weight toward D_G (the paper's per-task α). As in the official code, ν(s') is
+bootstrapped after terminal steps too: the terminal state stands for the absorbing state the
+episode stays in. (Masking it instead makes every success termination look costly whenever
+ν > 0: measured on 5%-scale BoxClose, expert steps then got a mean weight of 0.35 against
+1.03 for the others.)
 Shapes: obs (B, O) normalised, actions (B, A) in [−1, 1].
 
 Logged: the three losses and the mean weight of D_G's expert and non-expert steps
@@ -141,14 +144,13 @@ class DemoDICELearner(Learner):
         penalty = ((_input_gradient(mixed_cost, mixed).norm(dim=-1) - 1) ** 2).mean()
         cost_loss = gan + config.cost_penalty * penalty
         cost_g = self._cost_of(logit_g).detach()
-        # ν: the DICE objective (Eq. of Kim et al.), terminal steps do not bootstrap
+        # ν: the DICE objective (Kim et al.); terminal states stand for absorbing ones
         scale = 1.0 + config.alpha
         nu_s, nu_next = (
             self.nu(general["obs"]).squeeze(-1),
             self.nu(general["next_obs"]).squeeze(-1),
         )
-        bootstrap = config.gamma * (1 - general["terminals"].float()) * nu_next
-        advantage = -cost_g + bootstrap - nu_s
+        advantage = -cost_g + config.gamma * nu_next - nu_s
         nu_loss = (
             scale * torch.logsumexp(advantage / scale, dim=0)
             + (1 - config.gamma) * self.nu(initial).mean()

@@ -2,7 +2,9 @@
 (Yue et al. 2024), re-implemented from the paper's description (its code has no licence).
 
 1. A state-only discriminator d(s) = σ(f(s)) learns D_E states (positive) against D_G states
-   (unlabelled, D_G ⊇ D_E) with the non-negative positive-unlabelled loss of class prior η:
+   (unlabelled, D_G ⊇ D_E) with the non-negative positive-unlabelled loss of class prior η
+   (by default the share of D_E's steps in D_G; a prior of 0.5 on 5%-scale BoxClose, where
+   that share is 4%, scored 67% of D_G as expert-like and left the policy at 0% success):
    η E_E[−log d] + max(0, E_G[−log(1 − d)] − η E_E[−log(1 − d)]).
 2. Selection: a D_G step (s_t, a_t, s_{t+1}) whose resultant state scores d(s_{t+1}) ≥
    ``threshold`` gets weight 1; the ``rollback`` steps before it in its episode get
@@ -16,8 +18,8 @@ stream, so the policy's initialisation and batch order match BC's); a resumed ru
 Shapes: obs (B, O) normalised, actions (B, A) in [−1, 1].
 
 Logged (``selection``, also in every log row): the selected share of D_G, the share of the
-selection that are expert steps against D_G's expert share, and the discriminator's accuracy
-at 0.5 on D_G's expert vs other states.
+selection that are expert steps against D_G's expert share, the discriminator's accuracy at
+0.5 on D_G's expert vs other states, and the 90% quantile and maximum of d(s_{t+1}) on D_G.
 """
 
 from __future__ import annotations
@@ -51,7 +53,8 @@ class ILIDConfig(LearnerConfig):
         disc_lr: discriminator learning rate.
         disc_steps: discriminator updates before the policy trains.
         disc_batch_size: discriminator batch (from D_E and from D_G each).
-        eta: η, the positive class prior of the PU loss.
+        eta: η, the positive class prior of the PU loss: the share of expert-like states in
+            D_G; 0 takes the share of D_E's steps in D_G (D_G ⊇ D_E).
         threshold: selection threshold on d(s_{t+1}).
         rollback: steps before a selected step that are selected too.
         decay: weight decay per rollback step.
@@ -63,7 +66,7 @@ class ILIDConfig(LearnerConfig):
     disc_lr: float = 1e-4
     disc_steps: int = 5000
     disc_batch_size: int = 256
-    eta: float = 0.5
+    eta: float = 0.0
     threshold: float = 0.89
     rollback: int = 3
     decay: float = 0.9
@@ -136,6 +139,9 @@ class ILIDLearner(Learner):
             "selected_expert_share": float(chosen.sum() / max(1, int(keep.sum()))),
             "general_expert_share": float(is_expert.float().mean()),
             "d_accuracy": float(((scores.cpu() >= 0.5) == is_expert).float().mean()),
+            # how far the threshold is from D_G's resultant-state scores
+            "next_score_q90": float(next_scores.quantile(0.9)),
+            "next_score_max": float(next_scores.max()),
         }
 
     def _train_discriminator(self, expert: TransitionData, general: TransitionData) -> None:
@@ -143,6 +149,7 @@ class ILIDLearner(Learner):
         config = self.config
         positives = self.normalizer.obs(expert.obs.to(self.device))
         unlabelled = self.normalizer.obs(general.obs.to(self.device))
+        eta = config.eta or float(general.is_expert.float().mean())
         pos = BatchSampler(len(positives), config.disc_batch_size, self.critic_generator)
         unl = BatchSampler(len(unlabelled), config.disc_batch_size, self.critic_generator)
         softplus = nn.functional.softplus  # −log σ(x) = softplus(−x), −log(1 − σ(x)) = softplus(x)
@@ -150,8 +157,8 @@ class ILIDLearner(Learner):
         for _ in range(config.disc_steps):
             logit_p = self.discriminator(positives[pos.next()]).squeeze(-1)
             logit_u = self.discriminator(unlabelled[unl.next()]).squeeze(-1)
-            negative_risk = softplus(logit_u).mean() - config.eta * softplus(logit_p).mean()
-            loss = config.eta * softplus(-logit_p).mean() + negative_risk.clamp_min(0.0)
+            negative_risk = softplus(logit_u).mean() - eta * softplus(logit_p).mean()
+            loss = eta * softplus(-logit_p).mean() + negative_risk.clamp_min(0.0)
             self.disc_optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.disc_optimizer.step()
