@@ -12,11 +12,15 @@ s₀ of D_G's episodes):
 * π: weighted BC on D_G, −E_g[w log π(a|s)] with w = exp((A − max A)/(1 + α)) normalised to
   mean 1 (detached).
 
-α is the KL weight toward D_G (the paper's per-task α). As in the official code, ν(s') is
-bootstrapped after terminal steps too: the terminal state stands for the absorbing state the
-episode stays in. (Masking it instead makes every success termination look costly whenever
-ν > 0: measured on 5%-scale BoxClose, expert steps then got a mean weight of 0.35 against
-1.03 for the others.)
+α is the KL weight toward D_G (the paper's per-task α). Terminal steps lead to an absorbing
+state s_T that loops on itself (Kostrikov et al.'s absorbing states): the loop's advantage
+−cost − (1 − γ) ν(s_T) joins the log-sum-exp as 1/(1 − γ) copies (its share of the
+discounted visits). The official code bootstraps ν(s') with no loop; on lcgym's short,
+success-terminated episodes that lets ν(s_T) fall without bound (s_T is never a step's s) and
+success terminations look costly: on 5%-scale BoxClose, ν(s_T) ≈ −11 against ≈ 0 on expert
+states, expert steps got a mean weight of 0.67 against 1.02 and the policy 8% success; with
+the loops ν(s_T) ≈ ν(s), the weights are 2.48 against 0.93 and success 72% (BC: 70%; one
+seed, the sanity runs in docs/algorithms.md).
 Shapes: obs (B, O) normalised, actions (B, A) in [−1, 1].
 
 Logged: the three losses and the mean weight of D_G's expert and non-expert steps
@@ -26,6 +30,7 @@ Logged: the three losses and the mean weight of D_G's expert and non-expert step
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import TYPE_CHECKING
 
 import torch
@@ -151,10 +156,16 @@ class DemoDICELearner(Learner):
             self.nu(general["next_obs"]).squeeze(-1),
         )
         advantage = -cost_g + config.gamma * nu_next - nu_s
-        nu_loss = (
-            scale * torch.logsumexp(advantage / scale, dim=0)
-            + (1 - config.gamma) * self.nu(initial).mean()
-        )
+        # a terminal step enters an absorbing state s_T that loops on itself forever: its
+        # loop (advantage −cost − (1 − γ) ν(s_T)) joins the sum as 1/(1 − γ) copies, its share
+        # of the discounted visits; else ν(s_T) (never a step's s) is pushed down for free and
+        # every success termination looks costly
+        terminal = general["terminals"].bool()
+        loops = -cost_g[terminal] - (1 - config.gamma) * nu_next[terminal]
+        copies = scale * math.log(1 / (1 - config.gamma))
+        terms = torch.cat([advantage, loops + copies])
+        nu_loss = scale * torch.logsumexp(terms / scale, dim=0)
+        nu_loss = nu_loss + (1 - config.gamma) * self.nu(initial).mean()
         between = mix * expert["obs"][:n] + (1 - mix) * general["obs"][:n]
         states = torch.cat([general["obs"], between]).requires_grad_(True)
         nu_penalty = (_input_gradient(self.nu(states).squeeze(-1), states).norm(dim=-1) ** 2).mean()

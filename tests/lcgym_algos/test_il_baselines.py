@@ -79,3 +79,17 @@ def test_lpb_refinement_pulls_predicted_states_toward_the_experts(tiny_data):
         gap_refined = dynamics.barrier(dynamics(obs[:, -1], refined)).mean()
         gap_plain = dynamics.barrier(dynamics(obs[:, -1], plain)).mean()
     assert gap_refined < gap_plain
+
+
+def test_demodice_keeps_nu_of_terminal_states_in_line(tiny_data):
+    """The absorbing loop of a terminal state stops ν(s_T) from falling without bound (s_T is
+    never a step's s), which made success terminations look costly."""
+    learner, _, _ = _trained("demodice", tiny_data, 300)
+    general = tiny_data[1]
+    terminal = general.terminals.bool()
+    assert terminal.any()
+    with torch.no_grad():
+        obs = learner.normalizer.obs(general.obs[terminal])
+        after = learner.normalizer.obs(general.next_obs[terminal])
+        drop = float(learner.nu(obs).mean() - learner.nu(after).mean())
+    assert drop < 1.0, drop
