@@ -65,3 +65,12 @@ def test_every_timed_readme_command_is_found_by_the_checker():
     assert timed[0][0].startswith("lcgym demo")  # the others use its datasets
     assert any(command.startswith("lcgym train") and "lc-bc" in command for command, _ in timed)
     assert all(bound > 0 for _, bound in timed)
+
+
+def test_the_readme_lists_exactly_the_registered_learners():
+    from lcgym_algos import available_learners
+
+    text = README.read_text()
+    start = text.index("Algorithms (`lcgym_algos.available_learners()`")
+    listed = re.findall(r"`([a-z0-9+-]+)`", text[start : text.index(" — ", start)])
+    assert sorted(set(listed)) == available_learners()
