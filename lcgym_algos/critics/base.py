@@ -388,6 +388,8 @@ class Critic(nn.Module, ABC):
                 run.announce(f"{self.config.kind} {desc}: resumed at update {len(loop.losses)}")
         elif run.announce is not None:
             run.announce(f"{self.config.kind} {desc}: {steps} updates (batch {batch_size})")
+        if run.logger is not None:  # a killed run's rows after this point are dropped
+            run.logger.resume_at(offset + len(loop.losses))
         bar = tqdm(
             total=steps,
             initial=len(loop.losses),
@@ -419,11 +421,11 @@ class Critic(nn.Module, ABC):
                     f"{self.config.kind} {desc}: {per * 1000:.0f} ms/update, about "
                     f"{format_duration(per * (steps - done))} left for this stage"
                 )
-            if run.logger is not None and (done % run.log_every == 0 or done == steps):
+            row: dict[str, float] = {}  # one log row per step (loss, held-out loss)
+            if done % run.log_every == 0 or done == steps:
                 recent = loop.losses[-run.log_every :]
-                run.logger.log(
+                row.update(
                     {
-                        "step": offset + done,
                         f"{desc}_loss": sum(recent) / len(recent),
                         "lr": optimizer.param_groups[0]["lr"],
                         "time": self._elapsed,
@@ -436,14 +438,15 @@ class Critic(nn.Module, ABC):
                 value = self.mean_loss(held, normalizer)
                 self.train()
                 loop.evaluations.append((done, value))
-                if run.logger is not None:
-                    run.logger.log({"step": offset + done, "held_out_loss": value})
+                row["held_out_loss"] = value
                 if value < loop.best:
                     loop.best, loop.best_step, loop.stale = value, done, 0
                     loop.best_state = copy.deepcopy(self.state_dict())
                 else:
                     loop.stale += 1
                     stop = bool(self.config.patience and loop.stale >= self.config.patience)
+            if run.logger is not None and row:
+                run.logger.log({"step": offset + done, **row})
             if stop:
                 break
             if run.every and done % run.every == 0 and done < steps:

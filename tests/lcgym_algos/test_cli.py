@@ -315,4 +315,8 @@ def test_a_captioner_killed_in_its_second_stage_resumes_bit_identically(
     assert message in err and "projector: " not in err  # the finished stage is not redone
     a, b = _weights(whole / "model"), _weights(killed / "model")
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
-    assert _rows(whole / "critic/log.csv") == _rows(killed / "critic/log.csv")
+    rows = _rows(killed / "critic/log.csv")
+    assert rows == _rows(whole / "critic/log.csv")
+    steps = [r["step"] for r in rows]
+    assert len(steps) == len(set(steps))  # one row per step: a step's losses side by side
+    assert rows[-1]["finetune_loss"] and rows[-1]["held_out_loss"]
