@@ -22,6 +22,7 @@ from lcgym_algos.train_log import format_duration
 
 if TYPE_CHECKING:
     from lcgym_algos.base import Learner
+    from lcgym_algos.critics.base import CriticRun
     from lcgym_algos.train_log import TrainLogger
 
 Evaluator = Callable[["Learner"], dict[str, float]]
@@ -140,10 +141,9 @@ def fit(
     if trains_critic:
         critic_run = _critic_run(learner, checkpoint, logger, announce)
     learner.prepare(expert, general, progress, critic_run)
-    if trains_critic and checkpoint is not None:
+    if critic_run is not None and checkpoint is not None:
         save_checkpoint(learner, checkpoint)
-        if critic_run is not None and critic_run.checkpoint is not None:
-            critic_run.checkpoint.unlink(missing_ok=True)  # the learner's checkpoint holds it
+        checkpoint.with_name(CRITIC_CHECKPOINT).unlink(missing_ok=True)  # held by the above
     batches = Batches(learner, data)
     batches.load_state_dict(resumed.get("samplers", {}))
     for module in learner.modules().values():
@@ -192,7 +192,7 @@ def fit(
         if checkpoint is not None and (
             step == total or (config.checkpoint_every and step % config.checkpoint_every == 0)
         ):
-            save_checkpoint(learner, checkpoint, batches, before + time.perf_counter() - started)
+            save_checkpoint(learner, checkpoint, batches, elapsed)
     bar.close()
     for module in learner.modules().values():
         module.eval()
@@ -229,12 +229,16 @@ def plan(
     return "\n".join(lines)
 
 
+CRITIC_CHECKPOINT = "critic_checkpoint.pt"
+"""The critic's checkpoint beside ``checkpoint.pt`` while the critic trains."""
+
+
 def _critic_run(
     learner: Learner,
     checkpoint: Path | None,
     logger: TrainLogger | None,
     announce: Callable[[str], None] | None,
-) -> Any:
+) -> CriticRun:
     from lcgym_algos.critics.base import CriticRun
 
     critic_logger = None
@@ -243,7 +247,7 @@ def _critic_run(
 
         critic_logger = TrainLogger(logger.directory / "critic", tensorboard=logger.tensorboard)
     return CriticRun(
-        checkpoint=checkpoint.with_name("critic_checkpoint.pt") if checkpoint else None,
+        checkpoint=checkpoint.with_name(CRITIC_CHECKPOINT) if checkpoint else None,
         every=learner.config.checkpoint_every,
         logger=critic_logger,
         announce=announce,

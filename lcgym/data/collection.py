@@ -286,6 +286,7 @@ def _create(
     kind: str,
     episodes: list[Episode],
     scores: tuple[float, float],
+    origin: dict[str, str],
 ) -> None:
     task = get_task(recipe.task)
     meta = _metadata(recipe, kind, episodes)
@@ -301,7 +302,7 @@ def _create(
         ref_min_score=scores[0],
         ref_max_score=scores[1],
         num_episodes_average_score=sum(e.is_expert for e in episodes),
-        **provenance(),
+        **origin,
     )
 
 
@@ -398,11 +399,11 @@ def write_datasets(
     if not parts["expert"]:
         raise ValueError("recipe produced no expert episodes")
     kinds = {dataset_id: kind for kind, dataset_id in ids.items()}
-    scores = reference_scores(episodes, recipe)
+    scores, origin = reference_scores(episodes, recipe), provenance()
     write_atomically(
         root,
         lambda dataset_id: _create(
-            dataset_id, recipe, kinds[dataset_id], parts[kinds[dataset_id]], scores
+            dataset_id, recipe, kinds[dataset_id], parts[kinds[dataset_id]], scores, origin
         ),
         list(ids.values()),
         overwrite,

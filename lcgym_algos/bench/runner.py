@@ -235,15 +235,15 @@ def ensure_datasets(task: str, scale: float | None, root: str | None) -> None:
 
 def _check_recipe(spec: Any, base: Path, recipe: Any, scale: float) -> None:
     """The stored datasets' recipe (their metadata) must be the one the protocol asks for."""
+    from lcgym.data.verify import read_metadata
+
     for kind in ("expert", "general"):
-        meta_file = base / spec.dataset_id(kind) / "data" / "metadata.json"
-        try:
-            stored = json.loads(meta_file.read_text())["lcgym"]["recipe"]
-        except (OSError, ValueError, KeyError) as err:
+        stored = read_metadata(spec.dataset_id(kind), base).get("lcgym", {}).get("recipe")
+        if stored is None:
             raise ValueError(
-                f"{meta_file}: no readable lcgym recipe ({err.__class__.__name__}); rebuild "
-                f"with `lcgym build {spec.name} --overwrite --root {base}`"
-            ) from None
+                f"{spec.dataset_id(kind)} under {base} records no lcgym recipe; rebuild with "
+                f"`lcgym build {spec.name} --overwrite --root {base}`"
+            )
         if stored != recipe.to_dict():
             raise ValueError(
                 f"{spec.dataset_id(kind)} under {base} was built from another recipe "

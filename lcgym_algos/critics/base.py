@@ -301,6 +301,7 @@ class Critic(nn.Module, ABC):
         """Minimise the mean loss on ``data`` (D_G) less its held-out episodes; returns the
         loss per update (up to the update training stopped at)."""
         device = next(self.parameters()).device
+        self.start_fit()
         train, held = self.split(data)
         self.bind_features(train, normalizer)
         targets = self.targets(train)
@@ -466,6 +467,10 @@ class Critic(nn.Module, ABC):
         self._done[desc] = loop.losses
         run.save(self._state(desc, True, generator))
         return list(loop.losses)
+
+    def start_fit(self) -> None:
+        """Forget the stages of an earlier :meth:`fit` (a resumed one reloads its own)."""
+        self._done, self._elapsed = {}, 0.0
 
     def _state(
         self,

@@ -556,6 +556,7 @@ class Captioner(Critic):
         scores the held-out episodes every ``eval_every`` updates, keeps the best weights and
         stops after ``patience`` evaluations without improvement (:meth:`Critic._train`).
         """
+        self.start_fit()
         data, held = self.split(data)
         steps1, steps2 = self.config.stage_steps(len(data))
         self.bind_features(data, normalizer)
