@@ -15,14 +15,35 @@ T + 1 observations against its T actions, so its rows drift by one step per epis
 
 from __future__ import annotations
 
-from typing import Any
+import contextlib
+import dataclasses
+import io
+import json
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import torch
+from torch import nn
 
 from lcgym.utils import require
+from lcgym_algos.base import Learner
+from lcgym_algos.config import LearnerConfig
+
+if TYPE_CHECKING:
+    from lcgym_algos.loop import Batches
 
 REWARDS = ("label", "env")
 """``label``: the label reward of each transition; ``env``: the env's reward."""
+
+
+def import_d3rlpy() -> Any:
+    """``import d3rlpy`` (MissingDependencyError naming the extra if absent), without the
+    notice its top-level ``import gym`` prints to stderr (lcgym uses gymnasium only)."""
+    require("d3rlpy", "lcgym[d3rlpy]")
+    with contextlib.redirect_stderr(io.StringIO()):
+        import d3rlpy
+    return d3rlpy
 
 
 def episode_ends(episode: np.ndarray) -> np.ndarray:
@@ -52,9 +73,148 @@ def mdp_arrays(arrays: dict[str, Any], reward: str = "label") -> dict[str, np.nd
 
 def to_mdp_dataset(dataset: Any, reward: str = "label") -> Any:
     """A ``d3rlpy.dataset.MDPDataset`` of an lcgym dataset (id, Minari dataset or episodes)."""
-    require("d3rlpy", "lcgym[d3rlpy]")
+    import_d3rlpy()
     from d3rlpy.dataset import MDPDataset
 
     from lcgym.data import to_arrays
 
     return MDPDataset(**mdp_arrays(to_arrays(dataset), reward))
+
+
+# --------------------------------------------------------------------------- learners
+@dataclasses.dataclass
+class D3rlpyConfig(LearnerConfig):
+    """Any continuous-action Q-learning algorithm of d3rlpy, inside lcgym's learner contract.
+
+    Attributes:
+        algo: the d3rlpy config class (``"IQLConfig"``, ``"CQLConfig"``, ...), its defaults.
+        options: JSON object of d3rlpy config fields set on top (``'{"expectile": 0.8}'``).
+        epochs: passes over D_G (the dataset stream) when ``steps`` is 0.
+    """
+
+    algo: str = "IQLConfig"
+    options: str = ""
+    batch_size: int = 256
+    lr: float = 3e-4
+
+
+class D3rlpyLearner(Learner):
+    """Wraps a d3rlpy algorithm: its networks and optimizers are this learner's modules and
+    optimizers (saved, checkpointed, scheduled by the loop), its update runs on lcgym's
+    normalised D_G batches (obs z-scored, actions in [−1, 1], label rewards, terminals).
+
+    d3rlpy draws its noise from torch's global generator; each update runs inside a fork of
+    it whose state this learner owns (seeded from ``config.seed``, saved in checkpoints), so
+    runs are deterministic and resume bit-identically.
+    """
+
+    config: D3rlpyConfig
+    data_needs = ("dataset",)
+    epoch_data = "dataset"
+
+    def d3rlpy_config(self) -> Any:
+        """The d3rlpy config this learner trains (subclasses map their fields onto it)."""
+        return _d3rlpy_config(self.config.algo, self.config.batch_size, self.config.options)
+
+    def build(self, obs_dim: int, act_dim: int) -> None:
+        import_d3rlpy()
+        from d3rlpy.constants import ActionSpace
+
+        cuda = f"cuda:{self.device.index or 0}"
+        self.d3rlpy_device = "cpu:0" if self.device.type == "cpu" else cuda
+        self.algo = self.d3rlpy_config().create(device=self.d3rlpy_device)
+        if self.algo.get_action_type() != ActionSpace.CONTINUOUS:
+            raise ValueError(f"{self.config.algo}: lcgym tasks have continuous actions")
+        seed = int(torch.randint(2**62, (1,), generator=self.generator))
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.algo.create_impl((obs_dim,), act_dim)
+            self.rng_state = torch.get_rng_state()
+        self.impl = self.algo.impl
+        self.latest: dict[str, float] = {}
+
+    def modules(self) -> dict[str, nn.Module]:
+        return dict(self.impl.modules.get_torch_modules())
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        from d3rlpy.optimizers import OptimizerWrapper
+
+        modules = self.impl.modules
+        wrappers = {f.name: getattr(modules, f.name) for f in dataclasses.fields(modules)}
+        return {k: w.optim for k, w in wrappers.items() if isinstance(w, OptimizerWrapper)}
+
+    def d3rlpy_batch(self, batch: dict[str, torch.Tensor]) -> Any:
+        """A ``TorchMiniBatch`` of an lcgym dataset batch: rewards, terminals (B, 1)."""
+        from d3rlpy.torch_utility import TorchMiniBatch
+
+        column = lambda x: x.float().unsqueeze(-1)  # noqa: E731
+        rewards = column(batch["label_reward"])
+        return TorchMiniBatch(
+            observations=batch["obs"],
+            actions=batch["action"],
+            rewards=rewards,
+            next_observations=batch["next_obs"],
+            next_actions=torch.zeros_like(batch["action"]),  # no SARSA algorithms here
+            returns_to_go=torch.zeros_like(rewards),
+            terminals=column(batch["terminals"]),
+            intervals=torch.ones_like(rewards),
+            device=self.d3rlpy_device,
+        )
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        """One d3rlpy update on an lcgym batch, on this learner's own global-RNG stream."""
+        with torch.random.fork_rng(devices=[]):
+            torch.set_rng_state(self.rng_state)
+            losses = self.impl.update(self.d3rlpy_batch(batch), self.step)
+            self.rng_state = torch.get_rng_state()
+        # d3rlpy skips some terms on some updates (TD3's delayed actor): log the latest value
+        # of each, so every row has the same keys
+        self.latest.update({k: float(v) for k, v in losses.items()})
+        return dict(self.latest)
+
+    def train_step(self, batches: Batches) -> dict[str, float]:
+        losses = self.update(batches.dataset())
+        return {"loss": losses.get("critic_loss", next(iter(losses.values()), 0.0)), **losses}
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.impl.predict_best_action(obs)
+
+    def state(self) -> dict[str, Any]:
+        return {**super().state(), "torch_rng": self.rng_state, "latest": dict(self.latest)}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        super().load_state(state)
+        if "torch_rng" in state:
+            self.rng_state = state["torch_rng"]
+            self.latest = dict(state["latest"])
+
+
+def _d3rlpy_config(name: str, batch_size: int, options: str, **fields: Any) -> Any:
+    """``d3rlpy.algos.<name>(batch_size=..., **fields, **json(options))``; ValueError names a
+    config class or field d3rlpy does not have."""
+    d3rlpy = import_d3rlpy()
+    cls = getattr(d3rlpy.algos, name, None)
+    if not (isinstance(cls, type) and name.endswith("Config")):
+        known = sorted(n for n in dir(d3rlpy.algos) if n.endswith("Config") and n[0].isupper())
+        raise ValueError(f"d3rlpy has no algorithm config {name!r}; known: {', '.join(known)}")
+    try:
+        extra = json.loads(options) if options else {}
+    except json.JSONDecodeError as err:
+        raise ValueError(f"options={options!r}: not a JSON object ({err.msg})") from None
+    if not isinstance(extra, dict):
+        raise ValueError(f"options={options!r}: not a JSON object")
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(extra) - names)
+    if unknown:
+        raise ValueError(f"{name} has no field(s) {unknown}")
+    return cls(batch_size=batch_size, **{**fields, **extra})
+
+
+D3RLPY_PREFIX = "d3rlpy"
+"""``d3rlpy:<ConfigClass>`` names any d3rlpy Q-learning algorithm as a learner."""
+
+
+def d3rlpy_learner(config_name: str) -> tuple[type[Learner], Callable[[], LearnerConfig]]:
+    """Implementation and preset of ``d3rlpy:<config_name>`` (d3rlpy's defaults)."""
+    _d3rlpy_config(config_name, 256, "")  # unknown names fail here, with the known ones
+    return D3rlpyLearner, lambda: D3rlpyConfig(algo=config_name)

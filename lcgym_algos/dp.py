@@ -348,11 +348,17 @@ class DPLearner(GradientLearner):
         return losses
 
     @torch.no_grad()
-    def plan(self, obs: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    def plan(
+        self,
+        obs: torch.Tensor,
+        generator: torch.Generator | None = None,
+        sample_steps: int | None = None,
+    ) -> torch.Tensor:
         """Normalized action sequences (B, T_p, A) for normalized histories (B, T_o, O).
 
         The sampling noise comes from ``generator``, by default a fresh one seeded with
-        ``config.seed``, so a saved and reloaded model plans identically.
+        ``config.seed``, so a saved and reloaded model plans identically. DDIM runs
+        ``sample_steps`` steps (default ``config.sample_steps``).
         """
         generator = generator or torch.Generator().manual_seed(self.config.seed)
         b = len(obs)
@@ -366,7 +372,8 @@ class DPLearner(GradientLearner):
                 kk = torch.full((b,), k, device=self.device, dtype=torch.long)
                 x = self.schedule.ddpm_step(x, model(x, kk, cond), k, generator)
         else:
-            ks = torch.linspace(steps - 1, 0, self.config.sample_steps).round().long().tolist()
+            count = sample_steps or self.config.sample_steps
+            ks = torch.linspace(steps - 1, 0, count).round().long().tolist()
             for i, k in enumerate(ks):
                 kk = torch.full((b,), k, device=self.device, dtype=torch.long)
                 k_prev = ks[i + 1] if i + 1 < len(ks) else -1

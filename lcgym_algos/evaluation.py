@@ -39,8 +39,12 @@ class StatelessSession:
     def act(self, obs: np.ndarray, active: list[int]) -> np.ndarray:
         return self.learner.predict(obs[active])
 
+    def observe(self, env_index: int, info: dict[str, Any]) -> None:
+        """After each step of env ``env_index``: its info (label reward, critique)."""
+        del env_index, info
 
-class PlanningSession:
+
+class PlanningSession(StatelessSession):
     """Observation history (T_o) and an action queue (T_a) per env, for diffusion policies."""
 
     def __init__(self, learner: Any, n_envs: int) -> None:
@@ -106,6 +110,7 @@ def evaluate(
         actions = session.act(obs, active)
         for row, i in enumerate(active):
             obs[i], reward, terminated, truncated, info = envs[i].step(actions[row])
+            session.observe(i, info)
             record = state[i]
             assert record is not None
             record["length"] += 1

@@ -1,5 +1,6 @@
-"""Built-in learners by name: {BC, DP} × {none, captioner, reward, classifier}, and the
-paper's imitation baselines (DWBC, DemoDICE, ILID beside BC; LPB-Offline beside DP).
+"""Built-in learners by name: {BC, DP} × {none, captioner, reward, classifier}, the
+paper's imitation baselines (DWBC, DemoDICE, ILID beside BC; LPB-Offline beside DP) and its
+offline-RL baselines (CQL, TD3+BC, DT through d3rlpy; ``d3rlpy:<Config>`` for any other).
 
 Presets hold only what the task files (``lcgym_algos/configs/<task>.toml``, applied by
 ``make_config`` for every task) do not set: the paper's LC-BC / LC-DP batch of 16 × 8 / 16 × 16
@@ -13,13 +14,18 @@ from typing import Any
 
 from lcgym_algos.bc import BCConfig, BCLearner
 from lcgym_algos.config import LearnerConfig
+from lcgym_algos.cql import CQLConfig, CQLLearner
 from lcgym_algos.critics import CaptionerConfig, ClassifierConfig, RewardConfig
+from lcgym_algos.d3rlpy_adapter import D3RLPY_PREFIX, d3rlpy_learner
 from lcgym_algos.demodice import DemoDICEConfig, DemoDICELearner
 from lcgym_algos.dp import DPConfig, DPLearner
+from lcgym_algos.dt import DTConfig, DTLearner
 from lcgym_algos.dwbc import DWBCConfig, DWBCLearner
+from lcgym_algos.edp import EDPConfig, EDPLearner
 from lcgym_algos.ilid import ILIDConfig, ILIDLearner
 from lcgym_algos.lpb import LPBConfig, LPBLearner
-from lcgym_algos.registry import register_learner
+from lcgym_algos.registry import register_learner, register_prefix
+from lcgym_algos.td3bc import TD3PlusBCConfig, TD3PlusBCLearner
 
 TINY_CAPTIONER = {
     "critic.backbone": "tiny",
@@ -59,6 +65,7 @@ def _register(
     critic: type | None,
     order: int,
     tiny: dict[str, Any],
+    tables: tuple[str, ...] = ("il",),
     **fields: Any,
 ) -> None:
     family = "BC" if learner_cls is BCLearner else "DP"
@@ -69,6 +76,7 @@ def _register(
         family=family,
         order=order,
         tiny=tiny,
+        tables=tables,
     )
 
 
@@ -86,6 +94,7 @@ _register(
     CaptionerConfig,
     6,
     {**TINY_BC, "batch_size": 16, "grad_accum": 1, **TINY_CAPTIONER},
+    ("il", "offline-rl"),
     batch_size=16,
     grad_accum=8,
 )
@@ -108,6 +117,7 @@ _register(
     CaptionerConfig,
     4,
     {**TINY_DP, "grad_accum": 1, **TINY_CAPTIONER},
+    ("il", "offline-rl"),
     batch_size=16,
     grad_accum=16,
 )
@@ -145,3 +155,40 @@ register_learner(
     order=1,
     tiny={**TINY_DP, "dynamics_hidden": (32,), "refine_steps": 2, "dynamics_lr": 1e-3},
 )
+
+# offline RL on label rewards (the paper's Table 3), through d3rlpy (optional extra)
+TINY_D3RLPY = {"hidden": (32, 32), "batch_size": 32}
+register_learner(
+    "cql",
+    CQLLearner,
+    CQLConfig,
+    family="offline-RL",
+    order=1,
+    tiny={**TINY_D3RLPY, "n_action_samples": 4, "bc_steps": 100, "lr": 1e-3, "critic_lr": 1e-3},
+)
+register_learner(
+    "td3+bc",
+    TD3PlusBCLearner,
+    TD3PlusBCConfig,
+    family="offline-RL",
+    order=2,
+    tiny={**TINY_D3RLPY, "finetune_steps": 10},
+)
+register_learner(
+    "edp",
+    EDPLearner,
+    EDPConfig,
+    family="DP",
+    order=1,
+    tiny={**TINY_DP, "critic_hidden": (32,), "finetune_steps": 10, "target_sample_steps": 2},
+    tables=("offline-rl",),
+)
+register_learner(
+    "dt",
+    DTLearner,
+    DTConfig,
+    family="offline-RL",
+    order=3,
+    tiny={"hidden": (32,), "batch_size": 16, "context_size": 4, "num_layers": 1, "lr": 1e-3},
+)
+register_prefix(D3RLPY_PREFIX, d3rlpy_learner, family="offline-RL", order=100)

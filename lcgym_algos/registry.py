@@ -21,6 +21,10 @@ ENTRY_POINT_GROUP = "lcgym_algos.learners"
 FAMILIES = ("BC", "DP", "offline-RL", "IL baseline")
 """Learner families, in table order (results are ranked within a family)."""
 
+TABLES = ("il", "offline-rl")
+"""The paper's results tables a learner appears in: ``il`` (Table 1, imitation from suboptimal
+demonstrations) and ``offline-rl`` (Table 3, offline RL on label rewards, beside LC-BC / LC-DP)."""
+
 DATA_KINDS = ("expert", "general", "dataset")
 """What a learner trains on: D_E batches, D_G batches, or the whole dataset (D_G with next_obs,
 terminals, timeouts and label rewards) for offline RL."""
@@ -46,6 +50,7 @@ class LearnerSpec:
         data: the data it trains on, a subset of :data:`DATA_KINDS` (D_G is always used for the
             normalizer; ``"general"`` here means the learner or its critic trains on D_G).
         tiny: overrides of a tiny config that fits in a test (seconds on one CPU thread).
+        tables: the results tables it is a row of, a subset of :data:`TABLES`.
     """
 
     name: str
@@ -55,9 +60,23 @@ class LearnerSpec:
     order: int
     data: tuple[str, ...]
     tiny: Mapping[str, Any]
+    tables: tuple[str, ...] = ("il",)
 
 
 _REGISTRY: dict[str, LearnerSpec] = {}
+_PREFIXES: dict[str, tuple[Callable[[str], tuple[type, Callable[[], Any]]], str, int]] = {}
+
+
+def register_prefix(
+    prefix: str,
+    resolve: Callable[[str], tuple[type[Learner], Callable[[], LearnerConfig]]],
+    *,
+    family: str,
+    order: int = 1000,
+) -> None:
+    """Names ``<prefix>:<rest>`` resolve on first use: ``resolve(rest)`` gives the class and
+    preset factory, registered under the full name (``d3rlpy:IQLConfig``)."""
+    _PREFIXES[prefix] = (resolve, family, order)
 
 
 def register_learner(
@@ -69,11 +88,13 @@ def register_learner(
     order: int = 1000,
     data: tuple[str, ...] | None = None,
     tiny: Mapping[str, Any] | None = None,
+    tables: tuple[str, ...] | None = None,
 ) -> LearnerSpec:
     """Register ``name`` → implementation, preset-config factory and metadata.
 
     ``data`` defaults to the class's ``data_needs`` plus ``"general"`` when the preset has a
-    critic (critics train on D_G).
+    critic (critics train on D_G); ``tables`` to ``("offline-rl",)`` for the offline-RL family
+    and ``("il",)`` otherwise.
     """
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
@@ -85,7 +106,13 @@ def register_learner(
     unknown = set(data) - set(DATA_KINDS)
     if unknown:
         raise ValueError(f"unknown data kinds {sorted(unknown)}; known: {', '.join(DATA_KINDS)}")
-    spec = LearnerSpec(name, learner_cls, make_config, family, order, data, dict(tiny or {}))
+    if tables is None:
+        tables = ("offline-rl",) if family == "offline-RL" else ("il",)
+    if set(tables) - set(TABLES):
+        raise ValueError(f"unknown tables {sorted(set(tables) - set(TABLES))}; known: {TABLES}")
+    spec = LearnerSpec(
+        name, learner_cls, make_config, family, order, data, dict(tiny or {}), tuple(tables)
+    )
     _REGISTRY[name] = spec
     return spec
 
@@ -116,9 +143,18 @@ def learner_spec(name: str) -> LearnerSpec:
     """The registry entry of ``name``; :class:`UnknownLearnerError` names the known ones."""
     if name not in _REGISTRY:
         _load_entry_points()
+    prefix, _, rest = name.partition(":")
+    if name not in _REGISTRY and rest and prefix in _PREFIXES:
+        resolve, family, order = _PREFIXES[prefix]
+        try:
+            learner_cls, make_config = resolve(rest)
+        except (ValueError, ImportError) as err:
+            raise UnknownLearnerError(f"unknown algorithm {name!r}: {err}") from None
+        register_learner(name, learner_cls, make_config, family=family, order=order)
     if name not in _REGISTRY:
         raise UnknownLearnerError(
             f"unknown algorithm {name!r}; available: {', '.join(available_learners())}"
+            + "".join(f", {p}:<name>" for p in sorted(_PREFIXES))
         )
     return _REGISTRY[name]
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from lcgym.cli import add_root_argument, run_command
+from lcgym_algos.registry import TABLES
 
 
 class _DeprecatedSeeds(argparse.Action):
@@ -79,13 +80,23 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _table(args: argparse.Namespace) -> int:
-    from lcgym_algos.bench.report import load_records, paired, render, render_paired, summarise
+    from lcgym_algos.bench.report import (
+        load_records,
+        paired,
+        render,
+        render_paired,
+        select_kind,
+        summarise,
+    )
 
-    records = load_records(args.out, args.protocol)
+    records = select_kind(load_records(args.out, args.protocol), args.kind)
     if not records:
-        raise ValueError(f"no records of protocol {args.protocol!r} under {args.out}")
-    text = render(summarise(records), args.format)
-    pairs = paired(records)
+        raise ValueError(
+            f"no records of protocol {args.protocol!r} (table {args.kind!r}) under {args.out}"
+        )
+    # Table 3 ranks every row of a column together; the others rank within a family
+    text = render(summarise(records), args.format, by_family=args.kind != "offline-rl")
+    pairs = paired(records) if args.kind != "offline-rl" else []
     if args.format == "md" and pairs:
         text += (
             "\nPaired differences (same seeds; against the critic-free learner, then "
@@ -164,6 +175,12 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
         p.add_argument("--out", default="runs/bench", help="bench folder to read")
         if name == "table":
             p.add_argument("--format", choices=("md", "csv", "tex"), default="md")
+            p.add_argument(
+                "--kind",
+                choices=("all", *TABLES),
+                default="all",
+                help="all records (default), il (the paper's Table 1) or offline-rl (Table 3)",
+            )
         if name != "plot":
             p.add_argument("--write", help="also write the table to this file")
         if name != "table":

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lcgym_algos.registry import TABLES
+
 FAMILY_COLORS = {"bc": "tab:blue", "dp": "tab:orange", "offline-rl": "tab:green"}
 """Bar colour per family (others grey)."""
 
@@ -294,10 +296,11 @@ def render_paired(rows: list[Paired]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _ranks(cells: dict[str, Cell]) -> dict[str, int]:
+def _ranks(cells: dict[str, Cell], by_family: bool = True) -> dict[str, int]:
     ranks: dict[str, int] = {}
-    for fam in {family(a) for a in cells}:
-        members = sorted((a for a in cells if family(a) == fam), key=lambda a: -cells[a].mean)
+    group = family if by_family else (lambda a: "all")
+    for fam in {group(a) for a in cells}:
+        members = sorted((a for a in cells if group(a) == fam), key=lambda a: -cells[a].mean)
         for position, algo in enumerate(members):
             ranks[algo] = position
     return ranks
@@ -315,12 +318,36 @@ def _algos(summary: dict[str, dict[str, Cell]]) -> list[str]:
     return _ordered({a for cells in summary.values() for a in cells})
 
 
-def render(summary: dict[str, dict[str, Cell]], fmt: str) -> str:
-    """The results table as ``md``, ``csv`` or ``tex``."""
+KINDS = ("all", *TABLES)
+"""Tables ``lcgym-bench table --kind`` renders: every record, or one of the paper's tables
+(:data:`lcgym_algos.registry.TABLES`: ``il`` = Table 1, ``offline-rl`` = Table 3)."""
+
+
+def select_kind(records: list[dict], kind: str) -> list[dict]:
+    """The records of learners that are rows of table ``kind`` (registry ``tables``)."""
+    from lcgym_algos.registry import UnknownLearnerError, learner_spec
+
+    if kind not in KINDS:
+        raise ValueError(f"unknown table kind {kind!r}; known: {', '.join(KINDS)}")
+    if kind == "all":
+        return records
+
+    def member(algo: str) -> bool:
+        try:
+            return kind in learner_spec(algo).tables
+        except UnknownLearnerError:
+            return False
+
+    return [r for r in records if member(r["algo"])]
+
+
+def render(summary: dict[str, dict[str, Cell]], fmt: str, by_family: bool = True) -> str:
+    """The results table as ``md``, ``csv`` or ``tex``; bold / underlined: best / second per
+    task within each family (``by_family``) or among all rows."""
     tasks = sorted(summary)
     algos = _algos(summary)
     paper = paper_results()
-    ranks = {task: _ranks(summary[task]) for task in tasks}
+    ranks = {task: _ranks(summary[task], by_family) for task in tasks}
 
     def cell(task: str, algo: str) -> str:
         if algo not in summary[task]:

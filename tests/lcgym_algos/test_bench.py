@@ -54,6 +54,8 @@ def test_protocol_v2_settles_every_learner_and_pairs_its_schedules():
         own = v2.overrides(algo)
         assert own["lr_schedule"] == "cosine" and own["warmup_steps"] > 0
         baseline = family_of(algo).lower()
+        if baseline not in available_learners():  # offline RL: no critic-free twin to pair
+            continue
         keys = ["steps", "lr_schedule", "warmup_steps", "eval_every"]
         if make_config(algo).critic is not None:  # an LC variant: exactly its baseline's run
             keys += ["lr", "batch_size"]
@@ -279,6 +281,25 @@ def test_cells_whose_critic_misses_the_gate_get_a_dagger():
     assert "†" in rows["lc-bc-reward"] and "†" not in rows["lc-bc-classifier"]
     assert "†" not in rows["bc"] and "misses the critic gate" in table
     assert "\\dagger" in render(summarise(records), "tex")
+
+
+def test_table_kinds_follow_the_registry_tables():
+    from lcgym_algos.bench import summarise
+    from lcgym_algos.bench.report import select_kind
+
+    records = [
+        {"task": "boxclose", "algo": a, "seed": 0, "success": v, "critic": None}
+        for a, v in [("bc", 0.5), ("lc-bc", 0.6), ("cql", 0.1), ("edp", 0.7), ("x-unknown", 0.2)]
+    ]
+    assert {r["algo"] for r in select_kind(records, "offline-rl")} == {"lc-bc", "cql", "edp"}
+    assert {r["algo"] for r in select_kind(records, "il")} == {"bc", "lc-bc"}
+    assert select_kind(records, "all") == records
+    with pytest.raises(ValueError, match="unknown table kind"):
+        select_kind(records, "rl")
+    table = render(summarise(select_kind(records, "offline-rl")), "md", by_family=False)
+    rows = {line.split(" | ")[0].strip("| "): line for line in table.splitlines()}
+    assert "**70.0" in rows["edp"] and "<u>60.0" in rows["lc-bc"]  # ranked across families
+    assert "71.6 ± 5.2" in rows["edp"] and "10.0 ± 10.3" in rows["cql"]  # the paper's Table 3
 
 
 def test_paired_differences_use_common_seeds_and_say_undecided_when_the_interval_holds_zero():

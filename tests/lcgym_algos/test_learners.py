@@ -21,7 +21,16 @@ from lcgym_algos.train_log import TrainLogger
 
 ALGOS = available_learners()
 IL_BASELINES = ("dwbc", "demodice", "ilid", "lpb-offline")
-PRIMARY = {"dwbc": "nll_expert", "demodice": "loss", "ilid": "bc_expert", "lpb-offline": "dp"}
+PRIMARY = {
+    "dwbc": "nll_expert",
+    "demodice": "loss",
+    "ilid": "bc_expert",
+    "lpb-offline": "dp",
+    "cql": "actor_loss",  # the tiny run is all BC warm-up
+    "td3+bc": "bc_loss",
+    "dt": "loss",
+    "edp": "dp",
+}
 """The imitation term each learner logs (L_LC and the discriminators' terms move)."""
 
 
@@ -43,6 +52,8 @@ def test_the_paper_learners_are_registered_with_metadata():
             assert "general" in spec.data
         elif name in IL_BASELINES:  # each learns from D_G as well as D_E
             assert {"general", "dataset"} & set(spec.data) and "expert" in spec.data
+        elif "offline-rl" in spec.tables and "il" not in spec.tables:  # TD learning on D_G
+            assert "dataset" in spec.data
         else:
             assert spec.data == ("expert",)
     assert {learner_spec(n).family for n in IL_BASELINES} == {"BC", "DP"}

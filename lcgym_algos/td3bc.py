@@ -1,0 +1,93 @@
+"""TD3+BC (Fujimoto & Gu 2021) on label rewards, a baseline of the paper's Table 3 (via d3rlpy).
+
+The actor minimises λ · (−Q(s, π(s))) + (π(s) − a)², λ = α / mean|Q| (d3rlpy's TD3+BC: twin
+critics, target policy smoothing, delayed actor updates). The paper's table gives two stages,
+"Pretrain" and "FT", each with its own batch, α, learning rate and epochs: pretraining on D_G,
+fine-tuning on D_E (:mod:`lcgym_algos.stages`; the stage sets α and the learning rates).
+
+Shapes: obs (B, O) normalised, actions (B, A) in [−1, 1], rewards and terminals (B, 1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Any
+
+import torch
+
+from lcgym_algos.d3rlpy_adapter import D3rlpyConfig, D3rlpyLearner, _d3rlpy_config
+from lcgym_algos.data import TransitionData
+from lcgym_algos.stages import PretrainThenFinetune
+
+if TYPE_CHECKING:
+    from lcgym_algos.loop import Batches
+
+
+@dataclasses.dataclass
+class TD3PlusBCConfig(D3rlpyConfig):
+    """TD3+BC (paper's table "Hyperparameters", TD3+BC rows; d3rlpy's defaults elsewhere).
+
+    Attributes:
+        lr: actor and critic learning rate while pretraining ("Pretrain Learning Rate").
+        alpha: α while pretraining ("Pretrain Alpha").
+        epochs: pretraining passes over D_G ("Pretrain Epochs"); ``steps`` > 0 counts all
+            updates instead (the last ``finetune_steps`` of them fine-tune).
+        finetune_lr: learning rate while fine-tuning on D_E ("FT Learning Rate").
+        finetune_alpha: α while fine-tuning ("FT Alpha").
+        finetune_epochs: fine-tuning passes over D_E ("FT Epochs").
+        finetune_steps: fine-tuning updates when > 0 (overrides ``finetune_epochs``).
+        hidden: hidden sizes of actor and critic MLPs (d3rlpy's default).
+        gamma: discount.
+        tau: target-network soft update rate.
+    """
+
+    algo: str = "TD3PlusBCConfig"
+    batch_size: int = 128
+    lr: float = 1e-3
+    alpha: float = 1e-3
+    epochs: float = 1001
+    finetune_lr: float = 1e-3
+    finetune_alpha: float = 1e-3
+    finetune_epochs: float = 1001
+    finetune_steps: int = 0
+    hidden: tuple[int, ...] = (256, 256)
+    gamma: float = 0.99
+    tau: float = 0.005
+
+
+class TD3PlusBCLearner(PretrainThenFinetune, D3rlpyLearner):
+    """d3rlpy TD3+BC, pretrained on D_G, then fine-tuned on D_E."""
+
+    config: TD3PlusBCConfig
+    data_needs = ("expert", "dataset")
+
+    def d3rlpy_config(self) -> Any:
+        from d3rlpy.models import VectorEncoderFactory
+
+        c = self.config
+        encoder = VectorEncoderFactory(hidden_units=list(c.hidden))
+        return _d3rlpy_config(
+            "TD3PlusBCConfig",
+            c.batch_size,
+            c.options,
+            actor_learning_rate=c.lr,
+            critic_learning_rate=c.lr,
+            alpha=c.alpha,
+            actor_encoder_factory=encoder,
+            critic_encoder_factory=encoder,
+            gamma=c.gamma,
+            tau=c.tau,
+        )
+
+    def batch_tensors(
+        self, data: TransitionData, index: torch.Tensor, kind: str = "expert"
+    ) -> dict[str, torch.Tensor]:
+        """D_E batches carry the RL fields too (fine-tuning is TD learning on D_E)."""
+        return super().batch_tensors(data, index, "dataset")
+
+    def train_step(self, batches: Batches) -> dict[str, float]:
+        finetune = self.finetuning(len(batches.data["dataset"]))
+        self.impl._alpha = self.config.finetune_alpha if finetune else self.config.alpha
+        self.set_stage_rates(list(self.optimizers().values()), finetune)
+        losses = self.update(batches.expert() if finetune else batches.dataset())
+        return {"loss": losses["critic_loss"], "finetune": float(finetune), **losses}

@@ -1,0 +1,199 @@
+"""Offline RL on label rewards: the d3rlpy-backed learners learn a reward they are given, keep
+the paper's features d3rlpy lacks, and any d3rlpy algorithm runs by name (the fit / save / load /
+resume contract is in test_learners.py, for every learner)."""
+
+import pytest
+import torch
+
+from lcgym_algos import learner_spec, make_learner
+from lcgym_algos.data import TransitionData
+from lcgym_algos.registry import UnknownLearnerError
+
+pytest.importorskip("d3rlpy")
+
+OBS, ACT = 9, 4  # BoxClose's dims (the toy borrows its action box)
+
+
+def bandit(rows=8192, seed=0):
+    """One-step episodes with uniform actions and reward −‖a − a*(s)‖², a*(s) = tanh(W s)."""
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(rows, OBS, generator=g)
+    weights = torch.randn(OBS, ACT, generator=g) / 3
+    best = torch.tanh(obs @ weights) * 0.8
+    action = torch.rand(rows, ACT, generator=g) * 2 - 1
+    data = TransitionData(
+        task="boxclose",
+        obs=obs,
+        action=action,
+        next_obs=obs.clone(),
+        labels=["<T> x <A> y <M> z"] * rows,
+        codes=torch.zeros(rows, 3, dtype=torch.int64),
+        label_reward=-((action - best) ** 2).sum(-1),
+        terminals=torch.ones(rows, dtype=torch.bool),
+        timeouts=torch.zeros(rows, dtype=torch.bool),
+        is_expert=torch.zeros(rows, dtype=torch.bool),
+        episode=torch.arange(rows),
+    )
+    return data, weights
+
+
+def regret(learner, weights, seed=1):
+    """Mean ‖π(s) − a*(s)‖² on fresh states, and the same for uniform random actions."""
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(512, OBS, generator=g)
+    best = torch.tanh(obs @ weights) * 0.8
+    policy = torch.as_tensor(learner.predict(obs.numpy()))
+    random = torch.rand(512, ACT, generator=g) * 2 - 1
+    return float(((policy - best) ** 2).sum(-1).mean()), float(
+        ((random - best) ** 2).sum(-1).mean()
+    )
+
+
+@pytest.mark.parametrize(
+    ("name", "extra"),
+    [
+        # SAC's entropy term at temperature ~1 outweighs a reward of this scale: keep it small
+        (
+            "cql",
+            {
+                "bc_epochs": 0,
+                "conservative_weight": 0.1,
+                "critic_lr": 3e-3,
+                "temp_lr": 0,
+                "batch_size": 128,
+                "n_action_samples": 10,
+                "options": '{"initial_temperature": 0.001}',
+            },
+        ),
+        ("td3+bc", {"alpha": 2.5, "finetune_steps": 1}),  # the TD3+BC paper's α
+        ("d3rlpy:IQLConfig", {"batch_size": 64, "options": '{"expectile": 0.9}'}),
+    ],
+)
+def test_each_learns_the_best_action_of_a_bandit_from_random_actions(name, extra):
+    data, weights = bandit()
+    tiny = {**learner_spec(name).tiny, "hidden": (64, 64)} if name != "d3rlpy:IQLConfig" else {}
+    learner = make_learner(name, task="boxclose", device="cpu", **{**tiny, "lr": 3e-3, **extra})
+    learner.fit(data, data, steps=1000, progress=False)
+    ours, random = regret(learner, weights)
+    assert ours < 0.35 * random, (name, ours, random)
+
+
+def test_cql_warmup_trains_the_actor_by_likelihood_then_by_q(tiny_data):
+    expert, general = tiny_data
+    learner = make_learner(
+        "cql", device="cpu", log_every=1, **{**learner_spec("cql").tiny, "bc_steps": 3}
+    )
+    history = learner.fit(expert, general, steps=6, progress=False)
+    assert [row["bc_warmup"] for row in history] == [1, 1, 1, 0, 0, 0]
+    assert "compute_actor_loss" not in learner.impl.__dict__  # the override never outlives a step
+    from d3rlpy.models.torch import get_parameter
+
+    assert (
+        float(get_parameter(learner.impl.modules.log_alpha).detach().exp()) == 1.0
+    )  # α' stays fixed
+
+
+def test_td3_plus_bc_fine_tunes_on_expert_rows_with_its_own_rates(tiny_data):
+    expert, general = tiny_data
+    tiny = {**learner_spec("td3+bc").tiny, "finetune_steps": 2, "finetune_lr": 1e-5, "lr": 1e-3}
+    learner = make_learner("td3+bc", device="cpu", log_every=1, steps=5, **tiny)
+    history = learner.fit(expert, general, progress=False)
+    assert [row["finetune"] for row in history] == [0, 0, 0, 1, 1]
+    lrs = {g["lr"] for o in learner.optimizers().values() for g in o.param_groups}
+    assert lrs == {1e-5}
+
+
+def test_unknown_d3rlpy_names_and_options_fail_clearly():
+    with pytest.raises(UnknownLearnerError, match=r"known: .*IQLConfig"):
+        learner_spec("d3rlpy:NopeConfig")
+    with pytest.raises(ValueError, match="no field"):
+        make_learner("d3rlpy:IQLConfig", device="cpu", options='{"nope": 1}').create()
+    with pytest.raises(ValueError, match="continuous"):
+        make_learner("d3rlpy:DQNConfig", device="cpu").create()
+
+
+def test_d3rlpy_noise_does_not_touch_the_global_generator(tiny_data):
+    expert, general = tiny_data
+    torch.manual_seed(123)
+    before = torch.get_rng_state()
+    make_learner("cql", device="cpu", **learner_spec("cql").tiny).fit(
+        expert, general, steps=3, progress=False
+    )
+    assert torch.equal(torch.get_rng_state(), before)
+
+
+def test_dt_conditions_its_action_on_the_return_it_is_asked_for():
+    """One-step episodes: a = +0.5 earns 1, a = −0.5 earns 0; asked for 1 it should pick +0.5."""
+    data, _ = bandit(rows=2048)
+    g = torch.Generator().manual_seed(3)
+    good = torch.rand(len(data), generator=g) < 0.5
+    data.action = torch.where(good[:, None], 0.5, -0.5).expand(-1, ACT).contiguous()
+    data.label_reward = good.float()
+    tiny = {**learner_spec("dt").tiny, "batch_size": 64, "target_return": "1.0"}
+    learner = make_learner("dt", task="boxclose", device="cpu", **tiny)
+    learner.fit(data, data, steps=300, progress=False)
+    obs = learner.normalizer.obs(data.obs[:256])[:, None]
+    zeros = torch.zeros(256, 1, ACT)
+    steps = torch.ones(256, 1, dtype=torch.long)
+    with torch.no_grad():
+        high = learner.transformer_actions(obs, zeros, torch.ones(256, 1, 1) / learner.scale, steps)
+        low = learner.transformer_actions(obs, zeros, torch.zeros(256, 1, 1), steps)
+    assert learner.scale == 1.0 and learner.target == 1.0
+    assert float(high.mean()) > 0.3 and float(low.mean()) < -0.3, (high.mean(), low.mean())
+
+
+def test_dt_windows_stay_inside_their_episode(tiny_data):
+    expert, general = tiny_data
+    learner = make_learner("dt", device="cpu", **learner_spec("dt").tiny)  # context 4
+    learner.fit(expert, general, steps=1, progress=False)
+    second = int(torch.nonzero(general.episode == 1)[0])  # first row of episode 1
+    batch = learner.batch_tensors(general, torch.tensor([second + 1, second + 5]))
+    assert batch["timesteps"].tolist() == [[0, 0, 1, 2], [3, 4, 5, 6]]
+    assert torch.all(batch["obs"][0, :2] == 0)
+    real = learner.normalizer.obs(general.obs[second : second + 2])
+    assert torch.equal(batch["obs"][0, 2:], real)
+    rewards = general.label_reward[general.episode == 1].double()
+    expected = float(rewards[1:].sum()) / learner.scale  # R̂ at the window's last row
+    assert float(batch["rtg"][0, -1, 0]) == pytest.approx(expected, rel=1e-5)
+    assert learner.target == pytest.approx(
+        float(expert.label_reward.sum()) / int(expert.episode.max() + 1), rel=1e-5
+    )
+
+
+def test_dt_rollouts_subtract_each_steps_label_reward(tiny_data):
+    from lcgym_algos.evaluation import evaluate
+
+    expert, general = tiny_data
+    learner = make_learner("dt", device="cpu", **learner_spec("dt").tiny)
+    learner.fit(expert, general, steps=2, progress=False)
+    session = learner.session(1)
+    obs = expert.obs[:3].numpy()
+    session.reset(0, obs[0])
+    session.act(obs[:1], [0])
+    session.observe(0, {"critique_reward": 0.75})
+    session.act(obs[1:2], [0])
+    ctx = session.context[0]
+    assert ctx["rtg"] == pytest.approx(
+        [learner.target / learner.scale, (learner.target - 0.75) / learner.scale]
+    )
+    assert ctx["step"] == [1, 2]
+    records = evaluate(learner, episodes=2, n_envs=2, max_episode_steps=30)
+    assert len(records) == 2 and all(1 <= r.length <= 30 for r in records)
+
+
+def test_edp_q_guidance_moves_the_diffusion_policy_toward_better_actions():
+    """On the bandit's uniform random actions a plain DP imitates noise (its regret is the
+    random policy's: 2.07 vs 2.22 measured); the Q-guidance on â⁰ steers it toward a*(s)."""
+    data, weights = bandit(rows=4096)
+    tiny = {
+        **learner_spec("edp").tiny,
+        "alpha": 2.5,  # EDP's TD3 α (the paper's 1e-3 is for its label rewards)
+        "critic_lr": 3e-3,
+        "diffusion_steps": 50,
+        "sample_steps": 10,
+        "finetune_steps": 1,
+    }
+    learner = make_learner("edp", task="boxclose", device="cpu", **tiny)
+    learner.fit(data, data, steps=800, progress=False)
+    guided, random = regret(learner, weights)
+    assert guided < 0.7 * random, (guided, random)
