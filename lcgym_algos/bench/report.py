@@ -212,6 +212,20 @@ class Paired:
         return None if half is None else (self.mean - half, self.mean + half)
 
     @property
+    def p_value(self) -> float:
+        """Two-sided paired-t p-value of a zero mean difference (1 below two seeds)."""
+        import scipy.stats
+
+        n = len(self.differences)
+        if n < 2:
+            return 1.0
+        sd = float(np.std(self.differences, ddof=1))
+        if sd == 0.0:
+            return 1.0 if self.mean == 0.0 else 0.0
+        t = self.mean / (sd / np.sqrt(n))
+        return float(2 * scipy.stats.t.sf(abs(t), n - 1))
+
+    @property
     def verdict(self) -> str:
         """``better`` / ``worse`` when the 95% interval excludes 0, else ``undecided``."""
         bounds = self.interval()
@@ -274,15 +288,28 @@ def paired(records: list[dict], pairs: list[tuple[str, str]] | None = None) -> l
     )
 
 
+def holm(p_values: list[float]) -> list[float]:
+    """Holm–Bonferroni adjusted p-values (family-wise error over all of ``p_values``)."""
+    order = sorted(range(len(p_values)), key=lambda i: p_values[i])
+    adjusted = [1.0] * len(p_values)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (len(p_values) - rank) * p_values[i]))
+        adjusted[i] = running
+    return adjusted
+
+
 def render_paired(rows: list[Paired]) -> str:
     """Markdown table of :func:`paired`: mean Δ, 95% paired-t interval, seeds better / worse,
-    the verdict, and the critic's gate metrics beside it."""
+    the verdict, the Holm-adjusted p-value over every row of the table (a verdict that survives
+    the number of comparisons has p (Holm) < 0.05), and the critic's gate metrics beside it."""
     lines = [
         "| task | method − baseline | n | mean Δ (points) | 95% CI (paired t) | better / worse "
-        "| verdict | critic <A> bal. acc. | critic cos @0.1 |",
-        "|---|---|---:|---:|---|---|---|---:|---:|",
+        "| verdict | p (Holm) | critic <A> bal. acc. | critic cos @0.1 |",
+        "|---|---|---:|---:|---|---|---|---:|---:|---:|",
     ]
-    for r in rows:
+    adjusted = holm([r.p_value for r in rows])
+    for r, p_holm in zip(rows, adjusted, strict=True):
         bounds = r.interval()
         ci = "–" if bounds is None else f"[{bounds[0]:+.1f}, {bounds[1]:+.1f}]"
         better = sum(d > 0 for d in r.differences)
@@ -291,7 +318,7 @@ def render_paired(rows: list[Paired]) -> str:
         cos = "–" if r.cosine is None else f"{r.cosine:.3f}"
         lines.append(
             f"| {r.task} | {r.algo} − {r.baseline} | {len(r.differences)} | {r.mean:+.1f} "
-            f"| {ci} | {better} / {worse} | {r.verdict} | {acc} | {cos} |"
+            f"| {ci} | {better} / {worse} | {r.verdict} | {p_holm:.3f} | {acc} | {cos} |"
         )
     return "\n".join(lines) + "\n"
 

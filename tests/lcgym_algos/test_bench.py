@@ -425,3 +425,14 @@ def test_a_protocol_refuses_datasets_built_from_another_recipe(tiny_root, tmp_pa
     assert exit_info.value.code == 2 and "built from another recipe (6 expert episodes)" in err
     assert "lcgym build boxclose --overwrite" in err
     assert load_protocol(str(path)).dataset_scale == 1.0
+
+
+def test_holm_adjusts_for_the_number_of_comparisons():
+    from lcgym_algos.bench.report import Paired, holm
+
+    assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert holm([0.5]) == [0.5]
+    pair = Paired("boxclose", "lc-bc", "bc", (1.0, 2.0, 3.0))
+    # t = 2 / (1 / √3) = 3.46 with 2 degrees of freedom: p = 0.074
+    assert pair.p_value == pytest.approx(0.0742, abs=1e-3)
+    assert Paired("boxclose", "lc-bc", "bc", (2.0, 2.0)).p_value == 0.0
