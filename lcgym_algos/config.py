@@ -116,6 +116,9 @@ def apply_overrides(config: Any, overrides: Mapping[str, Any]) -> Any:
         kind = typing.get_type_hints(type(config)).get(head, Any)
         if rest:
             nested = getattr(config, head)
+            if isinstance(nested, dict):  # a free-form table (e.g. a library's options)
+                setattr(config, head, {**nested, rest: value})
+                continue
             if not dataclasses.is_dataclass(nested):
                 raise ValueError(
                     f"{key!r}: {type(config).__name__}.{head} is {nested!r}, not a config "
@@ -153,6 +156,10 @@ def _typed(key: str, kind: Any, value: Any) -> Any:
         if not isinstance(value, (list, tuple)):
             raise bad("a list, e.g. (64, 64)")
         value = tuple(value)
+    elif origin is dict:
+        if not isinstance(value, Mapping):
+            raise bad("a table, e.g. {expectile = 0.8}")
+        value = dict(value)
     return value
 
 
@@ -162,6 +169,8 @@ POSITIVE = frozenset(
     "diffusion_steps sample_steps kernel action_horizon obs_horizon pred_horizon".split()
 )
 """Numeric fields (of any learner or critic config) that must be > 0; all others ≥ 0."""
+FREE_TABLES = frozenset({"options"})
+"""Dict fields whose entries are another library's settings (``D3rlpyConfig.options``)."""
 FRACTIONS = {"holdout": (0.0, 1.0, False), "ema_max_decay": (0.0, 1.0, True)}
 """Fields in [low, high) (or [low, high] with the flag)."""
 
@@ -171,6 +180,8 @@ def check_config(config: Any) -> None:
     ValueError names the first field that is not."""
     for path, value in _values(config).items():
         name = path.rsplit(".", 1)[-1]
+        if path.split(".")[0] in FREE_TABLES:  # checked by the library they configure
+            continue
         if isinstance(value, bool):
             continue
         if isinstance(value, (int, float)):

@@ -18,7 +18,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import io
-import json
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -88,12 +87,13 @@ class D3rlpyConfig(LearnerConfig):
 
     Attributes:
         algo: the d3rlpy config class (``"IQLConfig"``, ``"CQLConfig"``, ...), its defaults.
-        options: JSON object of d3rlpy config fields set on top (``'{"expectile": 0.8}'``).
+        options: d3rlpy config fields set on top (``options.expectile=0.8`` on the command
+            line, ``options={"expectile": 0.8}`` in Python).
         epochs: passes over D_G (the dataset stream) when ``steps`` is 0.
     """
 
     algo: str = "IQLConfig"
-    options: str = ""
+    options: dict[str, Any] = dataclasses.field(default_factory=dict)
     batch_size: int = 256
     lr: float = 3e-4
 
@@ -189,25 +189,19 @@ class D3rlpyLearner(Learner):
             self.latest = dict(state["latest"])
 
 
-def _d3rlpy_config(name: str, batch_size: int, options: str, **fields: Any) -> Any:
-    """``d3rlpy.algos.<name>(batch_size=..., **fields, **json(options))``; ValueError names a
-    config class or field d3rlpy does not have."""
+def _d3rlpy_config(name: str, batch_size: int, options: dict[str, Any], **fields: Any) -> Any:
+    """``d3rlpy.algos.<name>(batch_size=..., **fields, **options)``; ValueError names a config
+    class or field d3rlpy does not have."""
     d3rlpy = import_d3rlpy()
     cls = getattr(d3rlpy.algos, name, None)
     if not (isinstance(cls, type) and name.endswith("Config")):
         known = sorted(n for n in dir(d3rlpy.algos) if n.endswith("Config") and n[0].isupper())
         raise ValueError(f"d3rlpy has no algorithm config {name!r}; known: {', '.join(known)}")
-    try:
-        extra = json.loads(options) if options else {}
-    except json.JSONDecodeError as err:
-        raise ValueError(f"options={options!r}: not a JSON object ({err.msg})") from None
-    if not isinstance(extra, dict):
-        raise ValueError(f"options={options!r}: not a JSON object")
     names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(extra) - names)
+    unknown = sorted(set(options) - names)
     if unknown:
         raise ValueError(f"{name} has no field(s) {unknown}")
-    return cls(batch_size=batch_size, **{**fields, **extra})
+    return cls(batch_size=batch_size, **{**fields, **options})
 
 
 D3RLPY_PREFIX = "d3rlpy"
@@ -216,5 +210,5 @@ D3RLPY_PREFIX = "d3rlpy"
 
 def d3rlpy_learner(config_name: str) -> tuple[type[Learner], Callable[[], LearnerConfig]]:
     """Implementation and preset of ``d3rlpy:<config_name>`` (d3rlpy's defaults)."""
-    _d3rlpy_config(config_name, 256, "")  # unknown names fail here, with the known ones
+    _d3rlpy_config(config_name, 256, {})  # unknown names fail here, with the known ones
     return D3rlpyLearner, lambda: D3rlpyConfig(algo=config_name)

@@ -62,11 +62,11 @@ def regret(learner, weights, seed=1):
                 "temp_lr": 0,
                 "batch_size": 128,
                 "n_action_samples": 10,
-                "options": '{"initial_temperature": 0.001}',
+                "options": {"initial_temperature": 0.001},
             },
         ),
         ("td3+bc", {"alpha": 2.5, "finetune_steps": 1}),  # the TD3+BC paper's α
-        ("d3rlpy:IQLConfig", {"batch_size": 64, "options": '{"expectile": 0.9}'}),
+        ("d3rlpy:IQLConfig", {"batch_size": 64, "options": {"expectile": 0.9}}),
     ],
 )
 def test_each_learns_the_best_action_of_a_bandit_from_random_actions(name, extra):
@@ -107,7 +107,7 @@ def test_unknown_d3rlpy_names_and_options_fail_clearly():
     with pytest.raises(UnknownLearnerError, match=r"known: .*IQLConfig"):
         learner_spec("d3rlpy:NopeConfig")
     with pytest.raises(ValueError, match="no field"):
-        make_learner("d3rlpy:IQLConfig", device="cpu", options='{"nope": 1}').create()
+        make_learner("d3rlpy:IQLConfig", device="cpu", **{"options.nope": 1}).create()
     with pytest.raises(ValueError, match="continuous"):
         make_learner("d3rlpy:DQNConfig", device="cpu").create()
 
@@ -197,3 +197,17 @@ def test_edp_q_guidance_moves_the_diffusion_policy_toward_better_actions():
     learner.fit(data, data, steps=800, progress=False)
     guided, random = regret(learner, weights)
     assert guided < 0.7 * random, (guided, random)
+
+
+def test_d3rlpy_options_are_a_table_that_round_trips_through_save(tmp_path, tiny_data):
+    from lcgym_algos import load_learner
+
+    expert, general = tiny_data
+    learner = make_learner(
+        "d3rlpy:IQLConfig", device="cpu", batch_size=16, **{"options.expectile": 0.8}
+    )
+    assert learner.config.options == {"expectile": 0.8}
+    learner.fit(expert, general, steps=2, progress=False)
+    assert learner.algo.config.expectile == 0.8
+    learner.save(tmp_path / "iql")
+    assert load_learner(tmp_path / "iql").config.options == {"expectile": 0.8}
