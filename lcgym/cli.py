@@ -23,6 +23,7 @@ import shlex
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from lcgym.core.task import get_task, list_tasks
 
@@ -183,6 +184,8 @@ def _cmd_play(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    if args.stride < 1 or not args.fps > 0:
+        raise ValueError(f"--stride must be ≥ 1 and --fps > 0, got {args.stride} / {args.fps}")
     act: Callable[[np.ndarray, dict], np.ndarray]
     if args.model:
         import torch
@@ -203,7 +206,8 @@ def _cmd_play(args: argparse.Namespace) -> int:
         def act(obs: np.ndarray, info: dict) -> np.ndarray:
             return np.asarray(info["expert_action"])
 
-    env = gym.make(task.env_id)
+    env = gym.make(task.env_id, render_mode="rgb_array") if args.record else gym.make(task.env_id)
+    frames: list[Any] = []
     try:
         for episode in range(args.episodes):
             seed = args.seed + episode
@@ -216,6 +220,8 @@ def _cmd_play(args: argparse.Namespace) -> int:
             while not done:
                 action = act(obs, info)
                 obs, _, terminated, truncated, info = env.step(action)
+                if args.record and t % args.stride == 0:
+                    frames.append(captioned_frame(env.render(), info["critique"], t))
                 good = "good" if int(info["critique_codes"][1]) == 1 else "bad"
                 print(
                     f"{t:>3}  {_format_action(action):<{8 * task.act_dim}} {good:<4}  "
@@ -225,7 +231,50 @@ def _cmd_play(args: argparse.Namespace) -> int:
             print(f"success: {bool(info['success'])} after {t} steps")
     finally:
         env.close()
+    if args.record:
+        write_gif(frames, args.record, args.fps)
+        print(f"wrote {args.record} ({len(frames)} frames)")
     return 0
+
+
+def captioned_frame(frame: Any, critique: str, step: int, width: int = 320) -> Any:
+    """A rendered frame scaled to ``width`` px with the step's critique drawn under it."""
+    import textwrap
+
+    from PIL import Image, ImageDraw, ImageFont
+
+    image = Image.fromarray(frame)
+    image = image.resize((width, round(image.height * width / image.width)))
+    font = ImageFont.load_default(size=11)
+    lines = textwrap.wrap(f"t={step}: {critique}", width=58)
+    band = 14 * len(lines) + 6
+    canvas = Image.new("RGB", (width, image.height + band), "white")
+    canvas.paste(image, (0, 0))
+    draw = ImageDraw.Draw(canvas)
+    for i, line in enumerate(lines):
+        draw.text((4, image.height + 3 + 14 * i), line, fill="black", font=font)
+    return canvas
+
+
+def write_gif(frames: list[Any], path: str, fps: float) -> None:
+    """Frames of :func:`captioned_frame` as a looping GIF (written atomically)."""
+    from PIL import Image
+
+    if not frames:
+        raise ValueError("no frames to record")
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    height = max(f.height for f in frames)
+    padded = []
+    for frame in frames:  # GIF frames share one size: pad captions of fewer lines
+        canvas = Image.new("RGB", (frame.width, height), "white")
+        canvas.paste(frame, (0, 0))
+        padded.append(canvas.convert("P", palette=1, colors=128))
+    tmp = target.with_suffix(".tmp.gif")
+    padded[0].save(
+        tmp, save_all=True, append_images=padded[1:], duration=round(1000 / fps), loop=0
+    )
+    tmp.replace(target)
 
 
 def _algos_parser(sub: argparse._SubParsersAction, name: str) -> None:
@@ -301,6 +350,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--model", help="folder written by Learner.save (default: the expert)")
     p.add_argument("--seed", type=int, default=0, help="env seed of the first episode")
     p.add_argument("--episodes", type=int, default=1, help="episodes (seeds seed, seed+1, ...)")
+    p.add_argument("--record", help="also write the rendered rollout with its critiques as a GIF")
+    p.add_argument("--fps", type=float, default=5.0, help="frames per second of --record")
+    p.add_argument("--stride", type=int, default=1, help="record every this many steps")
     p.set_defaults(func=_cmd_play)
 
     for name, text in _ALGOS_COMMANDS.items():

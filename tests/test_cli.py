@@ -114,6 +114,20 @@ def test_play_prints_every_critique_deterministically(capsys):
     assert capsys.readouterr().out == first
 
 
+def test_play_records_a_gif_with_one_captioned_frame_per_recorded_step(tmp_path, capsys):
+    from PIL import Image
+
+    gif = tmp_path / "gallery" / "boxclose.gif"
+    argv = ["play", "--task", "boxclose", "--seed", "3", "--stride", "2", "--record", str(gif)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    steps = int(out.split("success: ")[1].split(" after ")[1].split()[0])
+    with Image.open(gif) as image:
+        assert image.n_frames == (steps + 1) // 2  # steps 0, 2, 4, ...
+        assert image.width == 320 and image.height > 320 * 0.75  # frame + critique band
+    assert f"wrote {gif} ({(steps + 1) // 2} frames)" in out
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
@@ -121,6 +135,7 @@ def test_play_prints_every_critique_deterministically(capsys):
         (["play", "--task", "hammerr"], "unknown task 'hammerr'"),
         (["play", "--task", "sweep", "--episodes", "0"], "--episodes must be at least 1"),
         (["play", "--model", "no/such/model"], "no saved learner"),
+        (["play", "--task", "sweep", "--stride", "0", "--record", "x.gif"], "--stride must be"),
     ],
 )
 def test_bad_play_input(argv, message, capsys):
