@@ -271,9 +271,7 @@ def write_gif(frames: list[Any], path: str, fps: float) -> None:
         canvas.paste(frame, (0, 0))
         padded.append(canvas.convert("P", palette=1, colors=128))
     tmp = target.with_suffix(".tmp.gif")
-    padded[0].save(
-        tmp, save_all=True, append_images=padded[1:], duration=round(1000 / fps), loop=0
-    )
+    padded[0].save(tmp, save_all=True, append_images=padded[1:], duration=round(1000 / fps), loop=0)
     tmp.replace(target)
 
 
