@@ -26,11 +26,6 @@ exclude_patterns = [
     "results/bench_v1/**",
     "results/cpu_v2/**",
     "results/lambda/**",
-    # generated tables without a title: included by results/tables.md
-    "results/table_cpu.md",
-    "results/table_cpu-v2.md",
-    "results/scarcity_cpu-v2.md",
-    "results/lc_gradients.md",
 ]
 html_theme = "furo"
 html_title = "lcgym"
