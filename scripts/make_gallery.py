@@ -3,8 +3,8 @@ critique of each step under its frame (``lcgym play --record``), into ``docs/gal
 
     python scripts/make_gallery.py [--out docs/gallery] [--models runs/gallery]
 
-With ``--models DIR``, every ``DIR/<task>`` folder written by ``Learner.save`` is recorded too
-(``<task>_learned.gif``). Long episodes keep every k-th step so each GIF stays near 40 frames.
+With ``--models DIR``, every ``DIR/<task>`` (or ``DIR/<task>/model``, where ``lcgym train --out
+DIR/<task>`` saves it) folder written by ``Learner.save`` is recorded too (``<task>_learned.gif``). Long episodes keep every k-th step so each GIF stays near 40 frames.
 """
 
 from __future__ import annotations
@@ -37,9 +37,12 @@ def main() -> None:
     out = Path(args.out)
     for task in list_tasks():
         record(task.name, out)
-        model = Path(args.models) / task.name if args.models else None
-        if model is not None and (model / "config.json").exists():
-            record(task.name, out, model)
+        if not args.models:
+            continue
+        for model in (Path(args.models) / task.name, Path(args.models) / task.name / "model"):
+            if (model / "config.json").exists():
+                record(task.name, out, model)
+                break
 
 
 if __name__ == "__main__":
