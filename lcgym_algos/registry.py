@@ -75,7 +75,9 @@ def register_prefix(
     order: int = 1000,
 ) -> None:
     """Names ``<prefix>:<rest>`` resolve on first use: ``resolve(rest)`` gives the class and
-    preset factory, registered under the full name (``d3rlpy:IQLConfig``)."""
+    preset factory of ``d3rlpy:IQLConfig``-style names. They work wherever a name does
+    (:func:`learner_spec`, ``make_learner``, the bench) but are not listed by
+    :func:`available_learners` (which lists what is registered)."""
     _PREFIXES[prefix] = (resolve, family, order)
 
 
@@ -117,6 +119,10 @@ def register_learner(
     return spec
 
 
+_RESOLVED: dict[str, LearnerSpec] = {}
+"""``<prefix>:<rest>`` specs resolved so far: usable by name, not listed as registered."""
+
+
 def _load_entry_points() -> None:
     for entry in entry_points(group=ENTRY_POINT_GROUP):
         entry.load()()
@@ -143,6 +149,8 @@ def learner_spec(name: str) -> LearnerSpec:
     """The registry entry of ``name``; :class:`UnknownLearnerError` names the known ones."""
     if name not in _REGISTRY:
         _load_entry_points()
+    if name in _RESOLVED:
+        return _RESOLVED[name]
     prefix, _, rest = name.partition(":")
     if name not in _REGISTRY and rest and prefix in _PREFIXES:
         resolve, family, order = _PREFIXES[prefix]
@@ -151,6 +159,8 @@ def learner_spec(name: str) -> LearnerSpec:
         except (ValueError, ImportError) as err:
             raise UnknownLearnerError(f"unknown algorithm {name!r}: {err}") from None
         register_learner(name, learner_cls, make_config, family=family, order=order)
+        _RESOLVED[name] = _REGISTRY.pop(name)  # by name only: the registered list stays fixed
+        return _RESOLVED[name]
     if name not in _REGISTRY:
         raise UnknownLearnerError(
             f"unknown algorithm {name!r}; available: {', '.join(available_learners())}"

@@ -3,8 +3,9 @@ critique of each step under its frame (``lcgym play --record``), into ``docs/gal
 
     python scripts/make_gallery.py [--out docs/gallery] [--models runs/gallery]
 
-With ``--models DIR``, every ``DIR/<task>`` (or ``DIR/<task>/model``, where ``lcgym train --out
-DIR/<task>`` saves it) folder written by ``Learner.save`` is recorded too (``<task>_learned.gif``). Long episodes keep every k-th step so each GIF stays near 40 frames.
+With ``--models DIR``, every ``DIR/<task>`` (or ``DIR/<task>/model``, where
+``lcgym train --out DIR/<task>`` saves it) folder written by ``Learner.save`` is recorded too
+(``<task>_learned.gif``). Long episodes keep every k-th step so each GIF stays near 40 frames.
 """
 
 from __future__ import annotations

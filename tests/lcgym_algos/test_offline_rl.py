@@ -211,3 +211,11 @@ def test_d3rlpy_options_are_a_table_that_round_trips_through_save(tmp_path, tiny
     assert learner.algo.config.expectile == 0.8
     learner.save(tmp_path / "iql")
     assert load_learner(tmp_path / "iql").config.options == {"expectile": 0.8}
+
+
+def test_prefixed_names_work_by_name_without_joining_the_registered_list():
+    from lcgym_algos import available_learners
+
+    before = available_learners()
+    assert learner_spec("d3rlpy:TD3Config").family == "offline-RL"
+    assert available_learners() == before and "d3rlpy:TD3Config" not in before
