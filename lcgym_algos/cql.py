@@ -24,7 +24,12 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from lcgym_algos.d3rlpy_adapter import D3rlpyConfig, D3rlpyLearner, _d3rlpy_config
+from lcgym_algos.d3rlpy_adapter import (
+    D3rlpyConfig,
+    D3rlpyLearner,
+    _d3rlpy_config,
+    actor_critic_fields,
+)
 from lcgym_algos.sampling import epochs_to_steps
 
 if TYPE_CHECKING:
@@ -71,10 +76,7 @@ class CQLLearner(D3rlpyLearner):
     config: CQLConfig
 
     def d3rlpy_config(self) -> Any:
-        from d3rlpy.models import VectorEncoderFactory
-
         c = self.config
-        encoder = VectorEncoderFactory(hidden_units=list(c.hidden))
         return _d3rlpy_config(
             "CQLConfig",
             c.batch_size,
@@ -87,10 +89,7 @@ class CQLLearner(D3rlpyLearner):
             alpha_threshold=0.0,  # fixed α: τ only shifts the logged loss
             conservative_weight=c.conservative_weight,
             n_action_samples=c.n_action_samples,
-            actor_encoder_factory=encoder,
-            critic_encoder_factory=encoder,
-            gamma=c.gamma,
-            tau=c.tau,
+            **actor_critic_fields(c),
         )
 
     def warmup_steps(self, rows: int) -> int:

@@ -189,6 +189,24 @@ class D3rlpyLearner(Learner):
             self.latest = dict(state["latest"])
 
 
+def encoder_factory(hidden: tuple[int, ...]) -> Any:
+    """d3rlpy's MLP encoder with ``hidden`` sizes (its default: (256, 256))."""
+    from d3rlpy.models import VectorEncoderFactory
+
+    return VectorEncoderFactory(hidden_units=list(hidden))
+
+
+def actor_critic_fields(config: Any) -> dict[str, Any]:
+    """The d3rlpy fields an actor-critic config takes from lcgym's: encoders, γ, τ."""
+    encoder = encoder_factory(config.hidden)
+    return {
+        "actor_encoder_factory": encoder,
+        "critic_encoder_factory": encoder,
+        "gamma": config.gamma,
+        "tau": config.tau,
+    }
+
+
 def _d3rlpy_config(name: str, batch_size: int, options: dict[str, Any], **fields: Any) -> Any:
     """``d3rlpy.algos.<name>(batch_size=..., **fields, **options)``; ValueError names a config
     class or field d3rlpy does not have."""

@@ -23,7 +23,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from lcgym_algos.d3rlpy_adapter import D3rlpyConfig, D3rlpyLearner, _d3rlpy_config
+from lcgym_algos.d3rlpy_adapter import (
+    D3rlpyConfig,
+    D3rlpyLearner,
+    _d3rlpy_config,
+    encoder_factory,
+)
 from lcgym_algos.data import TransitionData
 from lcgym_algos.evaluation import StatelessSession
 
@@ -70,8 +75,6 @@ class DTLearner(D3rlpyLearner):
     config: DTConfig
 
     def d3rlpy_config(self) -> Any:
-        from d3rlpy.models import VectorEncoderFactory
-
         c = self.config
         return _d3rlpy_config(
             "DecisionTransformerConfig",
@@ -85,7 +88,7 @@ class DTLearner(D3rlpyLearner):
             attn_dropout=c.dropout,
             resid_dropout=c.dropout,
             embed_dropout=c.dropout,
-            encoder_factory=VectorEncoderFactory(hidden_units=list(c.hidden)),
+            encoder_factory=encoder_factory(c.hidden),
         )
 
     def build(self, obs_dim: int, act_dim: int) -> None:

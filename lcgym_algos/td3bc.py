@@ -15,7 +15,12 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 
-from lcgym_algos.d3rlpy_adapter import D3rlpyConfig, D3rlpyLearner, _d3rlpy_config
+from lcgym_algos.d3rlpy_adapter import (
+    D3rlpyConfig,
+    D3rlpyLearner,
+    _d3rlpy_config,
+    actor_critic_fields,
+)
 from lcgym_algos.data import TransitionData
 from lcgym_algos.stages import PretrainThenFinetune
 
@@ -62,10 +67,7 @@ class TD3PlusBCLearner(PretrainThenFinetune, D3rlpyLearner):
     data_needs = ("expert", "dataset")
 
     def d3rlpy_config(self) -> Any:
-        from d3rlpy.models import VectorEncoderFactory
-
         c = self.config
-        encoder = VectorEncoderFactory(hidden_units=list(c.hidden))
         return _d3rlpy_config(
             "TD3PlusBCConfig",
             c.batch_size,
@@ -73,10 +75,7 @@ class TD3PlusBCLearner(PretrainThenFinetune, D3rlpyLearner):
             actor_learning_rate=c.lr,
             critic_learning_rate=c.lr,
             alpha=c.alpha,
-            actor_encoder_factory=encoder,
-            critic_encoder_factory=encoder,
-            gamma=c.gamma,
-            tau=c.tau,
+            **actor_critic_fields(c),
         )
 
     def batch_tensors(
