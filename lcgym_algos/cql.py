@@ -27,7 +27,7 @@ import torch
 from lcgym_algos.d3rlpy_adapter import (
     D3rlpyConfig,
     D3rlpyLearner,
-    _d3rlpy_config,
+    make_d3rlpy_config,
     actor_critic_fields,
 )
 from lcgym_algos.sampling import epochs_to_steps
@@ -77,7 +77,7 @@ class CQLLearner(D3rlpyLearner):
 
     def d3rlpy_config(self) -> Any:
         c = self.config
-        return _d3rlpy_config(
+        return make_d3rlpy_config(
             "CQLConfig",
             c.batch_size,
             c.options,

@@ -114,7 +114,7 @@ class D3rlpyLearner(Learner):
 
     def d3rlpy_config(self) -> Any:
         """The d3rlpy config this learner trains (subclasses map their fields onto it)."""
-        return _d3rlpy_config(self.config.algo, self.config.batch_size, self.config.options)
+        return make_d3rlpy_config(self.config.algo, self.config.batch_size, self.config.options)
 
     def build(self, obs_dim: int, act_dim: int) -> None:
         import_d3rlpy()
@@ -207,7 +207,7 @@ def actor_critic_fields(config: Any) -> dict[str, Any]:
     }
 
 
-def _d3rlpy_config(name: str, batch_size: int, options: dict[str, Any], **fields: Any) -> Any:
+def make_d3rlpy_config(name: str, batch_size: int, options: dict[str, Any], **fields: Any) -> Any:
     """``d3rlpy.algos.<name>(batch_size=..., **fields, **options)``; ValueError names a config
     class or field d3rlpy does not have."""
     d3rlpy = import_d3rlpy()
@@ -228,5 +228,5 @@ D3RLPY_PREFIX = "d3rlpy"
 
 def d3rlpy_learner(config_name: str) -> tuple[type[Learner], Callable[[], LearnerConfig]]:
     """Implementation and preset of ``d3rlpy:<config_name>`` (d3rlpy's defaults)."""
-    _d3rlpy_config(config_name, 256, {})  # unknown names fail here, with the known ones
+    make_d3rlpy_config(config_name, 256, {})  # unknown names fail here, with the known ones
     return D3rlpyLearner, lambda: D3rlpyConfig(algo=config_name)

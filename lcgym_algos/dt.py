@@ -26,7 +26,7 @@ import torch
 from lcgym_algos.d3rlpy_adapter import (
     D3rlpyConfig,
     D3rlpyLearner,
-    _d3rlpy_config,
+    make_d3rlpy_config,
     encoder_factory,
 )
 from lcgym_algos.data import TransitionData
@@ -76,7 +76,7 @@ class DTLearner(D3rlpyLearner):
 
     def d3rlpy_config(self) -> Any:
         c = self.config
-        return _d3rlpy_config(
+        return make_d3rlpy_config(
             "DecisionTransformerConfig",
             c.batch_size,
             c.options,

@@ -18,7 +18,7 @@ import torch
 from lcgym_algos.d3rlpy_adapter import (
     D3rlpyConfig,
     D3rlpyLearner,
-    _d3rlpy_config,
+    make_d3rlpy_config,
     actor_critic_fields,
 )
 from lcgym_algos.data import TransitionData
@@ -68,7 +68,7 @@ class TD3PlusBCLearner(PretrainThenFinetune, D3rlpyLearner):
 
     def d3rlpy_config(self) -> Any:
         c = self.config
-        return _d3rlpy_config(
+        return make_d3rlpy_config(
             "TD3PlusBCConfig",
             c.batch_size,
             c.options,
