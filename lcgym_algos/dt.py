@@ -26,8 +26,8 @@ import torch
 from lcgym_algos.d3rlpy_adapter import (
     D3rlpyConfig,
     D3rlpyLearner,
-    make_d3rlpy_config,
     encoder_factory,
+    make_d3rlpy_config,
 )
 from lcgym_algos.data import TransitionData
 from lcgym_algos.evaluation import StatelessSession

@@ -18,8 +18,8 @@ import torch
 from lcgym_algos.d3rlpy_adapter import (
     D3rlpyConfig,
     D3rlpyLearner,
-    make_d3rlpy_config,
     actor_critic_fields,
+    make_d3rlpy_config,
 )
 from lcgym_algos.data import TransitionData
 from lcgym_algos.stages import PretrainThenFinetune
