@@ -50,10 +50,13 @@ class Protocol:
     """Bumped when the protocol's meaning changes; records of other versions are archived."""
 
     def overrides(self, algo: str) -> dict[str, Any]:
-        """The protocol's flattened overrides of ``algo`` (``{"critic.epochs": 5, ...}``)."""
+        """The protocol's flattened overrides of ``algo`` (``{"critic.epochs": 5, ...}``); a
+        prefixed name without its own entry (``d3rlpy:IQLConfig``) takes ``<prefix>:*``'s."""
         from lcgym_algos.config import flatten
 
-        return flatten(self.algos.get(algo, {}))
+        prefix, colon, _ = algo.partition(":")
+        default = self.algos.get(f"{prefix}:*", {}) if colon else {}
+        return flatten(self.algos.get(algo, default))
 
     @property
     def uses_endpoint(self) -> bool:
@@ -497,12 +500,10 @@ def make_jobs(
     for fraction in expert_fractions:
         if not 0.0 < fraction <= 1.0:
             raise ValueError(f"expert fractions must be in (0, 1], got {fraction}")
-    from lcgym_algos.registry import available_learners
+    from lcgym_algos.registry import learner_spec
 
-    known = available_learners()
     for algo in algos:
-        if algo not in known:
-            raise ValueError(f"unknown algorithm {algo!r}; available: {', '.join(known)}")
+        learner_spec(algo)  # UnknownLearnerError names the known ones (prefixed names resolve)
     frozen = tuple(sorted((extra or {}).items()))
     jobs = [
         Job(get_task(t).name, a, s, protocol, out, root, frozen, critics, f)

@@ -444,3 +444,19 @@ def test_holm_adjusts_for_the_number_of_comparisons():
     # t = 2 / (1 / √3) = 3.46 with 2 degrees of freedom: p = 0.074
     assert pair.p_value == pytest.approx(0.0742, abs=1e-3)
     assert Paired("boxclose", "lc-bc", "bc", (2.0, 2.0)).p_value == 0.0
+
+
+def test_any_d3rlpy_algorithm_runs_in_the_bench_under_the_prefix_entry(tiny_root, tmp_path):
+    if importlib.util.find_spec("d3rlpy") is None:
+        pytest.skip("d3rlpy not installed")
+    v2 = load_protocol("cpu-v2")
+    assert v2.overrides("d3rlpy:IQLConfig")["steps"] == 5000  # the "d3rlpy:*" entry
+    path = tmp_path / "p.toml"
+    path.write_text(PROTOCOL + '[algos."d3rlpy:*"]\nsteps = 6\nbatch_size = 16\n')
+    out = tmp_path / "bench"
+    argv = ["--protocol", str(path), "--out", str(out)]
+    run = ["run", "--tasks", "boxclose", "--algos", "d3rlpy:IQLConfig", "--num-seeds", "1"]
+    assert bench_main([*run, "--root", str(tiny_root), "--workers", "1", *argv]) == 0
+    (record,) = (out / "records").rglob("seed0.json")
+    assert json.loads(record.read_text())["config"]["steps"] == 6
+    assert bench_main(["table", "--kind", "offline-rl", *argv]) == 0

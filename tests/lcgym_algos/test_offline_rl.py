@@ -2,6 +2,8 @@
 the paper's features d3rlpy lacks, and any d3rlpy algorithm runs by name (the fit / save / load /
 resume contract is in test_learners.py, for every learner)."""
 
+import importlib.util
+
 import pytest
 import torch
 
@@ -9,7 +11,8 @@ from lcgym_algos import learner_spec, make_learner
 from lcgym_algos.data import TransitionData
 from lcgym_algos.registry import UnknownLearnerError
 
-pytest.importorskip("d3rlpy")
+if importlib.util.find_spec("d3rlpy") is None:  # importorskip would print gym's notice
+    pytest.skip("needs lcgym[d3rlpy]", allow_module_level=True)
 
 OBS, ACT = 9, 4  # BoxClose's dims (the toy borrows its action box)
 
