@@ -90,12 +90,14 @@ class D3rlpyConfig(LearnerConfig):
         options: d3rlpy config fields set on top (``options.expectile=0.8`` on the command
             line, ``options={"expectile": 0.8}`` in Python).
         epochs: passes over D_G (the dataset stream) when ``steps`` is 0.
+
+    ``lr`` is not passed on: the d3rlpy config's own learning rates apply (set them in
+    ``options``); the loop's schedule scales them.
     """
 
     algo: str = "IQLConfig"
     options: dict[str, Any] = dataclasses.field(default_factory=dict)
     batch_size: int = 256
-    lr: float = 3e-4
 
 
 class D3rlpyLearner(Learner):
@@ -147,8 +149,7 @@ class D3rlpyLearner(Learner):
         """A ``TorchMiniBatch`` of an lcgym dataset batch: rewards, terminals (B, 1)."""
         from d3rlpy.torch_utility import TorchMiniBatch
 
-        column = lambda x: x.float().unsqueeze(-1)  # noqa: E731
-        rewards = column(batch["label_reward"])
+        rewards = batch["label_reward"].float()[:, None]
         return TorchMiniBatch(
             observations=batch["obs"],
             actions=batch["action"],
@@ -156,7 +157,7 @@ class D3rlpyLearner(Learner):
             next_observations=batch["next_obs"],
             next_actions=torch.zeros_like(batch["action"]),  # no SARSA algorithms here
             returns_to_go=torch.zeros_like(rewards),
-            terminals=column(batch["terminals"]),
+            terminals=batch["terminals"].float()[:, None],
             intervals=torch.ones_like(rewards),
             device=self.d3rlpy_device,
         )
@@ -184,9 +185,8 @@ class D3rlpyLearner(Learner):
 
     def load_state(self, state: dict[str, Any]) -> None:
         super().load_state(state)
-        if "torch_rng" in state:
-            self.rng_state = state["torch_rng"]
-            self.latest = dict(state["latest"])
+        self.rng_state = state["torch_rng"]
+        self.latest = dict(state["latest"])
 
 
 def encoder_factory(hidden: tuple[int, ...]) -> Any:

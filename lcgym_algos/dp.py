@@ -304,6 +304,13 @@ class DPLearner(GradientLearner):
         self, data: TransitionData, index: torch.Tensor, kind: str = "expert"
     ) -> dict[str, torch.Tensor]:
         """Observation history ``obs`` (B, T_o, O) and action sequence ``action`` (B, T_p, A)."""
+        return self.sequences(data, index)
+
+    def sequences(
+        self, data: TransitionData, index: torch.Tensor, fields: tuple[str, ...] = ()
+    ) -> dict[str, torch.Tensor]:
+        """:meth:`batch_tensors` of rows ``index``; each of ``fields`` (B, T_o, ...) along the
+        observation history (its last entry is row ``index`` itself)."""
         key = id(data)
         if key not in self._index_cache:
             self._index_cache = {
@@ -315,11 +322,13 @@ class DPLearner(GradientLearner):
         obs_rows, act_rows = self._index_cache[key]
         assert self.normalizer is not None
         return normalized_batch(
-            data, self.normalizer, self.device, obs_rows[index], act_rows[index]
+            data, self.normalizer, self.device, obs_rows[index], act_rows[index], fields=fields
         )
 
-    def losses(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """L_DP (Eq. L_DP), plus λ L̃_LC on the one-step â⁰ (Eq. L̃_LC) with a critic."""
+    def denoise(
+        self, batch: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """L_DP (Eq. L_DP) of a batch and what it was computed from: (loss, a^k, ε̂, k)."""
         obs, x0 = batch["obs"], batch["action"]
         b = len(x0)
         k = torch.randint(0, self.schedule.steps, (b,), generator=self.generator).to(self.device)
@@ -328,7 +337,12 @@ class DPLearner(GradientLearner):
         eps = self.model(xk, k, obs.flatten(1))
         if eps.shape != noise.shape:
             raise RuntimeError(f"noise prediction {tuple(eps.shape)} != noise {tuple(noise.shape)}")
-        dp = ((eps - noise) ** 2).mean()
+        return ((eps - noise) ** 2).mean(), xk, eps, k
+
+    def losses(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """L_DP (Eq. L_DP), plus λ L̃_LC on the one-step â⁰ (Eq. L̃_LC) with a critic."""
+        obs = batch["obs"]
+        dp, xk, eps, k = self.denoise(batch)
         losses = {"loss": dp, "dp": dp}
         if self.critique is not None:
             a0 = self.schedule.reconstruct(xk, eps, k)[:, 0]

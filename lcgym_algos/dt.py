@@ -27,6 +27,7 @@ from lcgym_algos.d3rlpy_adapter import (
     D3rlpyConfig,
     D3rlpyLearner,
     encoder_factory,
+    episode_ends,
     make_d3rlpy_config,
 )
 from lcgym_algos.data import TransitionData
@@ -97,21 +98,14 @@ class DTLearner(D3rlpyLearner):
 
     def use_data(self, expert: TransitionData, general: TransitionData) -> None:
         """Each D_G row's episode start and return to go; the target and the scale."""
-        episode = general.episode.numpy()
-        reward = general.label_reward.double().numpy()
-        first = np.r_[True, episode[1:] != episode[:-1]]
+        first, returns = _episode_returns(general)
         self.start = torch.as_tensor(
-            np.maximum.accumulate(np.where(first, np.arange(len(episode)), 0))
+            np.maximum.accumulate(np.where(first, np.arange(len(first)), 0))
         )
-        returns = _returns_to_go(reward, episode)
         self.rtg = torch.as_tensor(returns, dtype=torch.float32)
-        c = self.config
-        self.scale = c.return_scale or float(np.abs(returns[first]).max()) or 1.0
-        expert_returns = _returns_to_go(
-            expert.label_reward.double().numpy(), expert.episode.numpy()
-        )
-        expert_first = np.r_[True, expert.episode.numpy()[1:] != expert.episode.numpy()[:-1]]
-        self.target = _target(c.target_return, expert_returns[expert_first])
+        self.scale = self.config.return_scale or float(np.abs(returns[first]).max()) or 1.0
+        expert_first, expert_returns = _episode_returns(expert)
+        self.target = _target(self.config.target_return, expert_returns[expert_first])
 
     def batch_tensors(
         self, data: TransitionData, index: torch.Tensor, kind: str = "dataset"
@@ -175,16 +169,18 @@ class DTLearner(D3rlpyLearner):
         self.target, self.scale = state["returns"]["target"], state["returns"]["scale"]
 
 
-def _returns_to_go(reward: np.ndarray, episode: np.ndarray) -> np.ndarray:
-    """Σ_{k≥t} r_k within each episode (N,), for rows sorted by episode."""
-    out = np.empty_like(reward)
+def _episode_returns(data: TransitionData) -> tuple[np.ndarray, np.ndarray]:
+    """Bool (N,): each episode's first row; float64 (N,): Σ_{k≥t} r_k within the episode."""
+    episode = data.episode.numpy()
+    reward = data.label_reward.double().numpy()
+    returns = np.empty_like(reward)
     running, previous = 0.0, None
     for i in range(len(reward) - 1, -1, -1):
         if episode[i] != previous:
             running, previous = 0.0, episode[i]
         running += reward[i]
-        out[i] = running
-    return out
+        returns[i] = running
+    return np.r_[True, episode_ends(episode)[:-1]], returns
 
 
 def _target(spec: str, expert_returns: np.ndarray) -> float:
@@ -219,46 +215,40 @@ class DTSession(StatelessSession):
         }
 
     def act(self, obs: np.ndarray, active: list[int]) -> np.ndarray:
-        learner = self.learner
+        learner, task = self.learner, self.learner.task
         length = learner.config.context_size
         for module in learner.modules().values():
             module.eval()
         with torch.no_grad():
             obs_n = learner.normalizer.obs(torch.as_tensor(obs[active], device=learner.device))
-        windows = []
+        # the last K steps of each env, right-aligned in zero-padded windows
+        windows = {
+            "obs": torch.zeros(len(active), length, task.obs_dim),
+            "action": torch.zeros(len(active), length, task.act_dim),
+            "rtg": torch.zeros(len(active), length, 1),
+            "step": torch.zeros(len(active), length, dtype=torch.long),
+        }
         for row, i in enumerate(active):
             ctx = self.context[i]
-            ctx["obs"].append(obs_n[row])
-            ctx["action"].append(torch.zeros(learner.task.act_dim, device=learner.device))
             ctx["t"] += 1
+            ctx["obs"].append(obs_n[row])
+            ctx["action"].append(torch.zeros(task.act_dim, device=learner.device))
             ctx["rtg"].append(ctx["rest"] / learner.scale)
             ctx["step"].append(min(ctx["t"], learner.config.max_timestep - 1))
-            windows.append({k: ctx[k][-length:] for k in ("obs", "action", "rtg", "step")})
-        pad = [length - len(w["obs"]) for w in windows]
-        device = learner.device
-
-        def stack(key: str, width: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
-            rows = []
-            for w, p in zip(windows, pad, strict=True):
-                values = torch.as_tensor(
-                    torch.stack(w[key]) if torch.is_tensor(w[key][0]) else w[key],
-                    dtype=dtype,
-                    device=device,
-                ).reshape(-1, *width)
-                rows.append(torch.cat([torch.zeros(p, *width, dtype=dtype, device=device), values]))
-            return torch.stack(rows)
-
+            for key in windows:
+                del ctx[key][:-length]
+            n = len(ctx["obs"])
+            windows["obs"][row, length - n :] = torch.stack(ctx["obs"])
+            windows["action"][row, length - n :] = torch.stack(ctx["action"])
+            windows["rtg"][row, length - n :, 0] = torch.tensor(ctx["rtg"])
+            windows["step"][row, length - n :] = torch.tensor(ctx["step"])
+        device = {key: value.to(learner.device) for key, value in windows.items()}
         with torch.no_grad():
             action_n = learner.transformer_actions(
-                stack("obs", (learner.task.obs_dim,), torch.float32),
-                stack("action", (learner.task.act_dim,), torch.float32),
-                stack("rtg", (1,), torch.float32),
-                stack("step", (), torch.long),
+                device["obs"], device["action"], device["rtg"], device["step"]
             ).clamp(-1.0, 1.0)
         for row, i in enumerate(active):
             self.context[i]["action"][-1] = action_n[row]
-            for key in ("obs", "action", "rtg", "step"):
-                del self.context[i][key][:-length]
         return learner.normalizer.unaction(action_n).cpu().numpy()
 
     def observe(self, env_index: int, info: dict[str, Any]) -> None:

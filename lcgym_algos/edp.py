@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 import torch
 from torch import nn
 
-from lcgym_algos.data import RL_FIELDS, TransitionData, normalized_batch
+from lcgym_algos.data import RL_FIELDS, TransitionData
 from lcgym_algos.dp import DPConfig, DPLearner
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
@@ -104,10 +104,8 @@ class EDPLearner(PretrainThenFinetune, DPLearner):
         self, data: TransitionData, index: torch.Tensor, kind: str = "expert"
     ) -> dict[str, torch.Tensor]:
         """DP's sequences plus s_{t+1}, r_t, d_t of row t (both streams train the critic)."""
-        batch = super().batch_tensors(data, index, kind)
-        assert self.normalizer is not None
-        rl = normalized_batch(data, self.normalizer, self.device, index, fields=RL_FIELDS)
-        return {**batch, **{k: rl[k] for k in RL_FIELDS}}
+        batch = self.sequences(data, index, RL_FIELDS)
+        return {**batch, **{k: batch[k][:, -1] for k in RL_FIELDS}}
 
     def train_step(self, batches: Batches) -> dict[str, float]:
         config = self.config
@@ -160,12 +158,6 @@ class EDPLearner(PretrainThenFinetune, DPLearner):
 
     def losses(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """L_DP and the first action of the one-step reconstruction â⁰ (B, A), in [−1, 1]."""
-        obs, x0 = batch["obs"], batch["action"]
-        k = torch.randint(0, self.schedule.steps, (len(x0),), generator=self.generator)
-        k = k.to(self.device)
-        noise = torch.randn(x0.shape, generator=self.generator).to(self.device)
-        xk = self.schedule.add_noise(x0, noise, k)
-        eps = self.model(xk, k, obs.flatten(1))
-        dp = ((eps - noise) ** 2).mean()
+        dp, xk, eps, k = self.denoise(batch)
         a0 = self.schedule.reconstruct(xk, eps, k)[:, 0].clamp(-1.0, 1.0)
         return {"loss": dp, "dp": dp, "a0": a0}

@@ -98,6 +98,22 @@ def register_learner(
     critic (critics train on D_G); ``tables`` to ``("offline-rl",)`` for the offline-RL family
     and ``("il",)`` otherwise.
     """
+    spec = make_spec(name, learner_cls, make_config, family, order, data, tiny, tables)
+    _REGISTRY[name] = spec
+    return spec
+
+
+def make_spec(
+    name: str,
+    learner_cls: type[Learner],
+    make_config: Callable[[], LearnerConfig],
+    family: str = "BC",
+    order: int = 1000,
+    data: tuple[str, ...] | None = None,
+    tiny: Mapping[str, Any] | None = None,
+    tables: tuple[str, ...] | None = None,
+) -> LearnerSpec:
+    """The checked :class:`LearnerSpec` of :func:`register_learner`'s arguments."""
     if family not in FAMILIES:
         raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
     if data is None:
@@ -112,11 +128,9 @@ def register_learner(
         tables = ("offline-rl",) if family == "offline-RL" else ("il",)
     if set(tables) - set(TABLES):
         raise ValueError(f"unknown tables {sorted(set(tables) - set(TABLES))}; known: {TABLES}")
-    spec = LearnerSpec(
+    return LearnerSpec(
         name, learner_cls, make_config, family, order, data, dict(tiny or {}), tuple(tables)
     )
-    _REGISTRY[name] = spec
-    return spec
 
 
 _RESOLVED: dict[str, LearnerSpec] = {}
@@ -158,8 +172,8 @@ def learner_spec(name: str) -> LearnerSpec:
             learner_cls, make_config = resolve(rest)
         except (ValueError, ImportError) as err:
             raise UnknownLearnerError(f"unknown algorithm {name!r}: {err}") from None
-        register_learner(name, learner_cls, make_config, family=family, order=order)
-        _RESOLVED[name] = _REGISTRY.pop(name)  # by name only: the registered list stays fixed
+        # by name only: the registered list stays the registry's
+        _RESOLVED[name] = make_spec(name, learner_cls, make_config, family, order)
         return _RESOLVED[name]
     if name not in _REGISTRY:
         raise UnknownLearnerError(
