@@ -37,6 +37,7 @@ from lcgym.data.collection import EVAL_SEED_OFFSET
 from lcgym.tasks.adroit import AdroitTaskEnv
 from lcgym.tasks.metaworld import GRAB_THRESHOLD, MetaWorldTaskEnv
 from lcgym.tasks.parking import heading
+from lcgym.tasks.peginsert import PegInsertTaskEnv, features
 
 
 @dataclass
@@ -266,6 +267,51 @@ def adroit_report(task: Task, episodes: int) -> list[str]:
     ]
 
 
+def peginsert_report(task: Task, episodes: int) -> list[str]:
+    """<M> items on random steps against the expert's next move, simulated: from s_{t+1}, one
+    step of π_E(s_{t+1}) on a copy of ManiSkill's state; a translation item agrees when the
+    tcp (reach, grip) or the peg (later stages) moves the way it names along that axis; a
+    rotation item when ρ_i moves toward its sign."""
+    env = gym.make(task.env_id)
+    env.action_space.seed(0)
+    base = env.unwrapped
+    slots = [s.name for s in task.schema.head_slots]
+    agree: dict[str, list[bool]] = {"translation": [], "rotation": []}
+    for i in range(episodes):
+        _, info = env.reset(seed=EVAL_SEED_OFFSET + i)
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(env.action_space.sample())
+            done = terminated or truncated
+            codes = info["critique_codes"]
+            if done or not np.any(codes[3:] > 0):
+                continue
+            stage = int(codes[0])
+            scene = base.scene
+            saved = scene.get_state_dict()
+            moved, _, _, _, _ = base.step(np.asarray(info["expert_action"], dtype=np.float32))
+            scene.set_state_dict(saved)
+            base.obs = obs
+            point = slice(18, 21) if stage <= 1 else slice(25, 28)
+            step = moved[point] - obs[point]
+            turn = features(moved)["rho"] - features(obs)["rho"]
+            for column, slot in enumerate(slots, start=2):
+                value = int(codes[column])
+                if value == 0 or slot == "gripper":
+                    continue
+                if slot in "xyz":
+                    agree["translation"].append(bool(step["xyz".index(slot)] > 0) == (value == 1))
+                else:
+                    axis = ("roll", "pitch", "yaw").index(slot)
+                    agree["rotation"].append(bool(turn[axis] > 0) == (value == 1))
+    env.close()
+    return [
+        f"<M> {kind} items of random steps agreeing with the expert's simulated next move: "
+        f"{pct(float(np.mean(v)) if v else float('nan'))} of {len(v)}"
+        for kind, v in agree.items()
+    ]
+
+
 def pct(x: float) -> str:
     return "n/a" if x != x else f"{100 * x:.1f}%"
 
@@ -303,6 +349,8 @@ def report(task: Task, episodes: int) -> list[str]:
         lines += metaworld_report(task, base, episodes)
     if isinstance(base, AdroitTaskEnv):
         lines += adroit_report(task, episodes)
+    if isinstance(base, PegInsertTaskEnv):
+        lines += peginsert_report(task, episodes)
     base.close()
     return lines
 

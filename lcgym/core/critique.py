@@ -44,11 +44,18 @@ ConnectiveKind = Literal["positive", "negative"]
 
 @dataclass(frozen=True)
 class Stage:
-    """One task-progress stage: its name, sentence pool and progress value in [0, 1]."""
+    """One task-progress stage: its name, sentence pool and progress value in [0, 1].
+
+    ``good_reasons`` / ``bad_reasons``: optional reason clauses appended to a good / bad <A>
+    sentence of this stage ("the action is good for the state, since {reason}.", PegInsert,
+    label-rules §6); empty pools add none.
+    """
 
     name: str
     sentences: tuple[str, ...]
     progress: float = 0.0
+    good_reasons: tuple[str, ...] = ()
+    bad_reasons: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -72,6 +79,9 @@ class AxisSlot:
         """Class of a rendered fragment of this slot (0 if it is not one)."""
         if not any(fragment.endswith(f" {w}.") for pool in DEGREE_WORDS for w in pool):
             return 0
+        lowered = lower_first(fragment)
+        if not any(lowered.startswith(t.split("{direction}")[0]) for t in self.templates):
+            return 0  # another slot's templates ("you should pitch …" is not a translation)
         for value, words in ((1, self.positive), (2, self.negative)):
             if any(f" {word} " in f" {fragment} " for word in words):
                 return value
@@ -167,6 +177,8 @@ class LabelSchema:
     connectives: ConnectiveRule = ConnectiveRule()
     good_action: tuple[str, ...] = GOOD_ACTION
     bad_action: tuple[str, ...] = BAD_ACTION
+    reason_joiners: tuple[str, ...] = (", since ", " because ", ", as ")
+    """How a stage's reason clause joins the <A> sentence (when the stage has reasons)."""
     override_slots: tuple[str, ...] = ()
     """Guidance slots whose phrase replaces <T> and the other <M> items when they fire: the
     label becomes ``A + C + phrase`` (Parking's crash label, label-rules §3). They are not
@@ -222,13 +234,12 @@ class LabelSchema:
         fragments = []
         if not overrides:
             fragments.append(Fragment("T", pick(self.stages[critique.stage].sentences, rng)))
-        fragments.append(
-            Fragment(
-                "A",
-                pick(self.good_action if critique.optimal else self.bad_action, rng),
-                self.connectives.before_action(critique.optimal),
-            )
-        )
+        action = pick(self.good_action if critique.optimal else self.bad_action, rng)
+        stage = self.stages[critique.stage]
+        reasons = stage.good_reasons if critique.optimal else stage.bad_reasons
+        if reasons:
+            action = f"{action[:-1]}{pick(self.reason_joiners, rng)}{pick(reasons, rng)}."
+        fragments.append(Fragment("A", action, self.connectives.before_action(critique.optimal)))
         for index, item in enumerate(overrides[:1] or critique.guidance):
             text = self.slot(item.slot).phrase(item.value, item.magnitude, rng)
             kind = self.connectives.before_guidance(critique.optimal, index)
@@ -254,10 +265,11 @@ class LabelSchema:
             if sentences[0] in stage.sentences:
                 codes[0] = index
         rest = [s.split(", ", 1)[1] if ", " in s else s for s in sentences[1:]]
-        first = lower_first(sentences[0])
+        first = self._strip_reason(lower_first(sentences[0]))
         if first in self.good_action or first in self.bad_action:  # an override label (no <T>)
             rest = [first, *rest]
         if rest:
+            rest[0] = self._strip_reason(rest[0])
             if rest[0] in self.good_action:
                 codes[1] = 1
             elif rest[0] in self.bad_action:
@@ -269,6 +281,13 @@ class LabelSchema:
                     codes[column] = value
                     break
         return codes
+
+    def _strip_reason(self, sentence: str) -> str:
+        """An <A> sentence without its reason clause (what follows the first joiner)."""
+        if not any(s.good_reasons or s.bad_reasons for s in self.stages):
+            return sentence
+        cuts = [sentence.find(j) for j in self.reason_joiners if j in sentence]
+        return sentence[: min(cuts)] + "." if cuts else sentence
 
     def render(
         self, critique: Critique, rng: np.random.Generator, style: Style = DEFAULT_STYLE

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lcgym.core.task import Task, get_task
+from lcgym.data.collection import episode_seed
 from lcgym.data.episodes import Episode
 from lcgym.data.recipe import Recipe
 
@@ -72,6 +73,18 @@ def _event_keys(episodes: list[Episode]) -> list[str]:
     )
 
 
+def _successes_only(recipe: Recipe, expert: list[Episode]) -> list[str]:
+    """The card's note on a D_E that keeps only the expert's successes (attempts from seeds)."""
+    if not recipe.expert_successes_only or not expert:
+        return []
+    attempts = max(e.seed for e in expert) - episode_seed(recipe, 0) + 1
+    return [
+        "",
+        f"D_E keeps only the expert's successful episodes: {len(expert)} of {attempts} "
+        f"attempts ({100 * len(expert) / attempts:.1f}% success); the failed ones are dropped.",
+    ]
+
+
 def render_card(
     recipe: Recipe, episodes: list[Episode], command: str, seconds: float | None = None
 ) -> str:
@@ -101,6 +114,7 @@ def render_card(
         f"| D_E (expert) | `{task.dataset_id('expert')}` | {len(expert)} | {stats['D_E'].steps} |",
         f"| D_G (general) | `{task.dataset_id('general')}` | {len(episodes)} | "
         f"{stats['D_G'].steps} |",
+        *_successes_only(recipe, expert),
         "",
         "## Mixture and success per behaviour",
         "",

@@ -120,25 +120,31 @@ def collect(recipe: Recipe, cache_dir: Path | None = None, progress: bool = True
     task = get_task(recipe.task)
     env = gym.make(task.env_id)
     episodes: list[Episode] = []
+    index = 0  # the next episode's index: its seed and behaviour stream
     try:
         for behaviour_id, behaviour, budget_kind, budget in _entries(recipe):
             cached = cache_dir / f"entry_{behaviour_id}.pkl" if cache_dir else None
             if cached is not None and cached.exists():
                 with open(cached, "rb") as file:
-                    episodes.extend(pickle.load(file))
+                    chunk = pickle.load(file)
+                episodes.extend(chunk)
+                index = max(index, chunk[-1].seed - episode_seed(recipe, 0) + 1)
                 continue
-            chunk: list[Episode] = []
+            successes_only = behaviour_id == 0 and recipe.expert_successes_only
+            chunk = []
             desc = f"{task.name}/{behaviour.name}"
             with tqdm(
                 total=budget, desc=desc, unit=budget_kind[:-1], disable=None if progress else True
             ) as bar:
                 used = 0
                 while used < budget:
-                    index = len(episodes) + len(chunk)
                     rng = np.random.default_rng([recipe.seed, index, BEHAVIOUR_STREAM])
                     episode = collect_episode(
                         env, behaviour, behaviour_id, episode_seed(recipe, index), rng
                     )
+                    index += 1
+                    if successes_only and not episode.success:
+                        continue
                     chunk.append(episode)
                     count = 1 if budget_kind == "episodes" else episode.steps
                     bar.update(min(count, budget - used))

@@ -37,6 +37,9 @@ class Recipe:
         expert_episodes: size of D_E in episodes.
         mixture: the suboptimal part of D_G.
         description: free text stored in the dataset metadata.
+        expert_successes_only: D_E keeps only the expert's successful episodes, collected
+            until ``expert_episodes`` of them exist (failed attempts are dropped; their seeds
+            are used up). For experts that fail often on lcgym's simulator (PegInsert).
     """
 
     task: str
@@ -44,6 +47,7 @@ class Recipe:
     expert_episodes: int
     mixture: tuple[MixtureEntry, ...]
     description: str = ""
+    expert_successes_only: bool = False
 
     @property
     def behaviours(self) -> tuple[Behaviour, ...]:
@@ -69,6 +73,7 @@ class Recipe:
             "seed": self.seed,
             "expert_episodes": self.expert_episodes,
             "description": self.description,
+            **({"expert_successes_only": True} if self.expert_successes_only else {}),
             "mixture": [
                 {
                     "name": e.behaviour.name,
@@ -103,6 +108,7 @@ def _parse(data: dict[str, Any], source: str) -> Recipe:
             expert_episodes=int(data["expert_episodes"]),
             mixture=mixture,
             description=str(data.get("description", "")),
+            expert_successes_only=bool(data.get("expert_successes_only", False)),
         )
     except KeyError as err:
         raise ValueError(f"recipe {source}: missing field {err}") from err

@@ -1,0 +1,470 @@
+"""PegInsert: ManiSkill3 ``PegInsertionSide-v1`` with the paper's PPO expert (label-rules.md §6).
+
+Base env: ManiSkill3's ``PegInsertionSide-v1`` (a Panda picks up a peg lying on the table and
+inserts it sideways into a hole in a box; the peg's and hole's sizes are drawn per episode),
+``obs_mode="state"``, control mode ``pd_joint_delta_pos`` (7 normalised arm-joint deltas +
+the gripper, all in [−1, 1]; a negative gripper command closes it), the CPU simulator and no
+renderer (:mod:`lcgym.tasks._maniskill_compat` makes that work without a render device).
+Horizon 100 (ManiSkill's registered limit); the episode terminates on ManiSkill's
+``success``. At the lcgym boundary observations are float64 ``(43,)`` and actions float32
+``(8,)`` (ManiSkill batches torch tensors). Observation layout (ManiSkill's "state"):
+``qpos[0:9] qvel[9:18] tcp_pose[18:25] peg_pose[25:32] peg_half_size[32:35]
+box_hole_pose[35:42] box_hole_radius[42]``, poses as ``xyz + (qw, qx, qy, qz)``. Every reset
+rebuilds the scene (ManiSkill's ``reconfigure``), so the peg and hole sizes come from the
+reset seed and an episode does not depend on earlier ones. ``info["peg_grasped"]`` is
+ManiSkill's ``agent.is_grasping(peg)`` (contact forces, which the observation does not hold).
+
+Expert: the PPO actor of the label generator's repository (CHYang25/LLF-Bench, MIT;
+``NOTICE``), converted by ``scripts/convert_maniskill_ppo.py`` to
+``lcgym/tasks/checkpoints/peginsert_ppo.npz`` and run in numpy: the deterministic mean action
+``actor_mean(obs)`` (43 → 256 → 256 → 256 → 8, tanh between layers, no observation
+normalisation) plus its Gaussian noise, seeded, clipped to [−1, 1] as ManiSkill's controller
+does (:class:`PpoExpert` says why it is sampled). It was trained on ManiSkill's GPU
+simulator; the recipe keeps only its successful episodes in D_E (``expert_successes_only``).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from lcgym.core.critique import AxisSlot, Guidance, LabelSchema, PhraseSlot, Stage
+from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
+from lcgym.tasks._maniskill_compat import neutralise_rendering
+from lcgym.utils import require
+
+CHECKPOINT = Path(__file__).parent / "checkpoints" / "peginsert_ppo.npz"
+CONVERT_SCRIPT = "scripts/convert_maniskill_ppo.py"
+HORIZON = 100
+OBS_DIM, ACT_DIM = 43, 8
+TCP, PEG, HALF_SIZE, HOLE = slice(18, 25), slice(25, 32), slice(32, 35), slice(35, 42)
+
+
+@functools.cache
+def _maniskill() -> None:
+    """Import ManiSkill's envs once, after neutralising SAPIEN's renderer if needed."""
+    require("mani_skill", "lcgym[maniskill]")
+    neutralise_rendering()
+    import mani_skill.envs  # noqa: F401  (registers PegInsertionSide-v1)
+
+
+class PegInsertTaskEnv(gym.Env):
+    """ManiSkill3 ``PegInsertionSide-v1`` on the CPU simulator as a numpy Gymnasium env."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+
+    def __init__(self) -> None:
+        _maniskill()
+        self.maniskill = gym.make(
+            "PegInsertionSide-v1",
+            obs_mode="state",
+            control_mode="pd_joint_delta_pos",
+            sim_backend="cpu",
+            render_backend="none",
+        )
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float32)
+
+    @property
+    def scene(self) -> Any:
+        """The ManiSkill task env (its ``peg``, ``agent``, ``box_hole_pose`` …)."""
+        return self.maniskill.unwrapped
+
+    def _info(self, success: bool) -> dict[str, Any]:
+        scene = self.scene
+        grasped = bool(np.asarray(scene.agent.is_grasping(scene.peg)).reshape(-1)[0])
+        return {"success": success, "peg_grasped": grasped}
+
+    @staticmethod
+    def _numpy(obs: Any) -> np.ndarray:
+        return np.asarray(obs, dtype=np.float64).reshape(OBS_DIM)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if seed is None:  # ManiSkill draws its own seed otherwise; keep ours in charge
+            seed = int(self.np_random.integers(2**31 - 1))
+        obs, _ = self.maniskill.reset(seed=seed, options={"reconfigure": True})
+        self.obs = self._numpy(obs)
+        return self.obs.copy(), self._info(False)
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        action = np.asarray(action, dtype=np.float32)
+        if action.shape != (ACT_DIM,):
+            raise ValueError(
+                f"peginsert expects an action of shape ({ACT_DIM},), got {action.shape}"
+            )
+        obs, _, _, _, info = self.maniskill.step(np.clip(action, -1.0, 1.0)[None])
+        success = bool(np.asarray(info["success"]).reshape(-1)[0])
+        self.obs = self._numpy(obs)
+        return self.obs.copy(), float(success), success, False, self._info(success)
+
+    def close(self) -> None:
+        self.maniskill.close()
+
+
+class MissingCheckpointError(FileNotFoundError):
+    """The PegInsert expert's checkpoint is missing."""
+
+
+class PpoExpert:
+    """The LLF-Bench PPO policy in numpy: its Gaussian sampled, clipped to [−1, 1].
+
+    ``a = clip(μ(o) + exp(log_std) · ξ, −1, 1)`` with ``μ`` the actor MLP (43 → 256 → 256 →
+    256 → 8, tanh between layers) and ξ ~ N(0, I) drawn from the env's seeded generator
+    (``env.unwrapped.np_random``, seeded at every reset), so episodes stay reproducible. The
+    policy is sampled because its mean gets stuck at the hole on the CPU simulator: 58% vs
+    94% success over 100 held-out seeds (``python bench/peginsert_expert.py``; the label
+    generator used the mean).
+
+    Args:
+        checkpoint: an ``.npz`` written by ``scripts/convert_maniskill_ppo.py`` (default:
+            the committed one).
+        deterministic: act with the mean ``μ(o)`` instead.
+    """
+
+    def __init__(self, checkpoint: str | Path | None = None, deterministic: bool = False) -> None:
+        path = Path(checkpoint) if checkpoint is not None else CHECKPOINT
+        if not path.exists():
+            raise MissingCheckpointError(
+                f"PegInsert expert checkpoint {path} not found; convert it with `python "
+                f"{CONVERT_SCRIPT} <LLF-Bench>/.../ckpt_2151.pt {path}`"
+            )
+        with np.load(path) as data:
+            n = int(data["n_layers"])
+            self.layers = [
+                (data[f"w{i}"].astype(np.float64), data[f"b{i}"].astype(np.float64))
+                for i in range(n)
+            ]
+            self.std = np.exp(data["log_std"].astype(np.float64))
+            self.metadata = json.loads(str(data["metadata"]))
+        self.deterministic = deterministic
+
+    def mean(self, obs: np.ndarray) -> np.ndarray:
+        """μ(o) for observations ``(..., 43)`` → ``(..., 8)`` float64 (not clipped)."""
+        hidden = np.asarray(obs, dtype=np.float64)
+        for i, (weight, bias) in enumerate(self.layers):
+            hidden = hidden @ weight.T + bias
+            if i < len(self.layers) - 1:
+                hidden = np.tanh(hidden)
+        return hidden
+
+    def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+        """An action ``(8,)`` float32 in [−1, 1]: sampled with ``rng``, the mean without."""
+        action = self.mean(obs)
+        if rng is not None:
+            action = action + self.std * rng.standard_normal(action.shape)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def __call__(self, env: gym.Env) -> np.ndarray:
+        base = env.unwrapped
+        return self.act(base.obs, None if self.deterministic else base.np_random)
+
+
+# ----------------------------------------------------------------- geometry
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions ``(w, x, y, z)``."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
+
+
+def quat_to_euler(q: np.ndarray) -> np.ndarray:
+    """(roll, pitch, yaw) of a unit quaternion ``(w, x, y, z)``, static x-y-z axes."""
+    w, x, y, z = q
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def features(obs: np.ndarray) -> dict[str, Any]:
+    """The label features of one observation (label-rules §6).
+
+    ``L`` = ‖peg half size‖, ``v_tp`` = peg − tcp, ``v_hp`` = peg − hole, ``theta`` = the
+    angle between the peg's and the hole's orientations, ``rho`` = Euler angles of
+    q_peg⁻¹ ⊗ q_hole (the rotation still to make, in the peg's frame).
+    """
+    obs = np.asarray(obs, dtype=np.float64)
+    peg, hole = obs[PEG], obs[HOLE]
+    q_peg, q_hole = peg[3:] / np.linalg.norm(peg[3:]), hole[3:] / np.linalg.norm(hole[3:])
+    inverse = q_peg * np.array([1.0, -1.0, -1.0, -1.0])
+    return {
+        "L": float(np.linalg.norm(obs[HALF_SIZE])),
+        "v_tp": peg[:3] - obs[TCP][:3],
+        "v_hp": peg[:3] - hole[:3],
+        "theta": float(2 * np.arccos(np.clip(abs(float(q_peg @ q_hole)), 0.0, 1.0))),
+        "rho": quat_to_euler(quat_mul(inverse, q_hole)),
+    }
+
+
+# ----------------------------------------------------------------- labels
+
+EPS = 1e-4
+EXPERT_CLOSE = 0.1
+"""<A>: an action within this RMS of π_E(s_t) is good (the PPO policy's own std is 0.10–0.27
+per dimension)."""
+
+
+def _reasons(subject: str, verb: str, rest: str) -> tuple[str, ...]:
+    return tuple(f"{subject} {v} {rest}" for v in (verb, "goes", "gets"))
+
+
+TO_PEG = _reasons("the gripper", "moves", "to the peg")
+AWAY_FROM_PEG = _reasons("the gripper", "moves", "away from the peg")
+TO_HOLE = _reasons("the peg", "moves", "to the hole")
+AWAY_FROM_HOLE = _reasons("the peg", "moves", "away from the hole")
+GOOD_WORDS = ("helpful", "good", "right", "useful", "working", "correct")
+BAD_WORDS = ("not good", "not right", "not helpful", "not useful", "not working", "bad", "wrong")
+ROTATE = (
+    "you should {direction} {degree}.",
+    "you need to {direction} {degree}.",
+    "you can {direction} {degree}.",
+    "be sure to {direction} {degree}.",
+    "make sure to {direction} {degree}.",
+)
+
+
+def _go(verb_phrase: str) -> tuple[str, ...]:
+    return tuple(f"{v} {verb_phrase}" for v in ("Move to", "Go to", "Get to"))
+
+
+PEGINSERT_SCHEMA = LabelSchema(
+    task="peginsert",
+    stages=(
+        Stage("reach", _go("the peg."), 0.0, good_reasons=TO_PEG, bad_reasons=AWAY_FROM_PEG),
+        Stage(
+            "grip",
+            tuple(f"{v} the peg." for v in ("Grip", "Grab", "Grasp")),
+            1 / 6,
+            good_reasons=TO_PEG,
+            bad_reasons=AWAY_FROM_PEG,
+        ),
+        Stage(
+            "approach_align",
+            _go("the hole and align the peg to the hole."),
+            2 / 6,
+            good_reasons=_reasons("the peg", "moves", "to the hole and aligns with it"),
+            bad_reasons=_reasons("the peg", "moves", "away from the hole and misaligns with it"),
+        ),
+        Stage(
+            "align",
+            ("Align the peg to the hole.",),
+            3 / 6,
+            good_reasons=("the peg aligns with the hole",),
+            bad_reasons=("the peg misaligns with the hole",),
+        ),
+        Stage(
+            "approach", _go("the hole."), 4 / 6, good_reasons=TO_HOLE, bad_reasons=AWAY_FROM_HOLE
+        ),
+        Stage(
+            "insert",
+            tuple(f"{v} the peg into the hole." for v in ("Insert", "Push", "Stick")),
+            5 / 6,
+            good_reasons=tuple(
+                f"the peg is being {v} into the hole" for v in ("inserted", "pushed", "stuck")
+            ),
+            bad_reasons=tuple(
+                f"the peg is being {v} from the hole"
+                for v in ("pulled out", "removed", "taken out")
+            ),
+        ),
+        Stage(
+            "inserted",
+            tuple(f"You have {v} the peg into the hole." for v in ("inserted", "pushed", "stuck")),
+            1.0,
+        ),
+    ),
+    slots=(
+        PhraseSlot(
+            "gripper",
+            ("close",),
+            (tuple(f"You {m} close the gripper." for m in ("should", "need to", "can")),),
+        ),
+        AxisSlot("x", ("to the left", "toward the left"), ("to the right", "toward the right")),
+        AxisSlot("y", ("to the front", "toward the front"), ("to the back", "toward the back")),
+        AxisSlot("z", ("upward", "to the top"), ("downward", "to the bottom")),
+        AxisSlot(
+            "roll",
+            ("roll to the left", "roll toward the left"),
+            ("roll to the right", "roll toward the right"),
+            ROTATE,
+        ),
+        AxisSlot(
+            "pitch",
+            ("pitch to the bottom", "pitch toward the bottom"),
+            ("pitch to the top", "pitch toward the top"),
+            ROTATE,
+        ),
+        AxisSlot(
+            "yaw",
+            ("yaw to the left", "yaw toward the left"),
+            ("yaw to the right", "yaw toward the right"),
+            ROTATE,
+        ),
+    ),
+    good_action=tuple(f"the action is {w} for the state." for w in GOOD_WORDS),
+    bad_action=tuple(f"the action is {w} for the state." for w in BAD_WORDS),
+)
+"""Stages, reasons and pools of the reference (label-rules §6). Every guidance item follows a
+positive connective. Rotation about x is called "roll", about y "pitch" and about z "yaw" (the
+reference called rotation about x "pitch" and about y "roll"); the reference's S7 "…, since ."
+(an empty reason) is gone: S7 has no reason."""
+
+
+class PegInsertLabeler(TransitionLabeler):
+    """PegInsert's rules (label-rules §6) on the features before (0) and after (1) a step.
+
+    * Flags: reached = ‖v_tp‖ < L and |v_tp,z| < 0.02; gripped = reached, a_grip < 0 and the
+      peg grasped (``info["peg_grasped"]``); aligned = gripped and θ < 0.1 rad; at hole =
+      gripped and ‖v_hp‖ < 2L; inserted = ManiSkill's success, or aligned, at hole and
+      ‖v_hp‖ < L + 1e-4. Fixes: the reference made "reached" require the peg to have moved
+      this step (a stand-in for contact), so a peg held still dropped the label back to
+      "reach"; lcgym reads the grasp from ManiSkill's contact test instead. At ManiSkill's
+      success (the peg's head within 1.5 cm of the hole's centre) the peg's centre is about
+      its half length + 1.5 cm from the hole, beyond L + ε, so without the success clause
+      no successful episode ended on "inserted".
+    * Stages: reach (not reached), grip (reached, not gripped), approach_align (not aligned,
+      not at hole), align (not aligned, at hole), approach (aligned, not at hole), insert
+      (aligned, at hole, not inserted), inserted.
+    * <A> bad iff: reach ‖v_tp‖ grew; grip ‖v_tp‖₁ > ‖v_tp‖₀ − ε; approach_align θ grew and
+      ‖v_hp‖₁ > ‖v_hp‖₀ − ε; align θ₁ > θ₀ − ε; approach and insert ‖v_hp‖₁ > ‖v_hp‖₀ − ε;
+      inserted never. Deviation (as Adroit's rule and BlockPush's expert clause): a step is
+      also good when its action is within RMS ``EXPERT_CLOSE`` of π_E(s_t). The progress
+      rules alone label 23% of the expert's own steps bad (``bench/label_checks.py``): while
+      it pushes at the hole θ does not fall every step, and the peg wiggles on its way in.
+    * <M> "close the gripper" in grip; translation on the axes where |v| grew (v_tp in reach
+      and grip, v_hp in approach_align, approach and insert), rotation on the axes where |ρ|
+      grew (approach_align, align). Degree from the per-step change |Δv_i| (|Δρ_i| in rad) with
+      the 0.01 / 0.03 buckets. Fix: the direction is the remaining error's (+v_tp for the
+      gripper, −v_hp for the peg, +ρ), not the sign of Δv: in the hole stages Δv_hp is the
+      peg's own displacement, so the reference named the direction it had just moved wrongly.
+    """
+
+    schema = PEGINSERT_SCHEMA
+
+    @staticmethod
+    def flags(
+        obs: np.ndarray, action: np.ndarray, grasped: bool, success: bool = False
+    ) -> dict[str, bool]:
+        f = features(obs)
+        reached = float(np.linalg.norm(f["v_tp"])) < f["L"] and abs(float(f["v_tp"][2])) < 0.02
+        gripped = reached and float(action[-1]) < 0 and grasped
+        distance = float(np.linalg.norm(f["v_hp"]))
+        aligned = gripped and f["theta"] < 0.1
+        at_hole = gripped and distance < 2 * f["L"]
+        return {
+            "reached": reached,
+            "gripped": gripped,
+            "aligned": aligned,
+            "at_hole": at_hole,
+            "inserted": success or (aligned and at_hole and distance < f["L"] + EPS),
+        }
+
+    def stage(self, t: Transition) -> int:
+        info = t.info
+        flags = self.flags(t.next_obs, t.action, bool(info["peg_grasped"]), bool(info["success"]))
+        if flags["inserted"]:
+            return 6
+        if flags["aligned"]:
+            return 5 if flags["at_hole"] else 4
+        if flags["gripped"]:
+            return 3 if flags["at_hole"] else 2
+        return 1 if flags["reached"] else 0
+
+    def optimal(self, t: Transition) -> bool:
+        gap = np.asarray(t.action, np.float64) - np.asarray(t.expert_action, np.float64)
+        if float(np.sqrt(np.mean(gap**2))) < EXPERT_CLOSE:
+            return True
+        before, after = features(t.obs), features(t.next_obs)
+        tp0, tp1 = np.linalg.norm(before["v_tp"]), np.linalg.norm(after["v_tp"])
+        hp0, hp1 = np.linalg.norm(before["v_hp"]), np.linalg.norm(after["v_hp"])
+        stage = self.stage(t)
+        if stage == 0:
+            return not tp1 > tp0
+        if stage == 1:
+            return not tp1 > tp0 - EPS
+        if stage == 2:
+            return not (after["theta"] > before["theta"] and hp1 > hp0 - EPS)
+        if stage == 3:
+            return not after["theta"] > before["theta"] - EPS
+        if stage in (4, 5):
+            return not hp1 > hp0 - EPS
+        return True
+
+    def guidance(self, t: Transition) -> list[Guidance]:
+        before, after = features(t.obs), features(t.next_obs)
+        stage = self.stage(t)
+        items: list[Guidance] = []
+        if stage == 1:
+            items.append(Guidance("gripper", 1))
+        if stage in (0, 1):
+            items += _grown("xyz", before["v_tp"], after["v_tp"], after["v_tp"])
+        if stage in (2, 4, 5):
+            items += _grown("xyz", before["v_hp"], after["v_hp"], -after["v_hp"])
+        if stage in (2, 3):
+            items += _grown(("roll", "pitch", "yaw"), before["rho"], after["rho"], after["rho"])
+        return items
+
+
+def _grown(
+    names: Any, before: np.ndarray, after: np.ndarray, correction: np.ndarray
+) -> list[Guidance]:
+    """One item per axis whose error |v_i| grew: the ``correction``'s sign, degree |Δv_i|."""
+    return [
+        Guidance(name, 1 if c >= 0 else 2, abs(float(a - b)))
+        for name, b, a, c in zip(names, before, after, correction, strict=True)
+        if abs(float(a)) > abs(float(b))
+    ]
+
+
+# ----------------------------------------------------------------- task
+
+OBSERVATION_NAMES = (
+    *(f"qpos_{i}" for i in range(9)),
+    *(f"qvel_{i}" for i in range(9)),
+    *(f"{body}_{v}" for body in ("tcp", "peg") for v in ("x", "y", "z", "qw", "qx", "qy", "qz")),
+    *(f"peg_half_size_{v}" for v in "xyz"),
+    *(f"hole_{v}" for v in ("x", "y", "z", "qw", "qx", "qy", "qz")),
+    "hole_radius",
+)
+
+PEGINSERT = register_task(
+    Task(
+        name="peginsert",
+        title="PegInsert",
+        description=(
+            "ManiSkill3 PegInsertionSide-v1 on the CPU simulator: a Panda grasps a peg and "
+            "inserts it sideways into a box's hole. 43-D state observation, 8-D "
+            "pd_joint_delta_pos action (7 arm-joint deltas + gripper, negative closes), "
+            "horizon 100, terminates on success. Expert: the label generator's PPO policy."
+        ),
+        make_base_env=PegInsertTaskEnv,
+        make_expert=PpoExpert,
+        make_labeler=PegInsertLabeler,
+        schema=PEGINSERT_SCHEMA,
+        horizon=HORIZON,
+        observation_names=OBSERVATION_NAMES,
+        action_names=(*(f"joint_{i}_delta" for i in range(7)), "gripper"),
+        action_low=(-1.0,) * ACT_DIM,
+        action_high=(1.0,) * ACT_DIM,
+        expert_success_threshold=0.8,
+        requirements=("mani-skill>=3.0",),
+    )
+)
