@@ -37,7 +37,7 @@ from lcgym.data.collection import EVAL_SEED_OFFSET
 from lcgym.tasks.adroit import AdroitTaskEnv
 from lcgym.tasks.metaworld import GRAB_THRESHOLD, MetaWorldTaskEnv
 from lcgym.tasks.parking import heading
-from lcgym.tasks.peginsert import PegInsertTaskEnv, features
+from lcgym.tasks.peginsert import PegInsertTaskEnv, PpoExpert, features
 
 
 @dataclass
@@ -267,48 +267,69 @@ def adroit_report(task: Task, episodes: int) -> list[str]:
     ]
 
 
+LOOKAHEAD = (1, 5)
+"""PegInsert: the expert steps simulated after a labelled step (see :func:`peginsert_report`)."""
+
+
 def peginsert_report(task: Task, episodes: int) -> list[str]:
-    """<M> items on random steps against the expert's next move, simulated: from s_{t+1}, one
-    step of π_E(s_{t+1}) on a copy of ManiSkill's state; a translation item agrees when the
-    tcp (reach, grip) or the peg (later stages) moves the way it names along that axis; a
-    rotation item when ρ_i moves toward its sign."""
+    """<M> items against the expert's next move, simulated: from s_{t+1}, ``k`` steps of the
+    expert's mean action on a copy of ManiSkill's state (k = 1 and k = 5: one 50 ms step is
+    dominated by the joints' momentum from a_t); a translation item agrees when the tcp
+    (reach, grip) or the peg (later stages) moves the way it names along that axis, a rotation
+    item when the peg turns the way it names (ρ_i, the rotation still to make, then moves
+    against the item's sign). On uniform random steps (which rarely grip the peg)
+    and on a noisy expert's (π_E + N(0, 0.2²), which reaches the rotation stages)."""
     env = gym.make(task.env_id)
     env.action_space.seed(0)
     base = env.unwrapped
     slots = [s.name for s in task.schema.head_slots]
-    agree: dict[str, list[bool]] = {"translation": [], "rotation": []}
-    for i in range(episodes):
+    rng = np.random.default_rng(0)
+    mean = PpoExpert(deterministic=True)
+    agree = {
+        (p, k, kind): []
+        for p in ("random", "noisy")
+        for k in LOOKAHEAD
+        for kind in ("translation", "rotation")
+    }
+    for policy, i in ((p, i) for p in ("random", "noisy") for i in range(episodes)):
         _, info = env.reset(seed=EVAL_SEED_OFFSET + i)
         done = False
         while not done:
-            obs, _, terminated, truncated, info = env.step(env.action_space.sample())
+            action = env.action_space.sample()
+            if policy == "noisy":
+                noise = 0.2 * rng.standard_normal(task.act_dim)
+                action = np.clip(info["expert_action"] + noise, -1, 1).astype(np.float32)
+            obs, _, terminated, truncated, info = env.step(action)
             done = terminated or truncated
             codes = info["critique_codes"]
             if done or not np.any(codes[3:] > 0):
                 continue
-            stage = int(codes[0])
-            scene = base.scene
-            saved = scene.get_state_dict()
-            moved, _, _, _, _ = base.step(np.asarray(info["expert_action"], dtype=np.float32))
-            scene.set_state_dict(saved)
-            base.obs = obs
-            point = slice(18, 21) if stage <= 1 else slice(25, 28)
-            step = moved[point] - obs[point]
-            turn = features(moved)["rho"] - features(obs)["rho"]
-            for column, slot in enumerate(slots, start=2):
-                value = int(codes[column])
-                if value == 0 or slot == "gripper":
+            point = slice(18, 21) if int(codes[0]) <= 1 else slice(25, 28)
+            saved, later = base.scene.get_state_dict(), obs
+            for k in range(1, max(LOOKAHEAD) + 1):
+                later, *_ = base.step(mean.act(later))
+                if k not in LOOKAHEAD:
                     continue
-                if slot in "xyz":
-                    agree["translation"].append(bool(step["xyz".index(slot)] > 0) == (value == 1))
-                else:
-                    axis = ("roll", "pitch", "yaw").index(slot)
-                    agree["rotation"].append(bool(turn[axis] > 0) == (value == 1))
+                step = later[point] - obs[point]
+                turn = features(later)["rho"] - features(obs)["rho"]
+                for column, slot in enumerate(slots, start=2):
+                    value = int(codes[column])
+                    if value == 0 or slot == "gripper":
+                        continue
+                    if slot in "xyz":
+                        moved = step["xyz".index(slot)]
+                        agree[policy, k, "translation"].append(bool(moved > 0) == (value == 1))
+                    else:
+                        # ρ is the rotation still to make: turning the way an item names shrinks it
+                        turned = turn[("roll", "pitch", "yaw").index(slot)]
+                        agree[policy, k, "rotation"].append(bool(turned < 0) == (value == 1))
+            base.scene.set_state_dict(saved)
+            base.obs = obs
     env.close()
     return [
-        f"<M> {kind} items of random steps agreeing with the expert's simulated next move: "
-        f"{pct(float(np.mean(v)) if v else float('nan'))} of {len(v)}"
-        for kind, v in agree.items()
+        f"<M> {kind} items of {policy} steps agreeing with the expert's next {k} simulated "
+        f"step(s): {pct(float(np.mean(v)) if v else float('nan'))} of {len(v)}"
+        for (policy, k, kind), v in agree.items()
     ]
 
 
@@ -316,7 +337,7 @@ def pct(x: float) -> str:
     return "n/a" if x != x else f"{100 * x:.1f}%"
 
 
-def report(task: Task, episodes: int) -> list[str]:
+def report(task: Task, episodes: int, simulated: int | None = None) -> list[str]:
     expert = rollouts(task, episodes, "expert")
     random = rollouts(task, episodes, "random")
     lines = [f"## {task.name} ({episodes} episodes, seeds {EVAL_SEED_OFFSET} + i)"]
@@ -348,9 +369,9 @@ def report(task: Task, episodes: int) -> list[str]:
     if isinstance(base, MetaWorldTaskEnv):
         lines += metaworld_report(task, base, episodes)
     if isinstance(base, AdroitTaskEnv):
-        lines += adroit_report(task, episodes)
+        lines += adroit_report(task, simulated or episodes)
     if isinstance(base, PegInsertTaskEnv):
-        lines += peginsert_report(task, episodes)
+        lines += peginsert_report(task, simulated or episodes)
     base.close()
     return lines
 
@@ -363,9 +384,15 @@ def main() -> None:
         default=",".join(t.name for t in lcgym.list_tasks()),
         help="comma-separated task names (default: every registered task)",
     )
+    parser.add_argument(
+        "--simulated-episodes",
+        type=int,
+        help="episodes of the simulated next-move checks (Adroit, PegInsert; default --episodes)",
+    )
     args = parser.parse_args()
     for name in args.tasks.split(","):
-        print("\n".join(report(lcgym.get_task(name), args.episodes)), flush=True)
+        lines = report(lcgym.get_task(name), args.episodes, args.simulated_episodes)
+        print("\n".join(lines), flush=True)
 
 
 if __name__ == "__main__":

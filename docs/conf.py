@@ -6,6 +6,7 @@ is generated from the docstrings of the public names of ``lcgym`` and ``lcgym_al
 """
 
 import os
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering in executed tutorials
 
@@ -43,3 +44,25 @@ autodoc_typehints = "description"
 autodoc_default_options = {"members": True, "imported-members": True}
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
+
+
+CARDS = Path(__file__).parent / "cards"
+
+
+def write_card_pages(app: object) -> None:
+    """One site page per committed dataset card (``datasets/*.md``), included verbatim into
+    ``docs/cards/`` (generated at every build, not committed): the list follows the files."""
+    del app
+    CARDS.mkdir(exist_ok=True)
+    cards = sorted((Path(__file__).parent.parent / "datasets").glob("*.md"))
+    for stale in set(CARDS.glob("*.md")) - {CARDS / c.name for c in cards}:
+        stale.unlink()
+    for card in cards:
+        page = f"```{{include}} ../../datasets/{card.name}\n```\n"
+        target = CARDS / card.name
+        if not target.exists() or target.read_text() != page:  # unchanged pages stay cached
+            target.write_text(page)
+
+
+def setup(app: object) -> None:
+    app.connect("builder-inited", write_card_pages)

@@ -6,6 +6,8 @@ critique of each step under its frame (``lcgym play --record``), into ``docs/gal
 With ``--models DIR``, every ``DIR/<task>`` (or ``DIR/<task>/model``, where
 ``lcgym train --out DIR/<task>`` saves it) folder written by ``Learner.save`` is recorded too
 (``<task>_learned.gif``). Long episodes keep every k-th step so each GIF stays near 40 frames.
+Tasks whose env cannot render here (no ``rgb_array`` render mode: PegInsert, whose SAPIEN
+renderer needs a Vulkan device) are skipped with a note.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+
+import gymnasium as gym
 
 from lcgym.cli import main as lcgym
 from lcgym.core.task import list_tasks
@@ -37,6 +41,12 @@ def main() -> None:
     args = parser.parse_args()
     out = Path(args.out)
     for task in list_tasks():
+        env = gym.make(task.env_id)
+        renders = "rgb_array" in env.metadata.get("render_modes", [])
+        env.close()
+        if not renders:
+            print(f"{task.name}: skipped (its env has no rgb_array render mode here)")
+            continue
         record(task.name, out)
         if not args.models:
             continue

@@ -288,3 +288,31 @@ def test_a_second_build_of_the_same_datasets_refuses_while_the_first_runs(minari
         holder.join(60)
     build(tiny(), progress=False)  # the lock went with its process
     assert (minari_root / GENERAL_ID).exists()
+
+
+def test_a_successes_only_d_e_drops_failed_expert_episodes_and_resumes_the_seeds(
+    minari_root, monkeypatch
+):
+    from dataclasses import replace
+
+    recipe = replace(tiny(), expert_successes_only=True)
+    original = collect_module.collect_episode
+
+    def every_other_fails(env, behaviour, behaviour_id, seed, rng):
+        episode = original(env, behaviour, behaviour_id, seed, rng)
+        if behaviour_id == 0 and seed % 2 == 0:  # the expert fails on even seeds
+            episode.infos["success"] = np.zeros_like(episode.infos["success"])
+        return episode
+
+    monkeypatch.setattr(collect_module, "collect_episode", every_other_fails)
+    (minari_root / "cache").mkdir()
+    episodes = collect_module.collect(recipe, cache_dir=minari_root / "cache", progress=False)
+    expert = [e for e in episodes if e.is_expert]
+    assert [e.seed for e in expert] == [1, 3] and all(e.success for e in expert)
+    assert min(e.seed for e in episodes if not e.is_expert) == 4  # no seed is used twice
+    again = collect_module.collect(recipe, cache_dir=minari_root / "cache", progress=False)
+    assert [e.seed for e in again] == [e.seed for e in episodes]  # resumed from the cache
+    card = render_card(recipe, episodes, "x")
+    assert "only the expert's successful episodes: 2 of 4 attempts (50.0% success)" in card
+    assert "expert_successes_only" not in json.dumps(tiny().to_dict())
+    assert recipe.to_dict()["expert_successes_only"] is True

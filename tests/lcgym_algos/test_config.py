@@ -38,3 +38,14 @@ def test_one_rounding_rule_keeps_the_cpu_protocol_critic_lengths():
     # captioner, 1 epoch at batch 128 over D_G (BoxClose 76,132, Sweep 73,671): as with round()
     assert [epochs_to_steps(1, n, 128) for n in (76_132, 73_671)] == [595, 576]
     assert epochs_to_steps(5, 76_132, 256) == 1487 and epochs_to_steps(0.001, 10, 128) == 1
+
+
+
+def test_every_registered_task_configures_every_learner_from_its_task_file():
+    from lcgym import list_tasks
+    from lcgym_algos import available_learners
+
+    for task in list_tasks():
+        for name in available_learners():
+            _, sources = resolve_config(name, task.name)  # unknown fields would raise
+            assert "task file" in sources.values(), f"{task.name}.toml sets nothing for {name}"

@@ -1,0 +1,190 @@
+"""PegInsert: the CPU render shim, the PPO expert in numpy and the label rules (label-rules §6)."""
+
+import json
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lcgym.core.critique import Guidance
+from lcgym.core.task import Transition
+
+pytest.importorskip("mani_skill")
+
+from lcgym.tasks import _maniskill_compat as compat
+from lcgym.tasks.peginsert import (
+    CHECKPOINT,
+    PEGINSERT_SCHEMA,
+    MissingCheckpointError,
+    PegInsertLabeler,
+    PegInsertTaskEnv,
+    PpoExpert,
+    features,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def test_the_shim_replaces_the_render_classes_only_without_a_device(monkeypatch):
+    import sapien.render
+
+    assert compat.neutralise_rendering() in (True, False)
+    if compat.neutralise_rendering():  # no device here: every loaded binding is inert
+        material = sapien.render.RenderMaterial(base_color=[1, 0, 0, 1])
+        assert material.base_color is None and compat.has_render_device()
+        assert isinstance(material, sapien.render.RenderMaterial)
+
+
+def test_the_shim_fails_loudly_when_sapien_renames_its_classes(monkeypatch):
+    fake = types.ModuleType("sapien.render")
+    fake.RenderMaterial = object
+    monkeypatch.setitem(sys.modules, "sapien.render", fake)
+    monkeypatch.setattr(sys.modules["sapien"], "render", fake)
+    with pytest.raises(compat.SapienLayoutError, match="RenderTexture2D"):
+        compat.neutralise_rendering()
+
+
+def test_the_committed_expert_is_the_ppo_actor_with_its_provenance():
+    expert = PpoExpert()
+    assert [w.shape for w, _ in expert.layers] == [(256, 43), (256, 256), (256, 256), (8, 256)]
+    assert expert.metadata["license"] == "MIT" and len(expert.metadata["sha256"]) == 64
+    assert expert.metadata["source"].endswith("CHYang25/LLF-Bench")
+    obs = np.random.default_rng(0).normal(size=(43,))
+    hidden = obs
+    for i, (w, b) in enumerate(expert.layers):
+        hidden = hidden @ w.T + b
+        hidden = np.tanh(hidden) if i < 3 else hidden
+    np.testing.assert_allclose(expert.act(obs), np.clip(hidden, -1, 1), atol=1e-6)
+    a, b = (expert.act(obs, np.random.default_rng(7)) for _ in range(2))
+    np.testing.assert_array_equal(a, b)  # seeded draws
+    assert not np.allclose(a, expert.act(obs)) and np.all(np.abs(a) <= 1)
+    assert json.loads(json.dumps(expert.metadata)) == expert.metadata
+
+
+def test_a_missing_checkpoint_names_the_conversion_script(tmp_path):
+    with pytest.raises(MissingCheckpointError, match=r"convert_maniskill_ppo\.py"):
+        PpoExpert(checkpoint=tmp_path / "nope.npz")
+    assert CHECKPOINT.exists()
+
+
+def test_the_conversion_script_reproduces_the_npz_and_refuses_other_files(tmp_path):
+    import torch
+
+    expert = PpoExpert()
+    state = {
+        f"actor_mean.{2 * i}.weight": torch.tensor(w) for i, (w, _) in enumerate(expert.layers)
+    }
+    state |= {f"actor_mean.{2 * i}.bias": torch.tensor(b) for i, (_, b) in enumerate(expert.layers)}
+    state["actor_logstd"] = torch.tensor(np.log(expert.std)[None])
+    torch.save(state, tmp_path / "ckpt.pt")
+    script = [sys.executable, str(ROOT / "scripts" / "convert_maniskill_ppo.py")]
+    subprocess.run([*script, str(tmp_path / "ckpt.pt"), str(tmp_path / "out.npz")], check=True)
+    back = PpoExpert(checkpoint=tmp_path / "out.npz")
+    for (w, b), (w2, b2) in zip(expert.layers, back.layers, strict=True):
+        np.testing.assert_array_equal(w, w2)
+        np.testing.assert_array_equal(b, b2)
+    (tmp_path / "junk.pt").write_text("not a checkpoint")
+    done = subprocess.run(
+        [*script, str(tmp_path / "junk.pt"), str(tmp_path / "x.npz")],
+        capture_output=True,
+        text=True,
+    )
+    error = done.stderr.strip().splitlines()[-1]  # argparse's usage line, then one error line
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert error.startswith("convert_maniskill_ppo.py: error:") and "not a ppo_fast" in error
+
+
+def test_the_env_speaks_numpy_and_a_reset_seed_fixes_the_episode():
+    env = PegInsertTaskEnv()
+    first, _ = env.reset(seed=4)
+    assert first.shape == (43,) and first.dtype == np.float64
+    obs, reward, _, truncated, info = env.step(np.zeros(8, dtype=np.float32))
+    assert obs.shape == (43,) and isinstance(reward, float) and not truncated
+    assert set(info) == {"success", "peg_grasped"}
+    env.reset(seed=5)
+    again, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(first, again)
+    with pytest.raises(ValueError, match=r"shape \(8,\)"):
+        env.step(np.zeros(7))
+    env.close()
+
+
+def peg_obs(tcp=(0.0, 0.0, 0.02), peg=(0.0, 0.0, 0.02), hole=(0.3, 0.2, 0.1), q_peg=IDENTITY):
+    obs = np.zeros(43)
+    obs[18:21], obs[21:25] = tcp, IDENTITY
+    obs[25:28], obs[28:32] = peg, q_peg
+    obs[32:35] = (0.1, 0.02, 0.02)
+    obs[35:38], obs[38:42], obs[42] = hole, IDENTITY, 0.025
+    return obs
+
+
+def transition(obs, next_obs, grip=1.0, grasped=False, success=False, expert=None):
+    action = np.full(8, 0.5)
+    action[-1] = grip
+    expert = np.full(8, -0.5, dtype=np.float32) if expert is None else expert
+    info = {"success": success, "peg_grasped": grasped}
+    return Transition(obs, action, next_obs, expert, expert, info)
+
+
+def test_features_measure_the_peg_against_the_hole():
+    turned = np.array([np.cos(0.1), 0.0, 0.0, np.sin(0.1)])  # 0.2 rad about z
+    f = features(peg_obs(q_peg=turned))
+    assert f["L"] == pytest.approx(np.linalg.norm([0.1, 0.02, 0.02]))
+    np.testing.assert_allclose(f["v_hp"], [-0.3, -0.2, -0.08])
+    assert f["theta"] == pytest.approx(0.2) and f["rho"] == pytest.approx([0.0, 0.0, -0.2])
+
+
+def test_stages_follow_reach_grip_and_the_hole():
+    labeler = PegInsertLabeler()
+    far = peg_obs(tcp=(0.3, 0.0, 0.02))
+    assert labeler.stage(transition(far, far)) == 0
+    near = peg_obs()
+    assert labeler.stage(transition(near, near)) == 1  # reached without the peg moving
+    assert labeler.stage(transition(near, near, grip=-1.0)) == 1  # closing, no contact yet
+    assert labeler.stage(transition(near, near, grip=-1.0, grasped=True)) == 4  # aligned, far
+    at_hole = peg_obs(tcp=(0.2, 0.2, 0.1), peg=(0.2, 0.2, 0.1))
+    assert labeler.stage(transition(at_hole, at_hole, grip=-1.0, grasped=True)) == 6
+    assert labeler.stage(transition(near, near, grip=-1.0, grasped=True, success=True)) == 6
+
+
+def test_hole_guidance_points_toward_the_hole_not_along_the_peg_s_last_move():
+    labeler = PegInsertLabeler()
+    before = peg_obs(tcp=(0.0, 0.0, 0.02), peg=(0.0, 0.0, 0.02))
+    after = peg_obs(tcp=(-0.01, 0.0, 0.02), peg=(-0.01, 0.0, 0.02))  # moved away from the hole
+    t = transition(before, after, grip=-1.0, grasped=True)
+    critique = labeler.label(t)
+    assert critique.stage == 4 and not critique.optimal
+    items = {g.slot: g.value for g in critique.guidance}
+    assert items == {"x": 1}  # +x ("to the left") toward the hole at x = 0.3
+    assert critique.guidance[0].magnitude == pytest.approx(0.01)
+
+
+def test_the_expert_s_own_action_is_good_and_the_last_stage_has_no_reason():
+    labeler = PegInsertLabeler()
+    before = peg_obs(tcp=(0.3, 0.0, 0.02))
+    after = peg_obs(tcp=(0.4, 0.0, 0.02))
+    assert not labeler.label(transition(before, after)).optimal
+    expert = np.full(8, 0.5, dtype=np.float32)
+    expert[-1] = 1.0
+    assert labeler.label(transition(before, after, expert=expert)).optimal
+    done = PEGINSERT_SCHEMA.critique(6, True).with_text(np.random.default_rng(0))
+    assert done.text.startswith("You have") and "since ." not in done.text
+    assert all(j not in done.text for j in PEGINSERT_SCHEMA.reason_joiners)
+
+
+def test_labels_with_reasons_and_rotations_parse_back_to_their_codes():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        stage, optimal = int(rng.integers(7)), bool(rng.integers(2))
+        slots = [s for s in ("gripper", "x", "z", "roll", "pitch", "yaw") if rng.random() < 0.5]
+        items = [
+            Guidance(s, 1 if s == "gripper" else int(rng.integers(1, 3)), rng.random() / 20)
+            for s in slots
+        ]
+        critique = PEGINSERT_SCHEMA.critique(stage, optimal, items)
+        text = critique.with_text(rng).text
+        np.testing.assert_array_equal(PEGINSERT_SCHEMA.parse(text), critique.codes, err_msg=text)
