@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import importlib.util
+from pathlib import Path
+
+import numpy as np
 
 
 class MissingDependencyError(ImportError):
@@ -15,3 +18,16 @@ def require(module: str, install: str) -> None:
         raise MissingDependencyError(
             f"this feature needs the Python package {module!r}: pip install '{install}'"
         )
+
+
+class MissingCheckpointError(FileNotFoundError):
+    """A committed expert checkpoint is missing; the message says how to make it."""
+
+
+def load_checkpoint(path: Path, what: str, remedy: str) -> dict[str, np.ndarray]:
+    """The arrays of an expert's ``.npz`` checkpoint, or :class:`MissingCheckpointError`
+    naming ``what`` and the ``remedy`` (the command that writes it)."""
+    if not path.exists():
+        raise MissingCheckpointError(f"{what} checkpoint {path} not found; {remedy}")
+    with np.load(path) as data:
+        return {key: data[key] for key in data.files}

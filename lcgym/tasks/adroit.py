@@ -30,7 +30,7 @@ from gymnasium import spaces
 
 from lcgym.core.critique import Critique, Guidance, LabelSchema, PhraseSlot, Stage
 from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
-from lcgym.utils import require
+from lcgym.utils import load_checkpoint, require
 
 CHECKPOINTS = Path(__file__).parent / "checkpoints"
 CONVERT_SCRIPT = "scripts/convert_dapg_policy.py"
@@ -113,10 +113,6 @@ class AdroitTaskEnv(gym.Env):
         self.adroit.close()
 
 
-class MissingCheckpointError(FileNotFoundError):
-    """An Adroit expert's checkpoint is missing."""
-
-
 class DapgExpert:
     """A DAPG Gaussian-MLP policy's mean action, in numpy.
 
@@ -130,18 +126,14 @@ class DapgExpert:
 
     def __init__(self, name: str = "hammer", checkpoint: str | Path | None = None) -> None:
         path = Path(checkpoint) if checkpoint is not None else CHECKPOINTS / f"{name}_dapg.npz"
-        if not path.exists():
-            raise MissingCheckpointError(
-                f"DAPG expert checkpoint {path} not found; convert it with `python "
-                f"{CONVERT_SCRIPT} <hand_dapg>/dapg/policies/{name}-v0.pickle {path}`"
-            )
-        with np.load(path) as data:
-            n = int(data["n_layers"])
-            self.layers = [(data[f"w{i}"], data[f"b{i}"]) for i in range(n)]
-            self.in_shift, self.in_scale = data["in_shift"], data["in_scale"]
-            self.out_shift, self.out_scale = data["out_shift"], data["out_scale"]
-            self.log_std = data["log_std"]
-            self.metadata = json.loads(str(data["metadata"]))
+        pickle = f"<hand_dapg>/dapg/policies/{name}-v0.pickle"
+        remedy = f"convert it with `python {CONVERT_SCRIPT} {pickle} {path}`"
+        data = load_checkpoint(path, "DAPG expert", remedy)
+        self.layers = [(data[f"w{i}"], data[f"b{i}"]) for i in range(int(data["n_layers"]))]
+        self.in_shift, self.in_scale = data["in_shift"], data["in_scale"]
+        self.out_shift, self.out_scale = data["out_shift"], data["out_scale"]
+        self.log_std = data["log_std"]
+        self.metadata = json.loads(str(data["metadata"]))
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Mean actions for observations ``(..., O)`` → ``(..., A)`` float32 in [−1, 1]."""

@@ -40,7 +40,7 @@ from gymnasium import spaces
 
 from lcgym.core.critique import Critique, Guidance, LabelSchema, PhraseSlot, Stage
 from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
-from lcgym.utils import require
+from lcgym.utils import load_checkpoint, require
 
 FEATURES = ("x", "y", "vx", "vy", "cos_h", "sin_h")
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
@@ -161,10 +161,6 @@ class ParkingTaskEnv(gym.Env):
         self.goal_env.close()
 
 
-class MissingCheckpointError(FileNotFoundError):
-    """The Parking expert's checkpoint is missing."""
-
-
 class ParkingExpert:
     """The SAC actor exported by ``scripts/train_parking_expert.py``, evaluated in numpy.
 
@@ -177,16 +173,12 @@ class ParkingExpert:
 
     def __init__(self, checkpoint: str | Path | None = None) -> None:
         path = Path(checkpoint) if checkpoint is not None else CHECKPOINT
-        if not path.exists():
-            raise MissingCheckpointError(
-                f"Parking expert checkpoint {path} not found; train it with "
-                f"`python {TRAIN_SCRIPT}` (needs `pip install 'lcgym[parking]'`)"
-            )
-        with np.load(path) as data:
-            self.layers = [(data[f"w{i}"], data[f"b{i}"]) for i in range(int(data["n_hidden"]))]
-            self.mu = (data["mu_w"], data["mu_b"])
-            self.key_order = [str(k) for k in data["key_order"]]
-            self.metadata = json.loads(str(data["metadata"]))
+        remedy = f"train it with `python {TRAIN_SCRIPT}` (needs `pip install 'lcgym[parking]'`)"
+        data = load_checkpoint(path, "Parking expert", remedy)
+        self.layers = [(data[f"w{i}"], data[f"b{i}"]) for i in range(int(data["n_hidden"]))]
+        self.mu = (data["mu_w"], data["mu_b"])
+        self.key_order = [str(k) for k in data["key_order"]]
+        self.metadata = json.loads(str(data["metadata"]))
         self.columns = np.concatenate(
             [np.arange(6) + 6 * GOAL_KEYS.index(key) for key in self.key_order]
         )

@@ -37,7 +37,7 @@ from gymnasium import spaces
 from lcgym.core.critique import AxisSlot, Guidance, LabelSchema, PhraseSlot, Stage
 from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
 from lcgym.tasks._maniskill_compat import neutralise_rendering
-from lcgym.utils import require
+from lcgym.utils import load_checkpoint, require
 
 CHECKPOINT = Path(__file__).parent / "checkpoints" / "peginsert_ppo.npz"
 CONVERT_SCRIPT = "scripts/convert_maniskill_ppo.py"
@@ -110,10 +110,6 @@ class PegInsertTaskEnv(gym.Env):
         self.maniskill.close()
 
 
-class MissingCheckpointError(FileNotFoundError):
-    """The PegInsert expert's checkpoint is missing."""
-
-
 class PpoExpert:
     """The LLF-Bench PPO policy in numpy: its Gaussian sampled, clipped to [−1, 1].
 
@@ -132,19 +128,14 @@ class PpoExpert:
 
     def __init__(self, checkpoint: str | Path | None = None, deterministic: bool = False) -> None:
         path = Path(checkpoint) if checkpoint is not None else CHECKPOINT
-        if not path.exists():
-            raise MissingCheckpointError(
-                f"PegInsert expert checkpoint {path} not found; convert it with `python "
-                f"{CONVERT_SCRIPT} <LLF-Bench>/.../ckpt_2151.pt {path}`"
-            )
-        with np.load(path) as data:
-            n = int(data["n_layers"])
-            self.layers = [
-                (data[f"w{i}"].astype(np.float64), data[f"b{i}"].astype(np.float64))
-                for i in range(n)
-            ]
-            self.std = np.exp(data["log_std"].astype(np.float64))
-            self.metadata = json.loads(str(data["metadata"]))
+        remedy = f"convert it with `python {CONVERT_SCRIPT} <LLF-Bench>/.../ckpt_2151.pt {path}`"
+        data = load_checkpoint(path, "PegInsert expert", remedy)
+        self.layers = [
+            (data[f"w{i}"].astype(np.float64), data[f"b{i}"].astype(np.float64))
+            for i in range(int(data["n_layers"]))
+        ]
+        self.std = np.exp(data["log_std"].astype(np.float64))
+        self.metadata = json.loads(str(data["metadata"]))
         self.deterministic = deterministic
 
     def mean(self, obs: np.ndarray) -> np.ndarray:

@@ -40,7 +40,6 @@ def test_one_rounding_rule_keeps_the_cpu_protocol_critic_lengths():
     assert epochs_to_steps(5, 76_132, 256) == 1487 and epochs_to_steps(0.001, 10, 128) == 1
 
 
-
 def test_every_registered_task_configures_every_learner_from_its_task_file():
     from lcgym import list_tasks
     from lcgym_algos import available_learners

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from lcgym.core.task import Transition
+from lcgym.utils import MissingCheckpointError
 
 pytest.importorskip("gymnasium_robotics")
 
@@ -14,7 +15,6 @@ from lcgym.tasks.adroit import (
     AdroitTaskEnv,
     DapgExpert,
     HammerLabeler,
-    MissingCheckpointError,
     RelocateLabeler,
     axis_phrases,
 )

@@ -8,7 +8,6 @@ import pytest
 from lcgym.core.task import Transition
 from lcgym.core.templates import NEGATIVE, POSITIVE
 from lcgym.tasks.parking import (
-    MissingCheckpointError,
     ParkingExpert,
     ParkingLabeler,
     ParkingTaskEnv,
@@ -17,6 +16,7 @@ from lcgym.tasks.parking import (
     parking_stage,
     same_signs,
 )
+from lcgym.utils import MissingCheckpointError
 
 pytest.importorskip("highway_env")
 

@@ -11,6 +11,7 @@ import pytest
 
 from lcgym.core.critique import Guidance
 from lcgym.core.task import Transition
+from lcgym.utils import MissingCheckpointError
 
 pytest.importorskip("mani_skill")
 
@@ -18,7 +19,6 @@ from lcgym.tasks import _maniskill_compat as compat
 from lcgym.tasks.peginsert import (
     CHECKPOINT,
     PEGINSERT_SCHEMA,
-    MissingCheckpointError,
     PegInsertLabeler,
     PegInsertTaskEnv,
     PpoExpert,
