@@ -46,7 +46,7 @@ def run(variant: str, episodes: int) -> str:
         for k in range(HORIZON):
             inputs = obs[SORTED] if variant == "sorted-keys" else obs
             action = expert.act(inputs, env.np_random if variant == "sampled" else None)
-            next_obs, _, done, _, info = env.step(action.astype(np.float32))
+            next_obs, _, done, _, info = env.step(action)
             t = Transition(obs, action, next_obs, action, action, info)
             best = max(best, labeler.stage(t))
             obs = next_obs

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lcgym.core.task import Task, get_task
-from lcgym.data.collection import episode_seed
+from lcgym.data.collection import episode_index
 from lcgym.data.episodes import Episode
 from lcgym.data.recipe import Recipe
 
@@ -77,7 +77,7 @@ def _successes_only(recipe: Recipe, expert: list[Episode]) -> list[str]:
     """The card's note on a D_E that keeps only the expert's successes (attempts from seeds)."""
     if not recipe.expert_successes_only or not expert:
         return []
-    attempts = max(e.seed for e in expert) - episode_seed(recipe, 0) + 1
+    attempts = episode_index(recipe, max(e.seed for e in expert)) + 1
     return [
         "",
         f"D_E keeps only the expert's successful episodes: {len(expert)} of {attempts} "

@@ -52,6 +52,11 @@ def episode_seed(recipe: Recipe, index: int) -> int:
     return recipe.seed * SEEDS_PER_BUILD + index
 
 
+def episode_index(recipe: Recipe, seed: int) -> int:
+    """Index within its build of the episode reset with ``seed`` (inverse of episode_seed)."""
+    return seed - episode_seed(recipe, 0)
+
+
 def collect_episode(
     env: gym.Env, behaviour: Behaviour, behaviour_id: int, seed: int, rng: np.random.Generator
 ) -> Episode:
@@ -128,7 +133,7 @@ def collect(recipe: Recipe, cache_dir: Path | None = None, progress: bool = True
                 with open(cached, "rb") as file:
                     chunk = pickle.load(file)
                 episodes.extend(chunk)
-                index = max(index, chunk[-1].seed - episode_seed(recipe, 0) + 1)
+                index = max(index, episode_index(recipe, chunk[-1].seed) + 1)
                 continue
             successes_only = behaviour_id == 0 and recipe.expert_successes_only
             chunk = []

@@ -117,7 +117,7 @@ class PpoExpert:
     256 → 8, tanh between layers) and ξ ~ N(0, I) drawn from the env's seeded generator
     (``env.unwrapped.np_random``, seeded at every reset), so episodes stay reproducible. The
     policy is sampled because its mean gets stuck at the hole on the CPU simulator: 58% vs
-    94% success over 100 held-out seeds (``python bench/peginsert_expert.py``; the label
+    89% success over 100 held-out seeds (``python bench/peginsert_expert.py``; the label
     generator used the mean).
 
     Args:
