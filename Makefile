@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint docs
+.PHONY: setup demo test lint docs render-deps
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -31,3 +31,10 @@ test: lint
 # The documentation site in docs/_build/html; executes every tutorial; warnings are errors.
 docs: setup
 	cd docs && ../$(BIN)/sphinx-build -W --keep-going -q -b html . _build/html
+
+# Optional, root, Debian 12: a Vulkan driver for PegInsert's SAPIEN renderer on a CPU (lavapipe
+# from Mesa >= 24.3, in bookworm-backports), for its gallery GIF. Nothing else needs it.
+render-deps:
+	echo 'deb http://deb.debian.org/debian bookworm-backports main' > /etc/apt/sources.list.d/lcgym-backports.list
+	apt-get update -qq
+	apt-get install -y -q -t bookworm-backports mesa-vulkan-drivers

@@ -20,6 +20,11 @@ def require(module: str, install: str) -> None:
         )
 
 
+class RenderDeviceError(OSError):
+    """Frames were asked for but the simulator's renderer has no device here; says what to
+    install."""
+
+
 class MissingCheckpointError(FileNotFoundError):
     """A committed expert checkpoint is missing; the message says how to make it."""
 

@@ -6,8 +6,9 @@ critique of each step under its frame (``lcgym play --record``), into ``docs/gal
 With ``--models DIR``, every ``DIR/<task>`` (or ``DIR/<task>/model``, where
 ``lcgym train --out DIR/<task>`` saves it) folder written by ``Learner.save`` is recorded too
 (``<task>_learned.gif``). Long episodes keep every k-th step so each GIF stays near 40 frames.
-Tasks whose env cannot render here (no ``rgb_array`` render mode: PegInsert, whose SAPIEN
-renderer needs a Vulkan device) are skipped with a note.
+Tasks whose env cannot render here (no ``rgb_array`` render mode, or no device for its renderer:
+PegInsert's SAPIEN needs Vulkan, ``make render-deps`` on a CPU-only Debian 12) are skipped with
+a note.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import gymnasium as gym
 
 from lcgym.cli import main as lcgym
 from lcgym.core.task import list_tasks
+from lcgym.utils import RenderDeviceError
 
 FRAMES = 40
 """About this many frames per GIF."""
@@ -46,6 +48,11 @@ def main() -> None:
         env.close()
         if not renders:
             print(f"{task.name}: skipped (its env has no rgb_array render mode here)")
+            continue
+        try:
+            gym.make(task.env_id, render_mode="rgb_array").close()
+        except RenderDeviceError as err:
+            print(f"{task.name}: skipped ({err})")
             continue
         record(task.name, out)
         if not args.models:

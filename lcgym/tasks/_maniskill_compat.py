@@ -39,9 +39,11 @@ _STANDINS = {name: type(name, (_Inert,), {"__module__": __name__}) for name in R
 
 
 def has_render_device() -> bool:
-    """Whether SAPIEN can construct a render material here (a device exists or we patched)."""
+    """Whether SAPIEN has a real render device here (False once the stand-ins are in place)."""
     import sapien.render
 
+    if sapien.render.RenderMaterial is _STANDINS["RenderMaterial"]:
+        return False
     try:
         sapien.render.RenderMaterial()
     except RuntimeError as err:

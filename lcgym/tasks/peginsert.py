@@ -5,6 +5,9 @@ inserts it sideways into a hole in a box; the peg's and hole's sizes are drawn p
 ``obs_mode="state"``, control mode ``pd_joint_delta_pos`` (7 normalised arm-joint deltas +
 the gripper, all in [−1, 1]; a negative gripper command closes it), the CPU simulator and no
 renderer (:mod:`lcgym.tasks._maniskill_compat` makes that work without a render device).
+``render_mode="rgb_array"`` renders 512×512 frames from ManiSkill's human camera with SAPIEN's
+Vulkan renderer on the CPU device; with no GPU that needs Mesa ≥ 24.3's lavapipe (Debian 12:
+``mesa-vulkan-drivers`` from bookworm-backports, ``make render-deps``).
 Horizon 100 (ManiSkill's registered limit); the episode terminates on ManiSkill's
 ``success``. At the lcgym boundary observations are float64 ``(43,)`` and actions float32
 ``(8,)`` (ManiSkill batches torch tensors). Observation layout (ManiSkill's "state"):
@@ -36,8 +39,8 @@ from gymnasium import spaces
 
 from lcgym.core.critique import AxisSlot, Guidance, LabelSchema, PhraseSlot, Stage
 from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
-from lcgym.tasks._maniskill_compat import neutralise_rendering
-from lcgym.utils import load_checkpoint, require
+from lcgym.tasks._maniskill_compat import has_render_device, neutralise_rendering
+from lcgym.utils import RenderDeviceError, load_checkpoint, require
 
 CHECKPOINT = Path(__file__).parent / "checkpoints" / "peginsert_ppo.npz"
 CONVERT_SCRIPT = "scripts/convert_maniskill_ppo.py"
@@ -54,19 +57,39 @@ def _maniskill() -> None:
     import mani_skill.envs  # noqa: F401  (registers PegInsertionSide-v1)
 
 
+def _require_render_device(render_mode: str) -> None:
+    if render_mode != "rgb_array":
+        raise ValueError(f"peginsert renders only 'rgb_array', got render_mode={render_mode!r}")
+    if not has_render_device():
+        raise RenderDeviceError(
+            "peginsert cannot render: SAPIEN finds no Vulkan device (on a CPU-only machine "
+            "install Mesa >= 24.3's lavapipe, e.g. `make render-deps` on Debian 12)"
+        )
+
+
 class PegInsertTaskEnv(gym.Env):
-    """ManiSkill3 ``PegInsertionSide-v1`` on the CPU simulator as a numpy Gymnasium env."""
+    """ManiSkill3 ``PegInsertionSide-v1`` on the CPU simulator as a numpy Gymnasium env.
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    Args:
+        render_mode: ``"rgb_array"`` renders with SAPIEN on its CPU device (needs a Vulkan
+            driver: :class:`RenderDeviceError` says so if there is none); None builds no
+            renderer.
+    """
 
-    def __init__(self) -> None:
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(self, render_mode: str | None = None) -> None:
         _maniskill()
+        if render_mode is not None:
+            _require_render_device(render_mode)
+        self.render_mode = render_mode
         self.maniskill = gym.make(
             "PegInsertionSide-v1",
             obs_mode="state",
             control_mode="pd_joint_delta_pos",
             sim_backend="cpu",
-            render_backend="none",
+            render_backend="none" if render_mode is None else "cpu",
+            render_mode=render_mode,
         )
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float32)
@@ -105,6 +128,13 @@ class PegInsertTaskEnv(gym.Env):
         success = bool(np.asarray(info["success"]).reshape(-1)[0])
         self.obs = self._numpy(obs)
         return self.obs.copy(), float(success), success, False, self._info(success)
+
+    def render(self) -> np.ndarray | None:
+        """The current frame, uint8 ``(512, 512, 3)``, or None without a render mode."""
+        if self.render_mode is None:
+            return None
+        frame = np.asarray(self.maniskill.render())  # (1, H, W, 3): ManiSkill batches
+        return frame.reshape(frame.shape[-3:])
 
     def close(self) -> None:
         self.maniskill.close()

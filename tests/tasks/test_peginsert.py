@@ -11,7 +11,7 @@ import pytest
 
 from lcgym.core.critique import Guidance
 from lcgym.core.task import Transition
-from lcgym.utils import MissingCheckpointError
+from lcgym.utils import MissingCheckpointError, RenderDeviceError
 
 pytest.importorskip("mani_skill")
 
@@ -35,8 +35,48 @@ def test_the_shim_replaces_the_render_classes_only_without_a_device(monkeypatch)
     assert compat.neutralise_rendering() in (True, False)
     if compat.neutralise_rendering():  # no device here: every loaded binding is inert
         material = sapien.render.RenderMaterial(base_color=[1, 0, 0, 1])
-        assert material.base_color is None and compat.has_render_device()
+        assert material.base_color is None and not compat.has_render_device()
         assert isinstance(material, sapien.render.RenderMaterial)
+
+
+def test_a_missing_render_device_is_detected_and_other_errors_are_not_swallowed(monkeypatch):
+    import sapien.render
+
+    def fails(message):
+        def construct(*args, **kwargs):
+            raise RuntimeError(message)
+
+        return construct
+
+    monkeypatch.setattr(sapien.render, "RenderMaterial", fails(compat.NO_DEVICE))
+    assert not compat.has_render_device()
+    monkeypatch.setattr(sapien.render, "RenderMaterial", fails("out of memory"))
+    with pytest.raises(RuntimeError, match="out of memory"):
+        compat.has_render_device()
+
+
+def test_rendering_without_a_device_is_one_clear_error(monkeypatch):
+    from lcgym.tasks import peginsert
+
+    monkeypatch.setattr(peginsert, "has_render_device", lambda: False)
+    with pytest.raises(RenderDeviceError, match="no Vulkan device"):
+        PegInsertTaskEnv(render_mode="rgb_array")
+    with pytest.raises(ValueError, match="only 'rgb_array'"):
+        PegInsertTaskEnv(render_mode="human")
+
+
+def test_it_renders_frames_where_sapien_has_a_device():
+    compat.neutralise_rendering()
+    if not compat.has_render_device():
+        pytest.skip("SAPIEN has no Vulkan device here (Mesa >= 24.3 lavapipe: make render-deps)")
+    env = PegInsertTaskEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    first = env.render()
+    env.step(np.full(8, 0.5, dtype=np.float32))
+    second = env.render()
+    env.close()
+    assert first.shape == (512, 512, 3) and first.dtype == np.uint8 and first.std() > 10
+    assert np.abs(first.astype(int) - second).sum() > 0  # the arm moved
 
 
 def test_the_shim_fails_loudly_when_sapien_renames_its_classes(monkeypatch):
