@@ -574,11 +574,15 @@ BLOCKPUSH_SCHEMA = LabelSchema(
 )
 
 NEAR = 0.06
+PROGRESS_MARGIN = 0.001
+"""A distance must fall by more than this (1 mm) to count as progress: a pusher held at the
+workspace's edge jitters by micrometres, which the reference's strict ``<`` read as progress."""
 
 
 def _closer(points: tuple[np.ndarray, np.ndarray], goal_before: Any, goal_after: Any) -> bool:
-    """Whether a point's distance to a goal decreased over the step."""
-    return bool(np.linalg.norm(goal_after - points[1]) < np.linalg.norm(goal_before - points[0]))
+    """Whether a point's distance to a goal fell by more than :data:`PROGRESS_MARGIN`."""
+    after = np.linalg.norm(goal_after - points[1])
+    return bool(after < np.linalg.norm(goal_before - points[0]) - PROGRESS_MARGIN)
 
 
 class BlockPushLabeler(TransitionLabeler):
@@ -588,7 +592,8 @@ class BlockPushLabeler(TransitionLabeler):
       "push first" if near, else "reach first"; N = 1: "push second" if near and the current
       block is not yet in its target, else "reach second"; N = 2: "push second" (the
       reference kept the previous stage index there).
-    * <A> bad iff no relevant distance decreased (standing still is bad): reach first — the
+    * <A> bad iff no relevant distance fell by more than 1 mm (standing still, or jittering
+      in place, is bad; the reference had no margin): reach first — the
       effector to either block; push first — the current block to either target; reach
       second — the effector to the oracle's waypoint (first pre-block point / start point
       while retreating) or to the current block; push second — the current block to its
@@ -644,10 +649,11 @@ class BlockPushLabeler(TransitionLabeler):
 
     def optimal(self, t: Transition) -> bool:
         """Progress, or the effector closed in on the expert's target at s_t (as Sweep and
-        BoxClose: nearer than before, or within ``reach_tolerance``)."""
+        BoxClose: nearer than before by more than 1 mm, or within ``reach_tolerance``)."""
         target = np.asarray(t.expert_action, dtype=np.float64)
         after = float(np.linalg.norm(target - t.next_obs[6:8]))
-        towards = after < float(np.linalg.norm(target - t.obs[6:8])) or after < self.reach_tolerance
+        before = float(np.linalg.norm(target - t.obs[6:8]))
+        towards = after < before - PROGRESS_MARGIN or after < self.reach_tolerance
         return towards or self.progress(t)
 
     def guidance(self, t: Transition) -> list[Guidance]:
@@ -707,5 +713,6 @@ BLOCKPUSH = register_task(
         requirements=("pybullet>=3.2",),
         critic_features=effector_step,
         card_statistics=order_shares,
+        dataset_version=1,  # v1: <A> progress needs a 1 mm margin (v0 had none)
     )
 )

@@ -140,6 +140,16 @@ def test_standing_still_is_bad_and_progress_or_following_the_expert_is_good():
     assert not labeler.optimal(transition(before, off, plan=(0, 0, 4), expert=(0.3, -0.3)))
 
 
+def test_jitter_under_a_millimetre_is_not_progress():
+    labeler = BlockPushLabeler()
+    start = obs_with()  # effector at (0.3, -0.4)
+    # micrometres toward the block and toward the expert's (distant) target: v0 said good
+    jitter = obs_with(effector=(0.3, -0.4 + 0.0005))
+    assert not labeler.optimal(transition(start, jitter, expert=(0.3, 0.5)))
+    step = obs_with(effector=(0.3, -0.4 + 0.0015))
+    assert labeler.optimal(transition(start, step, expert=(0.3, 0.5)))
+
+
 def test_retreat_phases_are_judged_against_the_oracles_waypoints():
     labeler = BlockPushLabeler()
     one_in = obs_with(block=(0.28, 0.2), effector=(0.3, 0.05))
