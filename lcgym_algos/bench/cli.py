@@ -4,6 +4,7 @@ lcgym bench run --tasks boxclose,sweep --algos bc,lc-bc --num-seeds 5 --protocol
 lcgym bench table --protocol cpu --format md
 lcgym bench plot --protocol cpu --dest docs/results
 lcgym bench run --tasks boxclose --algos bc,lc-bc --expert-fractions 0.05,0.1,0.25,0.5 ...
+lcgym bench run --tasks boxclose,sweep --num-seeds 5 --dry-run   # what is left, in core-hours
 lcgym bench scarcity --protocol cpu-v2 --out docs/results/bench --dest docs/results
 """
 
@@ -11,12 +12,16 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from lcgym.cli import add_root_argument, run_command
 from lcgym_algos.registry import TABLES
+
+if TYPE_CHECKING:
+    from lcgym_algos.bench.runner import Job, Protocol
 
 
 class _DeprecatedSeeds(argparse.Action):
@@ -67,6 +72,9 @@ def _run(args: argparse.Namespace) -> int:
         critics=args.critics,
         expert_fractions=_fractions(args.expert_fractions),
     )
+    if args.dry_run:
+        print(_plan(jobs, protocol), end="")
+        return 0
     for task in tasks:
         ensure_datasets(task, protocol.dataset_scale, args.root)
     print(f"{len(jobs)} runs to do under protocol {protocol.name!r}", flush=True)
@@ -77,6 +85,30 @@ def _run(args: argparse.Namespace) -> int:
     else:
         run_local(jobs, args.workers)
     return 0
+
+
+def _plan(jobs: Sequence[Job], protocol: Protocol) -> str:
+    """The runs still to do per (task, learner, D_E share) and their core-hours from the
+    protocol's ``[budget]`` (critic training not counted: it is cached across runs)."""
+    groups = Counter((job.task, job.algo, job.expert_fraction) for job in jobs)
+    lines = [
+        f"{len(jobs)} runs to do under protocol {protocol.name!r}",
+        "| task | learner | D_E share | runs | s / run | core-h |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    total, unknown = 0.0, []
+    for (task, algo, fraction), runs in sorted(groups.items()):
+        seconds = protocol.seconds_per_run(algo)
+        if seconds is None:
+            unknown.append(algo)
+        hours = "–" if seconds is None else f"{runs * seconds / 3600:.2f}"
+        cost = "–" if seconds is None else f"{seconds:.0f}"
+        lines.append(f"| {task} | {algo} | {fraction:g} | {runs} | {cost} | {hours} |")
+        total += 0.0 if seconds is None else runs * seconds / 3600
+    lines.append(f"total: {total:.2f} core-hours, critics not counted (trained once per task)")
+    if unknown:
+        lines.append(f"no [budget] entry, not counted: {', '.join(sorted(set(unknown)))}")
+    return "\n".join(lines) + "\n"
 
 
 def _table(args: argparse.Namespace) -> int:
@@ -175,6 +207,11 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
         "--expert-fractions",
         default="1",
         help="shares of the D_E episodes, e.g. 0.05,0.1,0.25,0.5,1 (data-scarcity curve)",
+    )
+    p.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="list the runs still to do and their core-hours from the protocol's [budget]",
     )
     p.add_argument("overrides", nargs="*", help="extra config overrides key=value for every run")
     p.set_defaults(func=_run)

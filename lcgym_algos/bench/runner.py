@@ -48,6 +48,15 @@ class Protocol:
     """The reported success is the mean of the last this many evaluations (1: the final)."""
     version: int = 1
     """Bumped when the protocol's meaning changes; records of other versions are archived."""
+    budget: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    """Measured cost per learner (``[budget]``: ``s_per_run`` or ``s_per_run_estimate``,
+    ``critic_s``, planned ``seeds``)."""
+
+    def seconds_per_run(self, algo: str) -> float | None:
+        """Wall seconds of one ``algo`` run on one core from ``[budget]`` (None: not listed)."""
+        entry = self.budget.get(algo, {})
+        value = entry.get("s_per_run", entry.get("s_per_run_estimate"))
+        return None if value is None else float(value)
 
     def overrides(self, algo: str, task: str | None = None) -> dict[str, Any]:
         """The protocol's flattened overrides of ``algo`` (``{"critic.epochs": 5, ...}``); a
@@ -165,6 +174,7 @@ def load_protocol(name_or_path: str) -> Protocol:
         final_episodes=int(data.get("final_episodes", 0)),
         endpoint_evals=int(data.get("endpoint_evals", 1)),
         version=int(data.get("version", 1)),
+        budget=data.get("budget", {}),
     )
     protocol.validate()
     return protocol

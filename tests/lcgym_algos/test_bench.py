@@ -476,3 +476,18 @@ def test_protocol_critic_features_apply_only_where_a_task_declares_them():
     assert protocol.overrides("lc-bc", "boxclose")["critic.features"] is True
     assert protocol.overrides("lc-bc", "parking")["critic.features"] is False
     assert "critic.features" not in protocol.overrides("bc", "parking")
+
+
+def test_a_dry_run_lists_what_is_left_with_its_core_hours_and_runs_nothing(tmp_path, capsys):
+    path = tmp_path / "budgeted.toml"
+    path.write_text(PROTOCOL + '[budget]\nbc = { s_per_run = 360 }\n')
+    out = tmp_path / "bench"
+    argv = ["run", "--tasks", "boxclose", "--algos", "bc,lc-bc-reward", "--num-seeds", "3"]
+    argv += ["--protocol", str(path), "--out", str(out), "--root", str(tmp_path / "none")]
+    assert bench_main([*argv, "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    assert "6 runs to do under protocol 'test'" in text
+    assert "| boxclose | bc | 1 | 3 | 360 | 0.30 |" in text
+    assert "| boxclose | lc-bc-reward | 1 | 3 | – | – |" in text
+    assert "total: 0.30 core-hours" in text and "not counted: lc-bc-reward" in text
+    assert not out.exists()  # no datasets checked, nothing written
