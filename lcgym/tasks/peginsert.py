@@ -3,8 +3,8 @@
 Base env: ManiSkill3's ``PegInsertionSide-v1`` (a Panda picks up a peg lying on the table and
 inserts it sideways into a hole in a box; the peg's and hole's sizes are drawn per episode),
 ``obs_mode="state"``, control mode ``pd_joint_delta_pos`` (7 normalised arm-joint deltas +
-the gripper, all in [−1, 1]; a negative gripper command closes it), the CPU simulator and no
-renderer (:mod:`lcgym.tasks._maniskill_compat` makes that work without a render device).
+the gripper, all in [−1, 1]; a negative gripper command closes it), the CPU simulator and, by
+default, no renderer (:mod:`lcgym.tasks._maniskill_compat` makes that work without a render device).
 ``render_mode="rgb_array"`` renders 512×512 frames from ManiSkill's human camera with SAPIEN's
 Vulkan renderer on the CPU device; with no GPU that needs Mesa ≥ 24.3's lavapipe (Debian 12:
 ``mesa-vulkan-drivers`` from bookworm-backports, ``make render-deps``).
