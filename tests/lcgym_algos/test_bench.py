@@ -480,7 +480,7 @@ def test_protocol_critic_features_apply_only_where_a_task_declares_them():
 
 def test_a_dry_run_lists_what_is_left_with_its_core_hours_and_runs_nothing(tmp_path, capsys):
     path = tmp_path / "budgeted.toml"
-    path.write_text(PROTOCOL + '[budget]\nbc = { s_per_run = 360 }\n')
+    path.write_text(PROTOCOL + "[budget]\nbc = { s_per_run = 360 }\n")
     out = tmp_path / "bench"
     argv = ["run", "--tasks", "boxclose", "--algos", "bc,lc-bc-reward", "--num-seeds", "3"]
     argv += ["--protocol", str(path), "--out", str(out), "--root", str(tmp_path / "none")]
