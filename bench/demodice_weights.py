@@ -18,6 +18,7 @@ import argparse
 import numpy as np
 import torch
 
+from lcgym.cli import run_command
 from lcgym.data.verify import read_episodes
 from lcgym_algos.api import load_learner
 from lcgym_algos.data import TransitionData
@@ -31,15 +32,14 @@ def weights_by_behaviour(learner: DemoDICELearner, root: str) -> list[dict[str, 
     names = dataset.storage.metadata["lcgym"]["behaviours"]
     data = TransitionData.from_episodes(task, episodes)
     behaviour = np.concatenate([np.full(ep.steps, ep.behaviour) for ep in episodes])
-    norm, config = learner.normalizer, learner.config
+    norm = learner.normalizer
     with torch.no_grad():
         obs, next_obs = norm.obs(data.obs), norm.obs(data.next_obs)
         inputs = torch.cat([obs, norm.action(data.action)], -1)
         cost = learner._cost_of(learner.cost(inputs).squeeze(-1))
-        advantage = -cost + config.gamma * learner.nu(next_obs).squeeze(-1)
-        advantage = advantage - learner.nu(obs).squeeze(-1)
-        weight = torch.exp((advantage - advantage.max()) / (1 + config.alpha))
-        weight = weight / weight.mean()
+        nu_s, nu_next = learner.nu(obs).squeeze(-1), learner.nu(next_obs).squeeze(-1)
+        advantage = learner.advantage(cost, nu_s, nu_next)
+        weight = learner.policy_weight(advantage)
     rows = []
     for b in sorted(set(behaviour.tolist())):
         mask = torch.as_tensor(behaviour == b)
@@ -56,14 +56,10 @@ def weights_by_behaviour(learner: DemoDICELearner, root: str) -> list[dict[str, 
     return rows
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("model", help="a saved DemoDICE learner (lcgym train --out DIR: DIR/model)")
-    parser.add_argument("--root", default="data/minari", help="Minari datasets folder")
-    args = parser.parse_args()
+def _report(args: argparse.Namespace) -> int:
     learner = load_learner(args.model)
     if not isinstance(learner, DemoDICELearner):
-        parser.exit(2, f"{parser.prog}: error: {args.model} is not a DemoDICE learner\n")
+        raise ValueError(f"{args.model} is not a DemoDICE learner")
     print("| behaviour | steps | cost | A | mean w | share of Σw |")
     print("|---|---:|---:|---:|---:|---:|")
     for row in weights_by_behaviour(learner, args.root):
@@ -72,6 +68,14 @@ def main() -> int:
             f"| {row['weight']:.2f} | {row['share']:.3f} |"
         )
     return 0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("model", help="a saved DemoDICE learner (lcgym train --out DIR: DIR/model)")
+    parser.add_argument("--root", help="Minari datasets folder (default: as lcgym's --root)")
+    parser.set_defaults(func=_report)
+    return run_command(parser, parser.parse_args())
 
 
 if __name__ == "__main__":

@@ -117,6 +117,17 @@ class DemoDICELearner(Learner):
         first[1:] = episode[1:] != episode[:-1]
         self.initial_obs = self.normalizer.obs(general.obs[first].to(self.device))
 
+    def advantage(
+        self, cost: torch.Tensor, nu_s: torch.Tensor, nu_next: torch.Tensor
+    ) -> torch.Tensor:
+        """A = −cost(s, a) + γ ν(s') − ν(s), all (B,)."""
+        return -cost + self.config.gamma * nu_next - nu_s
+
+    def policy_weight(self, advantage: torch.Tensor) -> torch.Tensor:
+        """w = exp((A − max A)/(1 + α)) normalised to mean 1 over ``advantage`` (B,)."""
+        weight = torch.exp((advantage - advantage.max()) / (1.0 + self.config.alpha))
+        return weight / weight.mean()
+
     def batch_tensors(
         self, data: TransitionData, index: torch.Tensor, kind: str = "expert"
     ) -> dict[str, torch.Tensor]:
@@ -155,7 +166,7 @@ class DemoDICELearner(Learner):
             self.nu(general["obs"]).squeeze(-1),
             self.nu(general["next_obs"]).squeeze(-1),
         )
-        advantage = -cost_g + config.gamma * nu_next - nu_s
+        advantage = self.advantage(cost_g, nu_s, nu_next)
         # a terminal step enters an absorbing state s_T that loops on itself forever: its
         # loop (advantage −cost − (1 − γ) ν(s_T)) joins the sum as 1/(1 − γ) copies, its share
         # of the discounted visits; else ν(s_T) (never a step's s) is pushed down for free and
@@ -171,8 +182,7 @@ class DemoDICELearner(Learner):
         nu_penalty = (_input_gradient(self.nu(states).squeeze(-1), states).norm(dim=-1) ** 2).mean()
         nu_loss = nu_loss + config.nu_penalty * nu_penalty
         # π: weighted BC on D_G
-        weight = torch.exp((advantage - advantage.max()) / scale).detach()
-        weight = weight / weight.mean()
+        weight = self.policy_weight(advantage.detach())
         log_pi = self.policy.log_prob(general["obs"], general["action"]).sum(-1)
         pi_loss = -(weight * log_pi).mean()
         for optimizer in self.optimizers().values():

@@ -20,6 +20,7 @@ import sys
 import time
 from pathlib import Path
 
+from lcgym.cli import run_command
 from lcgym.core.task import get_task
 from lcgym.data.card import render_card
 from lcgym.data.collection import write_datasets
@@ -67,28 +68,27 @@ def upgrade(
     return ids, text
 
 
+def _upgrade(args: argparse.Namespace) -> int:
+    root = Path(args.root)
+    out_root = Path(args.out_root or root)
+    card = args.card or "<card>"
+    ids, text = upgrade(args.task, args.from_version, root, out_root, card, args.scale)
+    if args.card:
+        Path(args.card).write_text(text)
+    print("wrote " + ", ".join(ids.values()))
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("task", help="a registered task, e.g. blockpush")
     parser.add_argument("--from-version", type=int, required=True, help="N of the older -vN")
-    parser.add_argument("--root", default="data/minari", help="Minari datasets folder")
+    parser.add_argument("--root", help="Minari datasets folder (default: as lcgym's --root)")
     parser.add_argument("--out-root", help="where to write (default: --root)")
     parser.add_argument("--scale", type=float, default=1.0, help="the older build's --scale")
     parser.add_argument("--card", help="also write the dataset card (Markdown) to this path")
-    args = parser.parse_args()
-    root = Path(args.root)
-    try:
-        out_root = Path(args.out_root or root)
-        ids, card = upgrade(
-            args.task, args.from_version, root, out_root, args.card or "<card>", args.scale
-        )
-    except (KeyError, ValueError, OSError) as err:
-        message = err.args[0] if isinstance(err, KeyError) and err.args else err
-        parser.exit(2, f"{parser.prog}: error: {message}\n")
-    if args.card:
-        Path(args.card).write_text(card)
-    print("wrote " + ", ".join(ids.values()))
-    return 0
+    parser.set_defaults(func=_upgrade)
+    return run_command(parser, parser.parse_args())
 
 
 if __name__ == "__main__":

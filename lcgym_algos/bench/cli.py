@@ -96,18 +96,19 @@ def _plan(jobs: Sequence[Job], protocol: Protocol) -> str:
         "| task | learner | D_E share | runs | s / run | core-h |",
         "|---|---|---:|---:|---:|---:|",
     ]
-    total, unknown = 0.0, []
+    total, unknown = 0.0, set()
     for (task, algo, fraction), runs in sorted(groups.items()):
         seconds = protocol.seconds_per_run(algo)
         if seconds is None:
-            unknown.append(algo)
-        hours = "–" if seconds is None else f"{runs * seconds / 3600:.2f}"
-        cost = "–" if seconds is None else f"{seconds:.0f}"
+            unknown.add(algo)
+            cost = hours = "–"
+        else:
+            total += runs * seconds / 3600
+            cost, hours = f"{seconds:.0f}", f"{runs * seconds / 3600:.2f}"
         lines.append(f"| {task} | {algo} | {fraction:g} | {runs} | {cost} | {hours} |")
-        total += 0.0 if seconds is None else runs * seconds / 3600
     lines.append(f"total: {total:.2f} core-hours, critics not counted (trained once per task)")
     if unknown:
-        lines.append(f"no [budget] entry, not counted: {', '.join(sorted(set(unknown)))}")
+        lines.append(f"no [budget] entry, not counted: {', '.join(sorted(unknown))}")
     return "\n".join(lines) + "\n"
 
 
