@@ -95,7 +95,8 @@ def load_scarcity_records(out: str | Path, protocol: str) -> list[dict]:
 
 def scarcity_table(records: list[dict]) -> str:
     """Markdown: success per (task, D_E fraction, learner) — mean, 95% t-interval over seeds,
-    n — and the paired difference to BC of the same seeds with its interval and verdict."""
+    n — and the paired difference to BC of the same seeds with its interval and verdict; then,
+    per task and learner, the paired differences of every scarce share (< 1) pooled."""
 
     groups: dict[tuple[str, float], list[dict]] = defaultdict(list)
     for record in records:
@@ -126,7 +127,28 @@ def scarcity_table(records: list[dict]) -> str:
                 f"| {task} | {fraction:g} | {algo} | {n} | {mean:.1f} | {ci} | {delta} | {dci} "
                 f"| {verdict} |"
             )
+    for pooled in pooled_scarce_pairs(records):
+        bounds = pooled.interval()
+        dci = "–" if bounds is None else f"[{bounds[0]:+.1f}, {bounds[1]:+.1f}]"
+        lines.append(
+            f"| {pooled.task} | < 1, pooled | {pooled.algo} | {len(pooled.differences)} | – | – "
+            f"| {pooled.mean:+.1f} | {dci} | {pooled.verdict} |"
+        )
     return "\n".join(lines) + "\n"
+
+
+def pooled_scarce_pairs(records: list[dict]) -> list[Paired]:
+    """Per (task, learner), the paired differences to BC of all shares below 1 together: one
+    (share, seed) pair per run, each its own training run on its own D_E subset."""
+    diffs: dict[tuple[str, str], list[float]] = defaultdict(list)
+    for fraction in sorted({float(r["expert_fraction"]) for r in records} - {1.0}):
+        share = [r for r in records if float(r["expert_fraction"]) == fraction]
+        for pair in paired(share):
+            if pair.baseline == "bc":
+                diffs[pair.task, pair.algo] += pair.differences
+    order = {a: i for i, a in enumerate(_ordered({a for _, a in diffs}))}
+    keys = sorted(diffs, key=lambda key: (key[0], order[key[1]]))
+    return [Paired(task, algo, "bc", tuple(diffs[task, algo])) for task, algo in keys]
 
 
 def plot_scarcity(records: list[dict], out_dir: str | Path) -> Path:

@@ -340,7 +340,11 @@ def test_data_scarcity_runs_keep_whole_expert_episodes_apart_from_the_main_table
     tiny_root, tmp_path, protocol_file
 ):
     from lcgym_algos import load_task_data
-    from lcgym_algos.bench.report import load_scarcity_records, scarcity_table
+    from lcgym_algos.bench.report import (
+        load_scarcity_records,
+        pooled_scarce_pairs,
+        scarcity_table,
+    )
 
     out = str(tmp_path / "bench")
     with pytest.raises(ValueError, match="expert fractions"):
@@ -358,6 +362,12 @@ def test_data_scarcity_runs_keep_whole_expert_episodes_apart_from_the_main_table
     assert len(half) == 4 and {r["expert_episodes"] for r in half} == {round(episodes / 2)}
     text = scarcity_table(records)
     assert "| boxclose | 0.5 | lc-bc-reward | 2 |" in text and "| boxclose | 1 | bc | 2 |" in text
+    (pooled,) = pooled_scarce_pairs(records)  # the 0.5 share's two seeds; fraction 1 left out
+    by = {(r["algo"], r["seed"]): r["success"] for r in half}
+    assert pooled.algo == "lc-bc-reward" and pooled.differences == tuple(
+        100.0 * (by["lc-bc-reward", s] - by["bc", s]) for s in (0, 1)
+    )
+    assert "| boxclose | < 1, pooled | lc-bc-reward | 2 |" in text
     assert bench_main(["scarcity", "--protocol", str(protocol_file), "--out", out,
                        "--dest", str(tmp_path / "plots")]) == 0  # fmt: skip
     assert (tmp_path / "plots" / "scarcity.png").exists()
