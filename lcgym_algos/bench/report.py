@@ -119,20 +119,16 @@ def scarcity_table(records: list[dict]) -> str:
             pair = pairs.get(algo)
             delta, dci, verdict = "–", "–", ""
             if pair is not None:
-                bounds = pair.interval()
-                delta = f"{pair.mean:+.1f}"
-                dci = "–" if bounds is None else f"[{bounds[0]:+.1f}, {bounds[1]:+.1f}]"
+                delta, dci = f"{pair.mean:+.1f}", pair.interval_text()
                 verdict = pair.verdict
             lines.append(
                 f"| {task} | {fraction:g} | {algo} | {n} | {mean:.1f} | {ci} | {delta} | {dci} "
                 f"| {verdict} |"
             )
     for pooled in pooled_scarce_pairs(records):
-        bounds = pooled.interval()
-        dci = "–" if bounds is None else f"[{bounds[0]:+.1f}, {bounds[1]:+.1f}]"
         lines.append(
             f"| {pooled.task} | < 1, pooled | {pooled.algo} | {len(pooled.differences)} | – | – "
-            f"| {pooled.mean:+.1f} | {dci} | {pooled.verdict} |"
+            f"| {pooled.mean:+.1f} | {pooled.interval_text()} | {pooled.verdict} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -232,6 +228,11 @@ class Paired:
         """Paired-t interval of the mean difference; None below two seeds."""
         half = t_half_width(self.differences, level)
         return None if half is None else (self.mean - half, self.mean + half)
+
+    def interval_text(self) -> str:
+        """The 95% interval as ``[-1.2, +3.4]`` (points), ``–`` below two seeds."""
+        bounds = self.interval()
+        return "–" if bounds is None else f"[{bounds[0]:+.1f}, {bounds[1]:+.1f}]"
 
     @property
     def p_value(self) -> float:
@@ -335,8 +336,7 @@ def render_paired(rows: list[Paired]) -> str:
     adjusted = dict(zip(map(id, testable), holm([r.p_value for r in testable]), strict=True))
     for r in rows:
         p_holm = f"{adjusted[id(r)]:.3f}" if id(r) in adjusted else "–"
-        bounds = r.interval()
-        ci = "–" if bounds is None else f"[{bounds[0]:+.1f}, {bounds[1]:+.1f}]"
+        ci = r.interval_text()
         better = sum(d > 0 for d in r.differences)
         worse = sum(d < 0 for d in r.differences)
         acc = "–" if r.accuracy is None else f"{r.accuracy:.3f}"
