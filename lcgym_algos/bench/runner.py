@@ -2,7 +2,8 @@
 
 A record holds the config, package versions, git commit, dataset ids and hashes, per-episode
 evaluation results, the training history and the wall time. Runs whose record exists are
-skipped, so ``lcgym-bench run`` resumes where it stopped.
+skipped, so ``lcgym-bench run`` resumes where it stopped; a record whose config is not the
+one the protocol now gives is refused (:func:`check_records`), not silently kept.
 """
 
 from __future__ import annotations
@@ -400,6 +401,84 @@ def shared_critic(
     return critic, path, reused, report
 
 
+def job_overrides(job: Job, protocol: Protocol) -> tuple[dict[str, Any], int]:
+    """The config overrides of one run (protocol, then the job's own) and its evaluation
+    interval in updates (0: evaluate only at the end); checkpoints follow evaluations."""
+    overrides = {**protocol.overrides(job.algo, job.task), **dict(job.extra)}
+    every = int(overrides.get("eval_every", protocol.eval_every))  # an algo's own wins
+    if every:
+        overrides["eval_every"] = every
+    overrides["checkpoint_every"] = every
+    return overrides, every
+
+
+def job_config(job: Job) -> dict[str, Any]:
+    """The resolved learner config a run of ``job`` trains with (as in its record)."""
+    from lcgym_algos.config import make_config
+
+    overrides, _ = job_overrides(job, load_protocol(job.protocol))
+    return make_config(job.algo, task=job.task, seed=job.seed, **overrides).to_dict()
+
+
+RUN_MECHANICS = frozenset({"checkpoint_every", "log_every"})
+"""Config fields that do not change what a run learns (resumes are bit-identical)."""
+
+
+def config_changes(recorded: Any, current: Any, prefix: str = "") -> list[str]:
+    """Fields whose value differs between a record's config and the current one, as
+    ``field: recorded -> current``. Not changes: fields on one side only (added or retired
+    since the record was written), :data:`RUN_MECHANICS`, and sequences the current config
+    leaves empty for the learner to fill in from the data (a record holds the filled value)."""
+    if isinstance(recorded, dict) and isinstance(current, dict):
+        return [
+            change
+            for key in sorted((recorded.keys() & current.keys()) - RUN_MECHANICS)
+            for change in config_changes(recorded[key], current[key], f"{prefix}{key}.")
+        ]
+    if isinstance(current, list | tuple) and not current and isinstance(recorded, list):
+        return []
+    if recorded != current and not _same_number(recorded, current):
+        return [f"{prefix.rstrip('.')}: {recorded!r} -> {current!r}"]
+    return []
+
+
+def _same_number(a: Any, b: Any) -> bool:
+    # JSON turns tuples into lists and may write 1.0 as 1
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(
+            x == y or _same_number(x, y) for x, y in zip(a, b, strict=True)
+        )
+    numbers = (int, float)
+    return isinstance(a, numbers) and isinstance(b, numbers) and float(a) == float(b)
+
+
+class StaleRecordError(ValueError):
+    """A run's record was trained with a config other than the one its protocol gives now."""
+
+
+def check_records(jobs: Iterable[Job]) -> None:
+    """Refuse records whose config differs from the job's (e.g. after a protocol change);
+    one line names each stale record and its changed fields."""
+    stale = []
+    for job in jobs:
+        recorded = json.loads(job.record_path.read_text()).get("config", {})
+        changes = config_changes(recorded, job_config(job))
+        if changes:
+            stale.append(f"{job.record_path} ({'; '.join(changes)})")
+    if stale:
+        shown = " | ".join(stale[:SHOWN_STALE])
+        more = f" and {len(stale) - SHOWN_STALE} more" if len(stale) > SHOWN_STALE else ""
+        raise StaleRecordError(
+            f"{len(stale)} record(s) were trained with another config than their protocol "
+            f"gives now: {shown}{more}; move them to an archive folder to rerun them, "
+            "or use another --out"
+        )
+
+
+SHOWN_STALE = 5
+"""Stale records named in the error line (the rest are counted)."""
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """Train and evaluate one (task, algo, seed); writes and returns its record.
 
@@ -418,7 +497,7 @@ def run_job(job: Job) -> dict[str, Any]:
     commit = git_commit()
     protocol = load_protocol(job.protocol)
     started = time.perf_counter()
-    overrides = {**protocol.overrides(job.algo, job.task), **dict(job.extra)}
+    overrides, every = job_overrides(job, protocol)
     learner = make_learner(job.algo, task=job.task, seed=job.seed, **overrides)
     expert = load_task_data(job.task, "expert", job.root)
     general = load_task_data(job.task, "general", job.root)
@@ -438,9 +517,6 @@ def run_job(job: Job) -> dict[str, Any]:
             "report": critic_rep,
         }
     evaluator: Any = None
-    every = int(overrides.get("eval_every", protocol.eval_every))  # an algo's own wins
-    if every:
-        learner.config.eval_every = every
     if protocol.uses_endpoint:
         n = len(policy_expert if learner.epoch_data == "expert" else general)
         evaluator = EndpointEvaluator(protocol, learner.total_steps(n), every)
@@ -449,7 +525,6 @@ def run_job(job: Job) -> dict[str, Any]:
     # a killed run resumes from its last evaluation (checkpoints next to the record)
     checkpoint_dir = job.record_path.with_suffix(".ckpt")
     resumed = (checkpoint_dir / "checkpoint.pt").exists()
-    learner.config.checkpoint_every = every
     learner.fit(
         policy_expert, general, evaluator=evaluator, checkpoint_dir=checkpoint_dir, progress=False
     )
@@ -509,7 +584,8 @@ def make_jobs(
     critics: str | None = None,
     expert_fractions: Sequence[float] = (1.0,),
 ) -> list[Job]:
-    """Seed-major job list; runs whose record exists are dropped.
+    """Seed-major job list; runs whose record exists are dropped, after checking that the
+    record's config is the one the protocol gives now (:class:`StaleRecordError` if not).
 
     ``critics``: folder of trained critics shared across runs (default ``<out>/critics``).
     ``expert_fractions``: shares of the D_E episodes (data-scarcity runs; 1.0 = the main
@@ -530,6 +606,7 @@ def make_jobs(
         for t in tasks
         for a in algos
     ]
+    check_records(job for job in jobs if job.record_path.exists())
     return [job for job in jobs if not job.record_path.exists()]
 
 

@@ -501,3 +501,25 @@ def test_a_dry_run_lists_what_is_left_with_its_core_hours_and_runs_nothing(tmp_p
     assert "| boxclose | lc-bc-reward | 1 | 3 | – | – |" in text
     assert "total: 0.30 core-hours" in text and "not counted: lc-bc-reward" in text
     assert not out.exists()  # no datasets checked, nothing written
+
+
+def test_a_record_trained_with_another_config_is_refused_not_skipped(tmp_path, capsys):
+    from lcgym_algos.bench.runner import StaleRecordError, job_config
+
+    path, out = tmp_path / "test.toml", tmp_path / "bench"
+    path.write_text(PROTOCOL)
+    (job,) = make_jobs(["boxclose"], ["bc"], [0], str(path), str(out))
+    recorded = job_config(job)
+    recorded.pop("hidden")  # a field added to the config after the record was written
+    recorded["checkpoint_every"] = 0  # run mechanics: not a change of what was learned
+    job.record_path.parent.mkdir(parents=True)
+    job.record_path.write_text(json.dumps({"config": recorded}))
+    assert make_jobs(["boxclose"], ["bc"], [0], str(path), str(out)) == []
+    path.write_text(PROTOCOL.replace("steps = 8\nhidden = [16]\n[algos.lc", "steps = 9\n[algos.lc"))
+    with pytest.raises(StaleRecordError, match=r"seed0\.json \(steps: 8 -> 9\)"):
+        make_jobs(["boxclose"], ["bc"], [0], str(path), str(out))
+    argv = ["run", "--tasks", "boxclose", "--algos", "bc", "--num-seeds", "1", "--dry-run"]
+    with pytest.raises(SystemExit) as exit_:
+        bench_main([*argv, "--protocol", str(path), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and err.count("\n") == 1 and "steps: 8 -> 9" in err

@@ -105,3 +105,14 @@ def test_resume_of_a_learner_owned_update_is_exact(tiny_data, tmp_path):
     assert dataclasses.asdict(resumed.config) == dataclasses.asdict(full.config) | {
         "checkpoint_every": 3
     }
+
+
+def test_a_checkpoint_of_another_config_is_refused_with_the_changed_field(tiny_data, tmp_path):
+    expert, general = tiny_data
+    _learner(9, checkpoint_every=3).fit(
+        expert, general, steps=3, checkpoint_dir=tmp_path, progress=False
+    )
+    with pytest.raises(ValueError, match=r"different config \(lr: 0\.001 -> 0\.01\)"):
+        _learner(9, checkpoint_every=3, lr=1e-2).fit(
+            expert, general, checkpoint_dir=tmp_path, progress=False
+        )
