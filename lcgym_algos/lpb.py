@@ -7,7 +7,7 @@ version: LPB works on image latents; here the "latent" is the normalised state i
   dynamics model f(s, a) = s + Δ(s, a) (MLP on normalised (s, a)) fitted on D_G by the mean
   squared error of s_{t+1} (the paper's dynamics batch, learning rate and epochs).
 * Acting: the DP samples its plan; the first ``action_horizon`` actions (those executed) are
-  then refined by ``refine_steps`` gradient steps (Adam, ``refine_lr``) on
+  then refined by ``refine_steps`` gradient steps (``refine_optimizer``, ``refine_lr``) on
   Σ_j [min_i ‖f(ŝ_j, a_j) − s^E_i‖² + ``anchor`` ‖a_j − a_j^DP‖²], ŝ_0 = s_t and
   ŝ_{j+1} = f(ŝ_j, a_j): each predicted next state is pulled to its nearest expert state
   (the barrier), the anchor keeps the action near the DP's, and actions stay in [−1, 1].
@@ -45,6 +45,9 @@ class LPBConfig(DPConfig):
         refine_steps: gradient steps on each executed action at evaluation (0: plain DP).
         refine_lr: their Adam step size (normalised action units).
         anchor: weight of ‖a − a^DP‖² in the refinement objective.
+        refine_optimizer: ``"adam"`` (its first steps move every coordinate by about
+            ``refine_lr`` whatever the gradient's size) or ``"sgd"`` (steps in proportion
+            to the gradient).
     """
 
     dynamics_hidden: tuple[int, ...] = (256, 256)
@@ -53,6 +56,10 @@ class LPBConfig(DPConfig):
     refine_steps: int = 10
     refine_lr: float = 0.05
     anchor: float = 1.0
+    refine_optimizer: str = "adam"
+
+
+REFINE_OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD}
 
 
 class Dynamics(nn.Module):
@@ -85,8 +92,13 @@ class LPBLearner(DPLearner):
     data_needs = ("expert", "dataset")
 
     def build(self, obs_dim: int, act_dim: int) -> None:
-        super().build(obs_dim, act_dim)
         config = self.config
+        if config.refine_optimizer not in REFINE_OPTIMIZERS:
+            raise ValueError(
+                f"refine_optimizer must be one of {sorted(REFINE_OPTIMIZERS)}, "
+                f"got {config.refine_optimizer!r}"
+            )
+        super().build(obs_dim, act_dim)
         self.dynamics = init_weights(
             Dynamics(obs_dim, act_dim, config.dynamics_hidden), self.critic_generator
         )
@@ -133,7 +145,7 @@ class LPBLearner(DPLearner):
         horizon = min(config.action_horizon, plan.shape[1])
         base = plan[:, :horizon].detach()
         actions = base.clone().requires_grad_(True)
-        optimizer = torch.optim.Adam([actions], lr=config.refine_lr)
+        optimizer = REFINE_OPTIMIZERS[config.refine_optimizer]([actions], lr=config.refine_lr)
         with torch.enable_grad():
             for _ in range(config.refine_steps):
                 state, objective = obs[:, -1], 0.0

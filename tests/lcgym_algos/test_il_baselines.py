@@ -67,8 +67,9 @@ def test_ilid_rollback_weights_decay_before_each_selected_step():
     assert weights.tolist() == [0.0, 0.25, 0.5, 1.0, 0.25, 0.5, 1.0]
 
 
-def test_lpb_refinement_pulls_predicted_states_toward_the_experts(tiny_data):
-    learner, _, _ = _trained("lpb-offline", tiny_data, 200)
+@pytest.mark.parametrize("optimizer", ["adam", "sgd"])
+def test_lpb_refinement_pulls_predicted_states_toward_the_experts(optimizer, tiny_data):
+    learner, _, _ = _trained("lpb-offline", tiny_data, 200, refine_optimizer=optimizer)
     expert = tiny_data[0]
     obs = learner.normalizer.obs(expert.obs[:32])[:, None]
     refined = learner.plan(obs)[:, 0]
@@ -79,6 +80,11 @@ def test_lpb_refinement_pulls_predicted_states_toward_the_experts(tiny_data):
         gap_refined = dynamics.barrier(dynamics(obs[:, -1], refined)).mean()
         gap_plain = dynamics.barrier(dynamics(obs[:, -1], plain)).mean()
     assert gap_refined < gap_plain
+
+
+def test_lpb_refuses_an_unknown_refinement_optimizer(tiny_data):
+    with pytest.raises(ValueError, match="refine_optimizer must be one of"):
+        _trained("lpb-offline", tiny_data, 1, refine_optimizer="lbfgs")
 
 
 def test_demodice_keeps_nu_of_terminal_states_in_line(tiny_data):
