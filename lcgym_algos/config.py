@@ -175,6 +175,37 @@ FRACTIONS = {"holdout": (0.0, 1.0, False), "ema_max_decay": (0.0, 1.0, True)}
 """Fields in [low, high) (or [low, high] with the flag)."""
 
 
+def config_changes(
+    saved: Any, current: Any, prefix: str = "", ignore: frozenset[str] = frozenset()
+) -> list[str]:
+    """Fields whose value differs between a saved config (a record's, a checkpoint's) and the
+    current one, as ``field: saved -> current``. Not changes: fields on one side only (added
+    or retired since it was saved), the ``ignore`` fields, and sequences the current config
+    leaves empty for the learner to fill in from the data (the saved one holds the filled
+    value)."""
+    if isinstance(saved, dict) and isinstance(current, dict):
+        return [
+            change
+            for key in sorted((saved.keys() & current.keys()) - ignore)
+            for change in config_changes(saved[key], current[key], f"{prefix}{key}.", ignore)
+        ]
+    if isinstance(current, list | tuple) and not current and isinstance(saved, list):
+        return []
+    if saved != current and not _same_value(saved, current):
+        return [f"{prefix.rstrip('.')}: {saved!r} -> {current!r}"]
+    return []
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    # JSON turns tuples into lists and may write 1.0 as 1
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(
+            x == y or _same_value(x, y) for x, y in zip(a, b, strict=True)
+        )
+    numbers = (int, float)
+    return isinstance(a, numbers) and isinstance(b, numbers) and float(a) == float(b)
+
+
 def check_config(config: Any) -> None:
     """Every numeric field finite and in range, every size tuple of positive integers; a
     ValueError names the first field that is not."""

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from tqdm.auto import tqdm
 
+from lcgym_algos.config import config_changes
 from lcgym_algos.data import Normalizer, TransitionData
 from lcgym_algos.sampling import BatchSampler, epochs_to_steps
 from lcgym_algos.schedule import set_learning_rates
@@ -282,12 +283,10 @@ def restore(learner: Learner, path: Path) -> dict[str, Any]:
             f"checkpoint {path} is unreadable ({err.__class__.__name__}); "
             "delete it to train from the start"
         ) from err
-    saved, current = state["config"], learner.config.to_dict()
-    if saved != current:
-        fields = sorted(k for k in {*saved, *current} if saved.get(k) != current.get(k))
-        changes = "; ".join(f"{k}: {saved.get(k)!r} -> {current.get(k)!r}" for k in fields)
+    changes = config_changes(state["config"], learner.config.to_dict())
+    if changes:  # a field added to the config since the checkpoint is not a change
         raise ValueError(
-            f"checkpoint {path} was written with a different config ({changes}); "
+            f"checkpoint {path} was written with a different config ({'; '.join(changes)}); "
             "use another --out or delete the checkpoint"
         )
     learner.load_state(state)

@@ -27,6 +27,7 @@ from typing import Any
 import torch
 
 from lcgym.core.task import get_task
+from lcgym_algos.config import config_changes, make_config
 
 PACKAGES = ("lcgym", "torch", "numpy", "gymnasium", "metaworld", "mujoco", "minari", "transformers")
 
@@ -414,46 +415,16 @@ def job_overrides(job: Job, protocol: Protocol) -> tuple[dict[str, Any], int]:
 
 def job_config(job: Job) -> dict[str, Any]:
     """The resolved learner config a run of ``job`` trains with (as in its record)."""
-    from lcgym_algos.config import make_config
-
     overrides, _ = job_overrides(job, load_protocol(job.protocol))
     return make_config(job.algo, task=job.task, seed=job.seed, **overrides).to_dict()
 
 
-RUN_MECHANICS = frozenset({"checkpoint_every", "log_every"})
-"""Config fields that do not change what a run learns (resumes are bit-identical)."""
-
-
-def config_changes(recorded: Any, current: Any, prefix: str = "") -> list[str]:
-    """Fields whose value differs between a record's config and the current one, as
-    ``field: recorded -> current``. Not changes: fields on one side only (added or retired
-    since the record was written), :data:`RUN_MECHANICS`, and sequences the current config
-    leaves empty for the learner to fill in from the data (a record holds the filled value)."""
-    if isinstance(recorded, dict) and isinstance(current, dict):
-        return [
-            change
-            for key in sorted((recorded.keys() & current.keys()) - RUN_MECHANICS)
-            for change in config_changes(recorded[key], current[key], f"{prefix}{key}.")
-        ]
-    if isinstance(current, list | tuple) and not current and isinstance(recorded, list):
-        return []
-    if recorded != current and not _same_number(recorded, current):
-        return [f"{prefix.rstrip('.')}: {recorded!r} -> {current!r}"]
-    return []
-
-
-def _same_number(a: Any, b: Any) -> bool:
-    # JSON turns tuples into lists and may write 1.0 as 1
-    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
-        return len(a) == len(b) and all(
-            x == y or _same_number(x, y) for x, y in zip(a, b, strict=True)
-        )
-    numbers = (int, float)
-    return isinstance(a, numbers) and isinstance(b, numbers) and float(a) == float(b)
-
-
 class StaleRecordError(ValueError):
     """A run's record was trained with a config other than the one its protocol gives now."""
+
+
+RUN_MECHANICS = frozenset({"checkpoint_every", "log_every"})
+"""Config fields that do not change what a run learns (resumes are bit-identical)."""
 
 
 def check_records(jobs: Iterable[Job]) -> None:
@@ -462,7 +433,7 @@ def check_records(jobs: Iterable[Job]) -> None:
     stale = []
     for job in jobs:
         recorded = json.loads(job.record_path.read_text()).get("config", {})
-        changes = config_changes(recorded, job_config(job))
+        changes = config_changes(recorded, job_config(job), ignore=RUN_MECHANICS)
         if changes:
             stale.append(f"{job.record_path} ({'; '.join(changes)})")
     if stale:

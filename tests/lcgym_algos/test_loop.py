@@ -116,3 +116,11 @@ def test_a_checkpoint_of_another_config_is_refused_with_the_changed_field(tiny_d
         _learner(9, checkpoint_every=3, lr=1e-2).fit(
             expert, general, checkpoint_dir=tmp_path, progress=False
         )
+    # a field added to the config after the checkpoint was written is not a change
+    path = tmp_path / "checkpoint.pt"
+    state = torch.load(path, weights_only=False)
+    del state["config"]["lc_group"]
+    torch.save(state, path)
+    resumed = _learner(9, checkpoint_every=3)
+    resumed.fit(expert, general, checkpoint_dir=tmp_path, progress=False)
+    assert resumed.step == 9 and resumed.history[0]["step"] == 1
