@@ -146,6 +146,10 @@ class Learner(ABC):
             self.config.epochs, n, self.config.batch_size * self.config.grad_accum
         )
 
+    def last_stage_start(self, expert: TransitionData, general: TransitionData) -> int:
+        """Updates before the last training stage begins (0: the run is one stage)."""
+        return 0
+
     def lr_factor(self, update: int, horizon: int) -> float:
         """Schedule multiplier of the base learning rate at ``update`` of ``horizon``."""
         c = self.config

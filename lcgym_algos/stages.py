@@ -28,6 +28,7 @@ class PretrainThenFinetune:
 
     config: Any
     step: int
+    epoch_data: str
     expert_rows = 0
 
     def fit(self, expert: TransitionData, *args: Any, **kwargs: Any) -> list[dict[str, float]]:
@@ -48,6 +49,12 @@ class PretrainThenFinetune:
         if c.steps > 0:
             return c.steps
         return epochs_to_steps(c.epochs, n, c.batch_size * c.grad_accum) + self.finetune_steps()
+
+    def last_stage_start(self, expert: TransitionData, general: TransitionData) -> int:
+        """Updates before fine-tuning begins (the pretraining stage's length)."""
+        self.expert_rows = len(expert)
+        rows = len(expert if self.epoch_data == "expert" else general)  # as the loop counts
+        return max(0, self.total_steps(rows) - self.finetune_steps())
 
     def finetuning(self, general_rows: int) -> bool:
         """Whether update ``step + 1`` is in the fine-tuning stage."""

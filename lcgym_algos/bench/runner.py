@@ -116,11 +116,25 @@ class EndpointEvaluator:
     """
 
     def __init__(
-        self, protocol: Protocol, total: int, eval_every: int = 0, n_envs: int = 10
+        self,
+        protocol: Protocol,
+        total: int,
+        eval_every: int = 0,
+        n_envs: int = 10,
+        last_stage_start: int = 0,
     ) -> None:
         every = eval_every or protocol.eval_every
         steps = sorted({*range(every, total + 1, every), total})
         self.endpoint_steps = steps[-protocol.endpoint_evals :]
+        if self.endpoint_steps[0] <= last_stage_start:
+            # a staged learner (pretrain, then fine-tune) is reported on its last stage only
+            k = len(self.endpoint_steps)
+            most = (total - last_stage_start - 1) // max(1, k - 1)
+            raise ValueError(
+                f"the endpoint evaluations (updates {self.endpoint_steps}) begin before the "
+                f"last training stage (updates {last_stage_start + 1}-{total}); give this "
+                f"learner an eval_every of at most {most} in the protocol"
+            )
         self.episodes = protocol.episodes
         self.final_episodes = protocol.final_episodes or protocol.episodes
         self.n_envs = n_envs
@@ -490,7 +504,10 @@ def run_job(job: Job) -> dict[str, Any]:
     evaluator: Any = None
     if protocol.uses_endpoint:
         n = len(policy_expert if learner.epoch_data == "expert" else general)
-        evaluator = EndpointEvaluator(protocol, learner.total_steps(n), every)
+        start = learner.last_stage_start(policy_expert, general)
+        evaluator = EndpointEvaluator(
+            protocol, learner.total_steps(n), every, last_stage_start=start
+        )
     elif every:
         evaluator = make_evaluator(protocol.episodes)
     # a killed run resumes from its last evaluation (checkpoints next to the record)

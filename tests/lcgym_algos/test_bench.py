@@ -99,6 +99,32 @@ def test_endpoint_protocol_reports_the_mean_of_the_last_evaluations(tiny_root, t
     assert record["protocol_version"] == 1
 
 
+def test_staged_learners_are_reported_on_their_last_stage(tiny_data):
+    """TD3+BC and EDP pretrain on D_G, then fine-tune on D_E: every endpoint evaluation of a
+    packaged protocol lies in the fine-tuning stage, and one that does not is refused."""
+    from lcgym_algos import make_learner
+    from lcgym_algos.bench.runner import EndpointEvaluator, Job, job_overrides, packaged_protocols
+
+    expert, general = tiny_data
+    staged = [(p, a) for p in packaged_protocols() for a in ("td3+bc", "edp")]
+    checked = 0
+    for protocol, algo in staged:
+        spec = load_protocol(protocol)
+        if not spec.uses_endpoint:  # one final evaluation, after the last stage
+            continue
+        checked += 1
+        overrides, every = job_overrides(Job("boxclose", algo, 0, protocol, "-"), spec)
+        learner = make_learner(algo, task="boxclose", seed=0, **overrides)
+        start = learner.last_stage_start(expert, general)
+        total = learner.total_steps(len(general))
+        assert 0 < start < total, (protocol, algo)
+        evaluator = EndpointEvaluator(spec, total, every, last_stage_start=start)
+        assert evaluator.endpoint_steps[0] > start, (protocol, algo)
+    assert checked >= 2
+    with pytest.raises(ValueError, match="begin before the last training stage"):
+        EndpointEvaluator(load_protocol("cpu-v2"), 6000, 500, last_stage_start=5000)
+
+
 def test_runs_write_records_and_resume(tiny_root, tmp_path, protocol_file):
     out = str(tmp_path / "bench")
     jobs = make_jobs(
