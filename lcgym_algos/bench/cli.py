@@ -115,6 +115,7 @@ def _plan(jobs: Sequence[Job], protocol: Protocol) -> str:
 def _table(args: argparse.Namespace) -> int:
     from lcgym_algos.bench.report import (
         load_records,
+        offline_rl_comparisons,
         paired,
         render,
         render_paired,
@@ -129,12 +130,14 @@ def _table(args: argparse.Namespace) -> int:
         )
     # Table 3 ranks every row of a column together; the others rank within a family
     text = render(summarise(records), args.format, by_family=args.kind != "offline-rl")
-    pairs = paired(records) if args.kind != "offline-rl" else []
+    if args.kind == "offline-rl":
+        pairs = paired(records, offline_rl_comparisons({r["algo"] for r in records}))
+        heading = "against LC-BC, or LC-DP for the diffusion family"
+    else:
+        pairs = paired(records)
+        heading = "against the critic-free learner, then language vs reward / classifier"
     if args.format == "md" and pairs:
-        text += (
-            "\nPaired differences (same seeds; against the critic-free learner, then "
-            "language vs reward / classifier):\n\n"
-        )
+        text += f"\nPaired differences (same seeds; {heading}):\n\n"
         text += render_paired(pairs)
     if args.write:
         kind = "" if args.kind == "all" else f", table {args.kind!r}"

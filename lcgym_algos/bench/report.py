@@ -281,6 +281,17 @@ def comparisons(algos: set[str]) -> list[tuple[str, str]]:
     return pairs
 
 
+def offline_rl_comparisons(algos: set[str]) -> list[tuple[str, str]]:
+    """(method, baseline) pairs of Table 3: each critic-free learner against the paper's LC
+    learner of its kind, LC-DP for the diffusion family (EDP), LC-BC for the others."""
+    pairs = []
+    for algo in sorted(algos):
+        base = "lc-dp" if family(algo) == "dp" else "lc-bc"
+        if critic_kind(algo) is None and base in algos:
+            pairs.append((algo, base))
+    return pairs
+
+
 def paired(records: list[dict], pairs: list[tuple[str, str]] | None = None) -> list[Paired]:
     """Per task, each (method, baseline) of ``pairs`` (default :func:`comparisons`) on the
     seeds both have (same seed = same initial weights and batches: a paired design)."""

@@ -336,6 +336,26 @@ def test_table_kinds_follow_the_registry_tables():
     assert "71.6 ± 5.2" in rows["edp"] and "10.0 ± 10.3" in rows["cql"]  # the paper's Table 3
 
 
+def test_table_3_pairs_each_offline_rl_learner_with_the_lc_learner_of_its_kind():
+    from lcgym_algos.bench.report import offline_rl_comparisons, paired
+
+    algos = {"lc-bc", "lc-dp", "lc-bc-reward", "cql", "td3+bc", "edp"}
+    assert offline_rl_comparisons(algos) == [
+        ("cql", "lc-bc"),
+        ("edp", "lc-dp"),
+        ("td3+bc", "lc-bc"),
+    ]
+    assert offline_rl_comparisons({"cql", "edp"}) == []  # no LC learner recorded yet
+    records = [
+        {"task": "sweep", "algo": a, "seed": seed, "success": v + 0.01 * seed, "critic": None}
+        for a, v in [("lc-bc", 0.9), ("cql", 0.1)]
+        for seed in range(3)
+    ]
+    (row,) = paired(records, offline_rl_comparisons({"lc-bc", "cql"}))
+    assert (row.algo, row.baseline) == ("cql", "lc-bc")
+    assert row.differences == pytest.approx((-80.0, -80.0, -80.0))
+
+
 def test_paired_differences_use_common_seeds_and_say_undecided_when_the_interval_holds_zero():
     from lcgym_algos.bench.report import paired, render_paired
 
