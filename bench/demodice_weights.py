@@ -18,7 +18,7 @@ import argparse
 import numpy as np
 import torch
 
-from lcgym.cli import run_command
+from lcgym.cli import add_root_argument, run_command
 from lcgym.data.verify import read_episodes
 from lcgym_algos.api import load_learner
 from lcgym_algos.data import TransitionData
@@ -73,7 +73,7 @@ def _report(args: argparse.Namespace) -> int:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("model", help="a saved DemoDICE learner (lcgym train --out DIR: DIR/model)")
-    parser.add_argument("--root", help="Minari datasets folder (default: as lcgym's --root)")
+    add_root_argument(parser)
     parser.set_defaults(func=_report)
     return run_command(parser, parser.parse_args())
 

@@ -30,7 +30,7 @@ from typing import Any
 
 import torch
 
-from lcgym.cli import run_command
+from lcgym.cli import add_root_argument, run_command
 from lcgym_algos import evaluate, load_task_data
 from lcgym_algos.api import load_learner, make_learner
 from lcgym_algos.config import flatten
@@ -125,6 +125,12 @@ def action_effects(learner: LPBLearner, root: str | None, rows: int, seed: int) 
     }
 
 
+def markdown(header: list[str], rows: list[list[str]]) -> str:
+    """A markdown table, the first column left-aligned and the others right-aligned."""
+    lines = ["| " + " | ".join(header) + " |", "|---" + "|---:" * (len(header) - 1) + "|"]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in rows])
+
+
 def _report(args: argparse.Namespace) -> int:
     learner = load(args.model, args.root, args.finish)
     if args.save:
@@ -133,36 +139,34 @@ def _report(args: argparse.Namespace) -> int:
         if getattr(args, field) is not None:
             setattr(learner.config, field, getattr(args, field))
     steps = [int(s) for s in args.refine_steps.split(",")]
+    config = learner.config
     print(
-        f"{learner.task.name}, update {learner.step}, refine_lr {learner.config.refine_lr}, "
-        f"anchor {learner.config.anchor}, {args.episodes} episodes per row"
+        f"{learner.task.name}, update {learner.step}, refine_lr {config.refine_lr}, anchor "
+        f"{config.anchor}, {config.refine_optimizer}, {args.episodes} episodes per row\n"
     )
-    print("\n| refine_steps | success | paired Δ vs first row (95% CI) |\n|---:|---:|---|")
+    success = []
     for row in success_by_refinement(learner, steps, args.episodes):
         lo, hi = 100 * (row["delta"] - row["half"]), 100 * (row["delta"] + row["half"])
-        print(
-            f"| {row['refine_steps']} | {100 * row['success']:.1f} | "
-            f"{100 * row['delta']:+.1f} [{lo:+.1f}, {hi:+.1f}] |"
-        )
-    learner.config.refine_steps = max(steps)
+        interval = f"{100 * row['delta']:+.1f} [{lo:+.1f}, {hi:+.1f}]"
+        success.append([str(row["refine_steps"]), f"{100 * row['success']:.1f}", interval])
+    print(markdown(["refine_steps", "success", "paired Δ vs first row (95% CI)"], success))
+    config.refine_steps = max(steps)
     fx = action_effects(learner, args.root, args.rows, args.seed)
+    moves = ["moved", "dp_to_expert", "refined_to_expert", "dp_norm", "refined_norm"]
+    print(f"\nFirst executed action on {fx['rows']} D_E rows (normalised units):\n")
     print(
-        f"\nFirst executed action on {fx['rows']} D_E rows (normalised units, "
-        f"refine_steps {max(steps)}):\n"
+        markdown(
+            ["‖a_ref − a_DP‖", "‖a_DP − a_E‖", "‖a_ref − a_E‖", "‖a_DP‖", "‖a_ref‖"],
+            [[f"{fx[k]:.3f}" for k in moves]],
+        )
     )
+    barrier = [f"{fx['barrier'][k]:.4f}" for k in ("expert", "dp", "refined", "zero")]
+    print()
     print(
-        "| ‖a_ref − a_DP‖ | ‖a_DP − a_E‖ | ‖a_ref − a_E‖ | ‖a_DP‖ | ‖a_ref‖ |\n"
-        "|---:|---:|---:|---:|---:|"
-    )
-    print(
-        f"| {fx['moved']:.3f} | {fx['dp_to_expert']:.3f} | {fx['refined_to_expert']:.3f} | "
-        f"{fx['dp_norm']:.3f} | {fx['refined_norm']:.3f} |"
-    )
-    b = fx["barrier"]
-    print("\n| barrier of f(s, ·) | a_E | a_DP | a_ref | a = 0 |\n|---|---:|---:|---:|---:|")
-    print(
-        f"| mean min_i ‖f − s^E_i‖² | {b['expert']:.4f} | {b['dp']:.4f} | {b['refined']:.4f} "
-        f"| {b['zero']:.4f} |"
+        markdown(
+            ["barrier of f(s, ·)", "a_E", "a_DP", "a_ref", "a = 0"],
+            [["mean min_i ‖f − s^E_i‖²", *barrier]],
+        )
     )
     print(
         f"\ndynamics error on D_E ‖f(s, a_E) − s'‖²: {fx['model_error']:.4f}; "
@@ -174,7 +178,7 @@ def _report(args: argparse.Namespace) -> int:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("model", help="a saved LPB-Offline learner folder or a checkpoint.pt")
-    parser.add_argument("--root", help="Minari datasets folder (default: as lcgym's --root)")
+    add_root_argument(parser)
     parser.add_argument("--episodes", type=int, default=200, help="episodes per setting")
     parser.add_argument("--refine-steps", default="0,10", help="comma list; the first is the base")
     parser.add_argument("--rows", type=int, default=512, help="D_E rows for the action effects")
