@@ -43,7 +43,7 @@ class LPBConfig(DPConfig):
         dynamics_lr: its learning rate.
         dynamics_batch_size: its batch (from D_G).
         refine_steps: gradient steps on each executed action at evaluation (0: plain DP).
-        refine_lr: their Adam step size (normalised action units).
+        refine_lr: the refinement optimizer's step size (normalised action units).
         anchor: weight of ‖a − a^DP‖² in the refinement objective.
         refine_optimizer: ``"adam"`` (its first steps move every coordinate by about
             ``refine_lr`` whatever the gradient's size) or ``"sgd"`` (steps in proportion

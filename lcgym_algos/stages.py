@@ -50,20 +50,24 @@ class PretrainThenFinetune:
             return c.steps
         return epochs_to_steps(c.epochs, n, c.batch_size * c.grad_accum) + self.finetune_steps()
 
+    def pretrain_steps(self, total: int) -> int:
+        """Updates before fine-tuning begins, of ``total`` in all."""
+        return max(0, total - self.finetune_steps())
+
     def last_stage_start(self, expert: TransitionData, general: TransitionData) -> int:
         """Updates before fine-tuning begins (the pretraining stage's length)."""
         self.expert_rows = len(expert)
         rows = len(expert if self.epoch_data == "expert" else general)  # as the loop counts
-        return max(0, self.total_steps(rows) - self.finetune_steps())
+        return self.pretrain_steps(self.total_steps(rows))
 
     def finetuning(self, general_rows: int) -> bool:
         """Whether update ``step + 1`` is in the fine-tuning stage."""
-        return self.step >= max(0, self.total_steps(general_rows) - self.finetune_steps())
+        return self.step >= self.pretrain_steps(self.total_steps(general_rows))
 
     def lr_factor(self, update: int, horizon: int) -> float:
         """The schedule's multiplier within the stage of ``update`` (each stage its own run)."""
         c = self.config
-        start = max(0, horizon - self.finetune_steps())
+        start = self.pretrain_steps(horizon)
         if update >= start:
             return lr_factor(update - start, horizon - start, c.lr_schedule, c.warmup_steps)
         return lr_factor(update, start, c.lr_schedule, c.warmup_steps)

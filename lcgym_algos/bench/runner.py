@@ -489,6 +489,16 @@ def run_job(job: Job) -> dict[str, Any]:
     policy_expert = episode_fraction(
         expert, job.expert_fraction, stream_seed(job.seed, EXPERT_SUBSET_STREAM)
     )
+    # the evaluator first: a protocol it refuses fails before any critic trains
+    evaluator: Any = None
+    if protocol.uses_endpoint:
+        n = len(policy_expert if learner.epoch_data == "expert" else general)
+        start = learner.last_stage_start(policy_expert, general)
+        evaluator = EndpointEvaluator(
+            protocol, learner.total_steps(n), every, last_stage_start=start
+        )
+    elif every:
+        evaluator = make_evaluator(protocol.episodes)
     critic_info = None
     if learner.config.critic is not None:
         critic, critic_file, critic_reused, critic_rep = shared_critic(
@@ -501,15 +511,6 @@ def run_job(job: Job) -> dict[str, Any]:
             "seed": CRITIC_SEED,
             "report": critic_rep,
         }
-    evaluator: Any = None
-    if protocol.uses_endpoint:
-        n = len(policy_expert if learner.epoch_data == "expert" else general)
-        start = learner.last_stage_start(policy_expert, general)
-        evaluator = EndpointEvaluator(
-            protocol, learner.total_steps(n), every, last_stage_start=start
-        )
-    elif every:
-        evaluator = make_evaluator(protocol.episodes)
     # a killed run resumes from its last evaluation (checkpoints next to the record)
     checkpoint_dir = job.record_path.with_suffix(".ckpt")
     resumed = (checkpoint_dir / "checkpoint.pt").exists()
@@ -594,8 +595,9 @@ def make_jobs(
         for t in tasks
         for a in algos
     ]
-    check_records(job for job in jobs if job.record_path.exists())
-    return [job for job in jobs if not job.record_path.exists()]
+    done = [job.record_path.exists() for job in jobs]
+    check_records(job for job, finished in zip(jobs, done, strict=True) if finished)
+    return [job for job, finished in zip(jobs, done, strict=True) if not finished]
 
 
 def run_local(jobs: Sequence[Job], workers: int | None = None) -> list[dict[str, Any]]:
