@@ -5,6 +5,7 @@ lcgym bench table --protocol cpu --format md
 lcgym bench plot --protocol cpu --dest docs/results
 lcgym bench run --tasks boxclose --algos bc,lc-bc --expert-fractions 0.05,0.1,0.25,0.5 ...
 lcgym bench run --tasks boxclose,sweep --num-seeds 5 --dry-run   # what is left, in core-hours
+lcgym bench run --tasks boxclose --algos edp --seed-list 2 --out runs/ablation alpha=0
 lcgym bench scarcity --protocol cpu-v2 --out docs/results/bench --dest docs/results
 """
 
@@ -49,14 +50,28 @@ def _fractions(text: str) -> list[float]:
         raise ValueError(f"--expert-fractions: not a comma list of numbers: {text!r}") from None
 
 
+def _seeds(args: argparse.Namespace) -> list[int]:
+    """``--seed-list 2,4`` if given, else ``0 .. --num-seeds - 1``."""
+    if args.seed_list is None:
+        if args.num_seeds < 1:
+            raise ValueError(f"--num-seeds must be at least 1, got {args.num_seeds}")
+        return list(range(args.num_seeds))
+    try:
+        seeds = [int(x) for x in _names(args.seed_list, [], "seed-list")]
+    except ValueError:
+        raise ValueError(f"--seed-list: not a comma list of seeds: {args.seed_list!r}") from None
+    if min(seeds) < 0 or len(set(seeds)) < len(seeds):
+        raise ValueError(f"--seed-list: seeds must be distinct and >= 0, got {args.seed_list!r}")
+    return seeds
+
+
 def _run(args: argparse.Namespace) -> int:
     from lcgym.core.task import list_tasks
     from lcgym_algos import available_learners
     from lcgym_algos.bench.runner import ensure_datasets, load_protocol, make_jobs, run_local
     from lcgym_algos.cli import parse_overrides
 
-    if args.num_seeds < 1:
-        raise ValueError(f"--num-seeds must be at least 1, got {args.num_seeds}")
+    seeds = _seeds(args)
     protocol = load_protocol(args.protocol)
     tasks = _names(args.tasks, [t.name for t in list_tasks()], "tasks")
     algos = _names(args.algos, available_learners(), "algos")
@@ -64,7 +79,7 @@ def _run(args: argparse.Namespace) -> int:
     jobs = make_jobs(
         tasks,
         algos,
-        range(args.num_seeds),
+        seeds,
         args.protocol,
         args.out,
         args.root,
@@ -200,6 +215,7 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
         action=_DeprecatedSeeds,
         help="deprecated alias of --num-seeds",
     )
+    p.add_argument("--seed-list", help="only these seeds, e.g. 2,4 (instead of --num-seeds)")
     p.add_argument("--protocol", default="cpu-v2", help="cpu-v2 (default), cpu, paper, TOML")
     p.add_argument("--executor", choices=("local", "ray"), default="local")
     p.add_argument("--workers", type=int, help="local processes (default: CPU cores)")

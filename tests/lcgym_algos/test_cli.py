@@ -145,6 +145,10 @@ def test_bench_run_defaults_come_from_the_registries(monkeypatch, tmp_path, caps
     )
     assert "--seeds is deprecated" in capsys.readouterr().err
     assert sorted(job.seed for job in ran) == [0, 1, 2]
+    ran.clear()
+    argv = ["run", "--tasks", "sweep", "--algos", "bc", "--seed-list", "4,2", "--out", out]
+    assert bench_main(argv) == 0
+    assert [job.seed for job in ran] == [4, 2]
 
 
 @pytest.mark.parametrize(
@@ -153,6 +157,8 @@ def test_bench_run_defaults_come_from_the_registries(monkeypatch, tmp_path, caps
         (["run", "--algos", "nope", "--tasks", "boxclose"], "unknown algorithm 'nope'"),
         (["run", "--tasks", "hammerr", "--algos", "bc"], "unknown task 'hammerr'"),
         (["run", "--num-seeds", "0"], "--num-seeds must be at least 1"),
+        (["run", "--seed-list", "1,1"], "seeds must be distinct and >= 0"),
+        (["run", "--seed-list", "one"], "not a comma list of seeds"),
         (["run", "--protocol", "gpu9"], "unknown protocol 'gpu9'"),
         (["table"], "no records"),
         (["plot"], "no records"),
