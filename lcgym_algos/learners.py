@@ -189,6 +189,13 @@ register_learner(
     DTConfig,
     family="offline-RL",
     order=3,
-    tiny={"hidden": (32,), "batch_size": 16, "context_size": 4, "num_layers": 1, "lr": 1e-3},
+    tiny={
+        "hidden": (32,),
+        "batch_size": 16,
+        "context_size": 4,
+        "num_layers": 1,
+        "num_heads": 1,
+        "lr": 1e-3,
+    },
 )
 register_prefix(D3RLPY_PREFIX, d3rlpy_learner, family="offline-RL", order=100)

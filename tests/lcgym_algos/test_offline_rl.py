@@ -236,3 +236,36 @@ def test_prefixed_names_work_by_name_without_joining_the_registered_list():
     before = available_learners()
     assert learner_spec("d3rlpy:TD3Config").family == "offline-RL"
     assert available_learners() == before and "d3rlpy:TD3Config" not in before
+
+
+# the paper's "Model architectures" tables, DT rows: GPT2 hidden size, layers, attention heads
+PAPER_DT = {
+    "maze": (512, 6, 8),
+    "parking": (512, 6, 8),
+    "sweep": (512, 6, 8),
+    "boxclose": (512, 6, 8),
+    "blockpush": (1024, 6, 8),
+    "peginsert": (512, 6, 8),
+    "hammer": (128, 2, 4),
+    "relocate": (128, 4, 4),
+}
+
+
+@pytest.mark.parametrize("task", sorted(PAPER_DT))
+def test_the_task_files_give_dt_the_papers_transformer(task):
+    from lcgym_algos import make_config
+
+    width, layers, heads = PAPER_DT[task]
+    config = make_config("dt", task=task)
+    assert (config.hidden, config.num_layers, config.num_heads) == ((width,), layers, heads)
+
+
+def test_dt_builds_the_papers_transformer_at_its_width_and_depth(tiny_data):
+    expert, general = tiny_data
+    learner = make_learner("dt", task="boxclose", device="cpu", batch_size=4, context_size=2)
+    learner.fit(expert, general, steps=1, progress=False)
+    transformer = learner.modules()["transformer"]
+    blocks = [m for m in transformer.modules() if type(m).__name__ == "Block"]
+    attention = blocks[0].get_submodule("_attention")
+    assert len(blocks) == 6 and attention._num_heads == 8
+    assert transformer._action_embed.out_features == 512
