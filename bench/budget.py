@@ -3,7 +3,8 @@
     python bench/budget.py --protocol cpu-v2 --out docs/results/bench --seeds bc=10,lc-bc=5
 
 Per (task, learner): runs, mean wall seconds per run (``record["wall_time_s"]``: training +
-evaluations; runs with a cached critic), plus the critics' training seconds given with
+evaluations; runs with a cached critic, and not resumed from a checkpoint, whose wall time is
+only the part after the resume), plus the critics' training seconds given with
 ``--critic-s`` (measured by ``bench/critic_report.py``; once per task and critic). The total
 is the core-hours of the full table at the given seeds per learner (learners not listed:
 ``--default-seeds``), each run on one core.
@@ -19,6 +20,15 @@ import numpy as np
 from lcgym_algos.bench.report import load_records
 
 
+def run_walls(records: list[dict]) -> dict[tuple[str, str], list[float]]:
+    """Wall seconds of each whole run per (task, learner): no critic training, no resume."""
+    walls: dict[tuple[str, str], list[float]] = defaultdict(list)
+    for record in records:
+        if (record.get("critic") or {}).get("reused", True) and not record.get("resumed"):
+            walls[record["task"], record["algo"]].append(float(record["wall_time_s"]))
+    return walls
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--protocol", default="cpu-v2")
@@ -32,10 +42,7 @@ def main() -> int:
     records = load_records(args.out, args.protocol)
     if not records:
         raise SystemExit(f"no records of {args.protocol!r} under {args.out}")
-    walls: dict[tuple[str, str], list[float]] = defaultdict(list)
-    for record in records:
-        if (record.get("critic") or {}).get("reused", True):  # runs with a cached critic
-            walls[record["task"], record["algo"]].append(float(record["wall_time_s"]))
+    walls = run_walls(records)
     total = 0.0
     print("| task | learner | runs | s / run (mean) | seeds planned | core-h |")
     print("|---|---|---:|---:|---:|---:|")

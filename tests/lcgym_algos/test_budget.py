@@ -1,0 +1,28 @@
+"""bench/budget.py: the measured wall time per run counts only whole runs."""
+
+import importlib.util
+from pathlib import Path
+
+SPEC = importlib.util.spec_from_file_location(
+    "budget", Path(__file__).parents[2] / "bench" / "budget.py"
+)
+budget = importlib.util.module_from_spec(SPEC)
+SPEC.loader.exec_module(budget)
+
+
+def _record(algo, wall, **fields):
+    return {"task": "sweep", "algo": algo, "wall_time_s": wall, **fields}
+
+
+def test_resumed_runs_and_runs_that_trained_their_critic_are_left_out():
+    records = [
+        _record("dt", 2000.0, resumed=False),
+        _record("dt", 2400.0),  # records from before the field: a whole run
+        _record("dt", 500.0, resumed=True),  # only the part after the resume
+        _record("lc-bc", 400.0, critic={"reused": True}),
+        _record("lc-bc", 1500.0, critic={"reused": False}),  # trained its critic in the run
+    ]
+    assert budget.run_walls(records) == {
+        ("sweep", "dt"): [2000.0, 2400.0],
+        ("sweep", "lc-bc"): [400.0],
+    }
