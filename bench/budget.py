@@ -3,8 +3,8 @@
     python bench/budget.py --protocol cpu-v2 --out docs/results/bench --seeds bc=10,lc-bc=5
 
 Per (task, learner): runs, mean wall seconds per run (``record["wall_time_s"]``: training +
-evaluations; runs with a cached critic, and not resumed from a checkpoint, whose wall time is
-only the part after the resume), plus the critics' training seconds given with
+evaluations; runs with a cached critic and not resumed from a checkpoint, since a resumed
+run's wall time is only the part after the resume), plus the critics' training seconds given with
 ``--critic-s`` (measured by ``bench/critic_report.py``; once per task and critic). The total
 is the core-hours of the full table at the given seeds per learner (learners not listed:
 ``--default-seeds``), each run on one core.
