@@ -25,12 +25,14 @@ lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
+# One worker per core: the tests are single-threaded (tests/conftest.py sets one torch thread).
 test: lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto
 
-# The documentation site in docs/_build/html; executes every tutorial; warnings are errors.
+# The documentation site in docs/_build/html; executes every tutorial (one per core); warnings
+# are errors.
 docs: setup
-	cd docs && ../$(BIN)/sphinx-build -W --keep-going -q -b html . _build/html
+	cd docs && ../$(BIN)/sphinx-build -j auto -W --keep-going -q -b html . _build/html
 
 # Optional, root, Debian 12: a Vulkan driver for PegInsert's SAPIEN renderer on a CPU (lavapipe
 # from Mesa >= 24.3, in bookworm-backports), for its gallery GIF. Nothing else needs it.

@@ -41,6 +41,9 @@ nb_execution_raise_on_error = True
 nb_merge_streams = True
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
+# defaults as written in the source (`style=DEFAULT_STYLE`), not their repr (a frozenset's order
+# changes from run to run)
+autodoc_preserve_defaults = True
 autodoc_default_options = {"members": True, "imported-members": True}
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
