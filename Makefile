@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint docs render-deps
+.PHONY: setup demo test test-outcomes lint docs render-deps
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,19 @@ lint: setup
 # One worker per core: the tests are single-threaded (tests/conftest.py sets one torch thread).
 test: lint
 	$(BIN)/python -m pytest -n auto
+
+# The learning-outcome tests (tests/outcomes.py) at 5 seeds under the native kernels and two
+# other numerics settings (another machine's bits); prints each check's min / max against its
+# threshold. About 25 min on two cores; not part of `make test`.
+OUTCOMES ?= outcomes.jsonl
+test-outcomes: setup
+	rm -f $(OUTCOMES)
+	$(BIN)/python -m pytest -n auto -q -m outcome --outcome-seeds 5 --outcome-report $(OUTCOMES)
+	ATEN_CPU_CAPABILITY=default $(BIN)/python -m pytest -n auto -q -m outcome --outcome-seeds 5 \
+		--outcome-report $(OUTCOMES)
+	MKL_CBWR=COMPATIBLE $(BIN)/python -m pytest -n auto -q -m outcome --outcome-seeds 5 \
+		--outcome-report $(OUTCOMES)
+	$(BIN)/python -m tests.outcomes $(OUTCOMES)
 
 # The documentation site in docs/_build/html; executes every tutorial (one per core); warnings
 # are errors.

@@ -15,10 +15,9 @@ from lcgym_algos.sampling import epochs_to_steps
 from tests.lcgym_algos.critic_pairs import critic_pair
 
 
-@pytest.fixture(scope="module")
-def tiny_captioner(tiny_data):
-    _, general = tiny_data
-    generator = torch.Generator().manual_seed(0)
+def train_tiny_captioner(general, seed):
+    """A tiny captioner trained on D_G from ``seed``: (critic, normalizer, losses)."""
+    generator = torch.Generator().manual_seed(seed)
     config = CaptionerConfig(
         tiny_hidden=32,
         tiny_layers=1,
@@ -40,9 +39,15 @@ def tiny_captioner(tiny_data):
     return critic, normalizer, losses
 
 
-def test_training_lowers_the_caption_loss(tiny_captioner):
-    _, _, losses = tiny_captioner
-    assert sum(losses[-5:]) / 5 < sum(losses[:5]) / 5
+@pytest.fixture(scope="module")
+def tiny_captioner(tiny_data):
+    return train_tiny_captioner(tiny_data[1], 0)
+
+
+def test_training_lowers_the_caption_loss(tiny_data, outcome):
+    _, _, losses = train_tiny_captioner(tiny_data[1], outcome.seed)
+    late, early = sum(losses[-5:]) / 5, sum(losses[:5]) / 5
+    outcome.below(late / early, 1.0, "mean caption loss, last 5 updates / first 5")
 
 
 def test_nll_is_differentiable_in_the_action_and_generate_returns_text(tiny_captioner, tiny_data):

@@ -42,13 +42,13 @@ def test_flipped_label_has_the_other_optimality_and_the_same_rest(tiny_data):
         assert np.array_equal(np.delete(parsed, 1), np.delete(codes, 1))
 
 
-def _oracle_classifier(general):
+def _oracle_classifier(general, seed=0):
     """Trained on purpose: long enough on the tiny data that <A> is learnt (with features).
 
     It trains on all of D_G (``in_sample``): the report's held-out split is then seen data,
     which is the point here (a critic that fits <A> must pass the gate's arithmetic)."""
     config = ClassifierConfig(hidden=(64, 64), steps=1500, batch_size=64, lr=3e-3, features=True)
-    generator = torch.Generator().manual_seed(0)
+    generator = torch.Generator().manual_seed(seed)
     critic = make_critic(config, "boxclose", general.labels, generator)
     normalizer = Normalizer.fit(general)
     critic.fit(general, normalizer, generator, progress=False)
@@ -86,16 +86,16 @@ def test_report_keys_and_ranges_and_an_untrained_critic_fails_the_gate(tiny_data
     assert "Gate (misses)" in format_report(report)
 
 
-def test_a_critic_trained_on_purpose_passes_the_gate(tiny_data):
+def test_a_critic_trained_on_purpose_passes_the_gate(tiny_data, outcome):
     expert, general = tiny_data
-    critic, normalizer = _oracle_classifier(general)
+    critic, normalizer = _oracle_classifier(general, outcome.seed)
     report = critic_report(
         critic, general, expert, normalizer, TASK, torch.Generator().manual_seed(1), max_expert=200
     )
     gate = report["gate"]
-    assert gate["a_balanced_accuracy"] >= 0.9, format_report(report)
-    assert gate["cosine"] >= 0.5, format_report(report)
-    assert gate["passed"]
+    outcome.above(gate["a_balanced_accuracy"], 0.9, "held-out <A> balanced accuracy")
+    outcome.above(gate["cosine"], 0.5, "gradient cosine")
+    assert gate["passed"], format_report(report)
 
 
 def test_the_captioner_report_and_its_in_sample_flag(tiny_data, small_captioner):

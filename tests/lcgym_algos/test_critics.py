@@ -135,7 +135,7 @@ def test_cosine_schedule_warms_up_and_decays():
         lr_lambda("step", 0, 5)
 
 
-def test_early_stopping_restores_the_best_held_out_weights(tiny_data):
+def test_early_stopping_restores_the_best_held_out_weights(tiny_data, outcome):
     _, general = tiny_data
     config = RewardConfig(
         hidden=(64, 64),
@@ -148,13 +148,14 @@ def test_early_stopping_restores_the_best_held_out_weights(tiny_data):
         schedule="cosine",
         warmup_steps=5,
     )
-    generator = torch.Generator().manual_seed(0)
+    generator = torch.Generator().manual_seed(outcome.seed)
     critic = make_critic(config, "boxclose", general.labels, generator)
     normalizer = Normalizer.fit(general)
     losses = critic.fit(general, normalizer, generator, progress=False)
     history = critic.history
     values = [v for _, v in history["evaluations"]]
-    assert history["stopped_at"] == len(losses) < 400  # stopped early
+    assert history["stopped_at"] == len(losses)
+    outcome.below(len(losses), 400, "updates before early stopping (of 400)")
     assert history["best_held_out_loss"] == min(values)
     assert values.index(min(values)) == len(values) - 1 - config.patience
     _, held = critic.split(general)

@@ -7,9 +7,9 @@ import torch
 from lcgym_algos import learner_spec, make_learner
 
 
-def _trained(name, tiny_data, steps, **extra):
+def _trained(name, tiny_data, steps, seed=0, **extra):
     expert, general = tiny_data
-    overrides = {**learner_spec(name).tiny, **extra}
+    overrides = {**learner_spec(name).tiny, "seed": seed, **extra}
     learner = make_learner(name, task="boxclose", device="cpu", log_every=10, **overrides)
     untrained_error = None
     history = []
@@ -29,32 +29,36 @@ def _action_error(learner, expert):
 
 
 @pytest.mark.parametrize("name", ["dwbc", "demodice", "ilid", "lpb-offline"])
-def test_each_baseline_moves_its_actions_to_the_experts(name, tiny_data):
-    learner, _, before = _trained(name, tiny_data, 300)
+def test_each_baseline_moves_its_actions_to_the_experts(name, tiny_data, outcome):
+    learner, _, before = _trained(name, tiny_data, 300, outcome.seed)
     after = _action_error(learner, tiny_data[0])
-    assert after < 0.7 * before, (name, before, after)
+    outcome.below(after / before, 0.7, "action error to D_E after / after 1 update")
 
 
-def test_dwbc_discriminator_separates_expert_from_other_steps(tiny_data):
-    _, history, _ = _trained("dwbc", tiny_data, 300)
+def test_dwbc_discriminator_separates_expert_from_other_steps(tiny_data, outcome):
+    _, history, _ = _trained("dwbc", tiny_data, 300, outcome.seed)
     last = history[-1]
-    assert last["d_general_expert"] > last["d_general_other"] + 0.05
+    gap = last["d_general_expert"] - last["d_general_other"]
+    outcome.above(gap, 0.05, "d(expert steps of D_G) − d(other steps)")
     assert {"d_accuracy", "d_base_rate"} <= set(last)
 
 
-def test_demodice_weights_expert_steps_above_the_others(tiny_data):
-    _, history, _ = _trained("demodice", tiny_data, 300)
+def test_demodice_weights_expert_steps_above_the_others(tiny_data, outcome):
+    _, history, _ = _trained("demodice", tiny_data, 300, outcome.seed)
     late = history[-5:]
     expert = sum(r["w_expert"] for r in late) / len(late)
     other = sum(r["w_other"] for r in late) / len(late)
-    assert expert > other, (expert, other)
+    outcome.above(expert - other, 0.0, "mean weight of expert steps − of the others")
 
 
-def test_ilid_selects_mostly_expert_steps(tiny_data):
-    learner, history, _ = _trained("ilid", tiny_data, 20, disc_steps=300, threshold=0.6)
+def test_ilid_selects_mostly_expert_steps(tiny_data, outcome):
+    learner, history, _ = _trained(
+        "ilid", tiny_data, 20, outcome.seed, disc_steps=300, threshold=0.6
+    )
     selection = learner.selection
     assert 0 < selection["selected_share"] < 1
-    assert selection["selected_expert_share"] > selection["general_expert_share"]
+    lift = selection["selected_expert_share"] - selection["general_expert_share"]
+    outcome.above(lift, 0.0, "expert share of the selection − of D_G")
     assert history[-1]["selected_share"] == selection["selected_share"]
 
 
@@ -68,8 +72,10 @@ def test_ilid_rollback_weights_decay_before_each_selected_step():
 
 
 @pytest.mark.parametrize("optimizer", ["adam", "sgd"])
-def test_lpb_refinement_pulls_predicted_states_toward_the_experts(optimizer, tiny_data):
-    learner, _, _ = _trained("lpb-offline", tiny_data, 200, refine_optimizer=optimizer)
+def test_lpb_refinement_pulls_predicted_states_toward_the_experts(optimizer, tiny_data, outcome):
+    learner, _, _ = _trained(
+        "lpb-offline", tiny_data, 200, outcome.seed, refine_optimizer=optimizer
+    )
     expert = tiny_data[0]
     obs = learner.normalizer.obs(expert.obs[:32])[:, None]
     refined = learner.plan(obs)[:, 0]
@@ -79,7 +85,7 @@ def test_lpb_refinement_pulls_predicted_states_toward_the_experts(optimizer, tin
     with torch.no_grad():
         gap_refined = dynamics.barrier(dynamics(obs[:, -1], refined)).mean()
         gap_plain = dynamics.barrier(dynamics(obs[:, -1], plain)).mean()
-    assert gap_refined < gap_plain
+    outcome.below(gap_refined / gap_plain, 1.0, "barrier of refined / plain plans")
 
 
 def test_lpb_refuses_an_unknown_refinement_optimizer(tiny_data):
@@ -87,10 +93,10 @@ def test_lpb_refuses_an_unknown_refinement_optimizer(tiny_data):
         _trained("lpb-offline", tiny_data, 1, refine_optimizer="lbfgs")
 
 
-def test_demodice_keeps_nu_of_terminal_states_in_line(tiny_data):
+def test_demodice_keeps_nu_of_terminal_states_in_line(tiny_data, outcome):
     """The absorbing loop of a terminal state stops ν(s_T) from falling without bound (s_T is
     never a step's s), which made success terminations look costly."""
-    learner, _, _ = _trained("demodice", tiny_data, 300)
+    learner, _, _ = _trained("demodice", tiny_data, 300, outcome.seed)
     general = tiny_data[1]
     terminal = general.terminals.bool()
     assert terminal.any()
@@ -98,4 +104,4 @@ def test_demodice_keeps_nu_of_terminal_states_in_line(tiny_data):
         obs = learner.normalizer.obs(general.obs[terminal])
         after = learner.normalizer.obs(general.next_obs[terminal])
         drop = float(learner.nu(obs).mean() - learner.nu(after).mean())
-    assert drop < 1.0, drop
+    outcome.below(drop, 1.0, "ν(s_T) − ν(absorbing successor)")

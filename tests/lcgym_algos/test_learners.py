@@ -60,13 +60,14 @@ def test_the_paper_learners_are_registered_with_metadata():
 
 
 @pytest.mark.parametrize("name", ALGOS)
-def test_fit_lowers_the_loss_and_save_load_keeps_predictions(name, tiny_data, tmp_path):
+def test_fit_lowers_the_loss_and_save_load_keeps_predictions(name, tiny_data, tmp_path, outcome):
     expert, general = tiny_data
-    learner = tiny(name, steps=80)
+    learner = tiny(name, steps=80, seed=outcome.seed)
     history = learner.fit(expert, general, progress=False)
     primary = PRIMARY.get(name, "dp" if "dp" in name else "bc")
     losses = [row[primary] for row in history]
-    assert np.mean(losses[-4:]) < np.mean(losses[:4])
+    drop = (np.mean(losses[-4:]) - np.mean(losses[:4])) / abs(np.mean(losses[:4]))
+    outcome.below(drop, 0.0, f"relative change of {primary}, last 4 rows vs first 4")
     if name.startswith("lc-"):
         assert "lc" in history[-1] and learner.critic is not None
     learner.save(tmp_path / "model")

@@ -2,13 +2,17 @@
 the paper's features d3rlpy lacks, and any d3rlpy algorithm runs by name (the fit / save / load /
 resume contract is in test_learners.py, for every learner)."""
 
+import copy
 import importlib.util
 
 import pytest
 import torch
+from torch import nn
 
 from lcgym_algos import learner_spec, make_learner
-from lcgym_algos.data import TransitionData
+from lcgym_algos.data import Normalizer, TransitionData
+from lcgym_algos.dp import DDPMSchedule
+from lcgym_algos.loop import Batches
 from lcgym_algos.registry import UnknownLearnerError
 
 if importlib.util.find_spec("d3rlpy") is None:  # importorskip would print gym's notice
@@ -72,13 +76,14 @@ def regret(learner, weights, seed=1):
         ("d3rlpy:IQLConfig", {"batch_size": 64, "options": {"expectile": 0.9}}),
     ],
 )
-def test_each_learns_the_best_action_of_a_bandit_from_random_actions(name, extra):
-    data, weights = bandit()
+def test_each_learns_the_best_action_of_a_bandit_from_random_actions(name, extra, outcome):
+    data, weights = bandit(seed=outcome.seed)
     tiny = {**learner_spec(name).tiny, "hidden": (64, 64)} if name != "d3rlpy:IQLConfig" else {}
-    learner = make_learner(name, task="boxclose", device="cpu", **{**tiny, "lr": 3e-3, **extra})
+    overrides = {**tiny, "lr": 3e-3, **extra, "seed": outcome.seed}
+    learner = make_learner(name, task="boxclose", device="cpu", **overrides)
     learner.fit(data, data, steps=1000, progress=False)
     ours, random = regret(learner, weights)
-    assert ours < 0.35 * random, (name, ours, random)
+    outcome.below(ours / random, 0.35, "regret / a random policy's")
 
 
 def test_cql_warmup_trains_the_actor_by_likelihood_then_by_q(tiny_data):
@@ -139,15 +144,15 @@ def test_d3rlpy_noise_does_not_touch_the_global_generator(tiny_data):
     assert torch.equal(torch.get_rng_state(), before)
 
 
-def test_dt_conditions_its_action_on_the_return_it_is_asked_for():
+def test_dt_conditions_its_action_on_the_return_it_is_asked_for(outcome):
     """One-step episodes: a = +0.5 earns 1, a = −0.5 earns 0; asked for 1 it should pick +0.5."""
-    data, _ = bandit(rows=2048)
-    g = torch.Generator().manual_seed(3)
+    data, _ = bandit(rows=2048, seed=outcome.seed)
+    g = torch.Generator().manual_seed(3 + outcome.seed)
     good = torch.rand(len(data), generator=g) < 0.5
     data.action = torch.where(good[:, None], 0.5, -0.5).expand(-1, ACT).contiguous()
     data.label_reward = good.float()
     tiny = {**learner_spec("dt").tiny, "batch_size": 64, "target_return": "1.0"}
-    learner = make_learner("dt", task="boxclose", device="cpu", **tiny)
+    learner = make_learner("dt", task="boxclose", device="cpu", seed=outcome.seed, **tiny)
     learner.fit(data, data, steps=300, progress=False)
     obs = learner.normalizer.obs(data.obs[:256])[:, None]
     zeros = torch.zeros(256, 1, ACT)
@@ -156,7 +161,8 @@ def test_dt_conditions_its_action_on_the_return_it_is_asked_for():
         high = learner.transformer_actions(obs, zeros, torch.ones(256, 1, 1) / learner.scale, steps)
         low = learner.transformer_actions(obs, zeros, torch.zeros(256, 1, 1), steps)
     assert learner.scale == 1.0 and learner.target == 1.0
-    assert float(high.mean()) > 0.3 and float(low.mean()) < -0.3, (high.mean(), low.mean())
+    outcome.above(high.mean(), 0.3, "mean action asked for return 1")
+    outcome.below(low.mean(), -0.3, "mean action asked for return 0")
 
 
 def test_dt_windows_stay_inside_their_episode(tiny_data):
@@ -198,22 +204,68 @@ def test_dt_rollouts_subtract_each_steps_label_reward(tiny_data):
     assert len(records) == 2 and all(1 <= r.length <= 30 for r in records)
 
 
-def test_edp_q_guidance_moves_the_diffusion_policy_toward_better_actions():
-    """On the bandit's uniform random actions a plain DP imitates noise (its regret is the
-    random policy's: 2.07 vs 2.22 measured); the Q-guidance on â⁰ steers it toward a*(s)."""
-    data, weights = bandit(rows=4096)
-    tiny = {
-        **learner_spec("edp").tiny,
-        "alpha": 2.5,  # EDP's TD3 α (the paper's 1e-3 is for its label rewards)
-        "critic_lr": 3e-3,
-        "diffusion_steps": 50,
-        "sample_steps": 10,
-        "finetune_steps": 1,
-    }
+class KnownQ(nn.Module):
+    """Both heads Q(s, a) = −‖a − a*(s)‖², a*(s) = 0.8 tanh(s W), in normalized units."""
+
+    def __init__(self, weights: torch.Tensor) -> None:
+        super().__init__()
+        self.weights = weights
+
+    def best(self, state: torch.Tensor) -> torch.Tensor:
+        return 0.8 * torch.tanh(state @ self.weights)
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        q = -((action - self.best(state)) ** 2).sum(-1)
+        return torch.stack([q, q])
+
+
+def edp_update_gradient(alpha, seed, weights):
+    """One EDP update with the critic replaced by :class:`KnownQ`: the policy's gradient, its
+    batch's (a^k, k, condition) and the policy before the update."""
+    data, _ = bandit(rows=1024, seed=seed)
+    tiny = {**learner_spec("edp").tiny, "alpha": alpha, "seed": seed, "steps": 2}
+    tiny["finetune_steps"] = 1  # update 1 pretrains (at α), update 2 fine-tunes
     learner = make_learner("edp", task="boxclose", device="cpu", **tiny)
-    learner.fit(data, data, steps=800, progress=False)
-    guided, random = regret(learner, weights)
-    assert guided < 0.7 * random, (guided, random)
+    learner.normalizer = Normalizer.fit(data)
+    learner.create()
+    learner.q = learner.q_target = KnownQ(weights)
+    learner.update_critic = lambda *args: 0.0
+    before = copy.deepcopy(learner.model)
+    seen = []
+    denoise = learner.denoise
+
+    def recorded(batch):
+        dp, xk, eps, k = denoise(batch)
+        seen.append((xk.detach(), k, batch["obs"]))
+        return dp, xk, eps, k
+
+    learner.denoise = recorded
+    learner.train_step(Batches(learner, {"expert": data, "general": data, "dataset": data}))
+    assert not learner.finetuning(len(data))  # the update ran at the pretraining α
+    gradient = torch.cat([p.grad.flatten() for p in learner.model.parameters()])
+    return gradient, seen[0], before
+
+
+def test_edp_q_guidance_is_the_gradient_of_the_normalised_q_at_the_one_step_a0(outcome):
+    """The guidance part of the policy's gradient (α > 0 minus α = 0, same seed and batch) is
+    −α / sg(mean |Q|) · ∇_θ mean Q(s, â⁰) with â⁰ the update's own one-step reconstruction: a
+    step along it moves â⁰ toward a*(s) of a fixed, known Q."""
+    weights = torch.randn(OBS, ACT, generator=torch.Generator().manual_seed(outcome.seed)) / 3
+    guided, (xk, k, obs), before = edp_update_gradient(2.5, outcome.seed, weights)
+    plain, (xk_plain, _, _), _ = edp_update_gradient(0.0, outcome.seed, weights)
+    assert torch.equal(xk, xk_plain)  # the same batch and noise
+    a0 = before.forward(xk, k, obs.flatten(1))
+    a0 = DDPMSchedule(learner_spec("edp").tiny["diffusion_steps"]).reconstruct(xk, a0, k)
+    q = KnownQ(weights)(obs[:, -1], a0[:, 0].clamp(-1.0, 1.0))[0]
+    ascent = torch.cat(
+        [g.flatten() for g in torch.autograd.grad(q.mean(), list(before.parameters()))]
+    )
+    expected = -2.5 / q.abs().mean().detach() * ascent
+    guidance = guided - plain
+    cosine = torch.nn.functional.cosine_similarity(guidance, expected, dim=0)
+    outcome.above(cosine, 0.999, "cosine(guidance gradient, −λ ∇θ Q(s, â⁰))")
+    outcome.below(abs(guidance.norm() / expected.norm() - 1), 1e-3, "norm ratio − 1")
+    outcome.above(-(guidance @ ascent), 0.0, "rise of Q(s, â⁰) along −guidance")
 
 
 def test_d3rlpy_options_are_a_table_that_round_trips_through_save(tmp_path, tiny_data):
