@@ -72,6 +72,24 @@ def run_command(parser: argparse.ArgumentParser, args: argparse.Namespace) -> in
         parser.exit(2, f"{parser.prog}: error: {message}\n")
 
 
+def check_at_least(value: int, low: int, flag: str) -> None:
+    """``value`` of ``flag`` is at least ``low``, else ValueError naming the flag."""
+    if value < low:
+        raise ValueError(f"{flag} must be ≥ {low}, got {value}")
+
+
+def parse_args(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> argparse.Namespace:
+    """``parser.parse_args``, with ``key=value`` overrides accepted anywhere on the line
+    (also after a flag) by a command with an ``overrides`` positional; other arguments it does
+    not know: one error line, exit code 2."""
+    args, extra = parser.parse_known_args(argv)
+    if extra and hasattr(args, "overrides") and not any(a.startswith("-") for a in extra):
+        args.overrides = [*args.overrides, *extra]
+    elif extra:
+        parser.exit(2, f"{parser.prog}: error: unrecognized arguments: {' '.join(extra)}\n")
+    return args
+
+
 def _task_argument(args: argparse.Namespace) -> str:
     """The task from a positional ``task`` or ``--task`` (one of them, not two different)."""
     positional, flag = getattr(args, "task_positional", None), args.task
@@ -129,6 +147,7 @@ def _cmd_show(args: argparse.Namespace) -> int:
     from lcgym.data.card import LabelStats
     from lcgym.data.verify import CHECKSUM_KEY, read_episodes
 
+    check_at_least(args.labels, 0, "--labels")
     root = Path(args.root).resolve()
     dataset, episodes, checksum = read_episodes(args.dataset, root)
     meta = dataset.storage.metadata
@@ -186,6 +205,7 @@ def _cmd_play(args: argparse.Namespace) -> int:
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    check_at_least(args.seed, 0, "--seed")
     if args.stride < 1 or not args.fps > 0:
         raise ValueError(f"--stride must be ≥ 1 and --fps > 0, got {args.stride} / {args.fps}")
     act: Callable[[np.ndarray, dict], np.ndarray]
@@ -368,7 +388,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(command)
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     args.argv = argv
     return run_command(parser, args)
 

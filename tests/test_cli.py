@@ -69,6 +69,8 @@ def test_build_and_show_a_recipe_file(tmp_path, capsys, minari_root):
         (["show", "lcgym/nope/general-v0"], "no dataset 'lcgym/nope/general-v0'"),
         (["build", "sweep", "--scale", "nan"], "scale must be a positive finite number"),
         (["build", "sweep", "--scale", "0"], "scale must be a positive finite number"),
+        (["show", SWEEP_GENERAL, "--labels", "-1"], "--labels must be ≥ 0, got -1"),
+        (["list", "--nosuch"], "unrecognized arguments: --nosuch"),
     ],
 )
 def test_bad_build_and_show_input_is_one_error_line(argv, message, capsys, minari_root):
@@ -136,11 +138,13 @@ def test_play_records_a_gif_with_one_captioned_frame_per_recorded_step(tmp_path,
         (["play", "--task", "sweep", "--episodes", "0"], "--episodes must be at least 1"),
         (["play", "--model", "no/such/model"], "no saved learner"),
         (["play", "--task", "sweep", "--stride", "0", "--record", "x.gif"], "--stride must be"),
+        (["play", "--task", "boxclose", "--seed", "-1"], "--seed must be ≥ 0, got -1"),
     ],
 )
 def test_bad_play_input(argv, message, capsys):
     code, err = _exit_code(argv, capsys)
     assert code == 2 and message in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
 def test_demo_data_only_table(tmp_path, capsys):
