@@ -22,6 +22,7 @@ from typing import Any
 import torch
 
 from lcgym.core.task import get_task
+from lcgym_algos.critics.base import CriticConfig
 from lcgym_algos.registry import learner_spec
 
 CONFIG_VERSION = 1
@@ -29,10 +30,23 @@ CONFIG_VERSION = 1
 
 
 def resolve_device(device: str) -> torch.device:
-    """``"auto"`` → CUDA when available, else CPU."""
+    """``"auto"`` → CUDA when available, else CPU; a device this machine lacks: ValueError."""
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+    try:
+        resolved = torch.device(device)
+    except RuntimeError:
+        raise ValueError(
+            f"device={device!r}: not a device ('auto', 'cpu', 'cuda', 'cuda:1', ...)"
+        ) from None
+    if resolved.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if (resolved.index or 0) >= count:
+            raise ValueError(
+                f"device={device!r}: this machine has {count} CUDA device(s); "
+                "use device='cpu' or device='auto'"
+            )
+    return resolved
 
 
 @dataclasses.dataclass
@@ -207,8 +221,11 @@ def _same_value(a: Any, b: Any) -> bool:
 
 
 def check_config(config: Any) -> None:
-    """Every numeric field finite and in range, every size tuple of positive integers; a
-    ValueError names the first field that is not."""
+    """Every numeric field finite and in range, every size tuple of positive integers, the
+    critic's own checks (:meth:`CriticConfig.check`); a ValueError names the first field that
+    is not."""
+    if isinstance(getattr(config, "critic", None), CriticConfig):
+        config.critic.check()
     for path, value in _values(config).items():
         name = path.rsplit(".", 1)[-1]
         if path.split(".")[0] in FREE_TABLES:  # checked by the library they configure

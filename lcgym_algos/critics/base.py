@@ -133,6 +133,16 @@ class CriticConfig:
     patience: int = 0
     features: bool = False
 
+    def check(self) -> None:
+        """``kind`` is this config class's (the learner name picks the critic, not
+        ``critic.kind``): ValueError listing the kinds if not."""
+        if self.kind != type(self).kind:
+            raise ValueError(
+                f"critic.kind={self.kind!r}: this learner's critic is a {type(self).kind!r}; "
+                f"kinds: {', '.join(critic_kinds())} (the learner name picks the critic, "
+                "e.g. lc-bc-reward)"
+            )
+
     def total_steps(self, n: int) -> int:
         """``steps``, or the updates of ``epochs`` over ``n`` rows of D_G."""
         if self.steps > 0:
@@ -149,6 +159,16 @@ class CriticConfig:
         if self.holdout <= 0.0:
             return len(data)
         return len(holdout_split(data, self.holdout, self.split_seed)[0])
+
+
+def critic_kinds() -> list[str]:
+    """The kinds of every critic config class defined (subclasses of :class:`CriticConfig`)."""
+    kinds, classes = set(), list(CriticConfig.__subclasses__())
+    while classes:
+        cls = classes.pop()
+        kinds.add(cls.kind)
+        classes.extend(cls.__subclasses__())
+    return sorted(kind for kind in kinds if kind)
 
 
 @dataclasses.dataclass
