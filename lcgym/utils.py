@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 from pathlib import Path
 
@@ -36,3 +37,12 @@ def load_checkpoint(path: Path, what: str, remedy: str) -> dict[str, np.ndarray]
         raise MissingCheckpointError(f"{what} checkpoint {path} not found; {remedy}")
     with np.load(path) as data:
         return {key: data[key] for key in data.files}
+
+
+def file_sha256(path: Path) -> str:
+    """The sha256 hex digest of a file's bytes (read in 1 MiB blocks)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

@@ -26,12 +26,16 @@ import numpy as np
 import torch
 
 from lcgym.core.task import get_task
+from lcgym.utils import file_sha256
 from lcgym_algos.config import CONFIG_VERSION, LearnerConfig, resolve_device
 from lcgym_algos.critics import Critic, critic_from_state, critic_state, make_critic
 from lcgym_algos.critique import CritiqueTerm
 from lcgym_algos.data import RL_FIELDS, Normalizer, TransitionData, normalized_batch
 from lcgym_algos.sampling import critic_seed, epochs_to_steps
 from lcgym_algos.schedule import lr_factor
+
+MODEL_CHECKSUM_KEY = "model_sha256"
+"""Key of ``config.json`` holding the sha256 of ``model.pt`` (saves before it had none)."""
 
 if TYPE_CHECKING:
     from lcgym_algos.critics.base import CriticRun
@@ -204,9 +208,10 @@ class Learner(ABC):
 
     # ------------------------------------------------------------------ persistence
     def state(self) -> dict[str, Any]:
-        """Weights of every module, the normalizer and the critic."""
+        """Weights of every module, the normalizer and the critic, with the learner's name."""
         assert self.normalizer is not None
         state: dict[str, Any] = {
+            "algorithm": self.name,
             "modules": {k: m.state_dict() for k, m in self.modules().items()},
             "normalizer": self.normalizer.state_dict(),
         }
@@ -215,11 +220,12 @@ class Learner(ABC):
         return state
 
     def load_state(self, state: dict[str, Any]) -> None:
-        """Rebuild the networks and load :meth:`state`."""
+        """Rebuild the networks and load :meth:`state`; another learner's: ValueError."""
         self.normalizer = Normalizer(self.task.obs_dim, self.task.act_dim)
         self.normalizer.load_state_dict(state["normalizer"])
         self.normalizer.to(self.device)
         self.create()
+        self.check_state(state)
         for key, module in self.modules().items():
             module.load_state_dict(state["modules"][key])
         if "critic" in state and self.config.critic is not None:
@@ -227,20 +233,38 @@ class Learner(ABC):
                 self.config.critic, self.task.name, state["critic"], self.device
             )
 
+    def check_state(self, state: dict[str, Any]) -> None:
+        """A :meth:`state` of this learner (its name, when recorded, and its modules), else
+        ValueError naming both learners."""
+        saved = state.get("algorithm")
+        if saved is not None and saved != self.name:
+            raise ValueError(f"weights of learner {saved!r} cannot load into {self.name!r}")
+        modules = sorted(state.get("modules", {}))
+        if modules != sorted(self.modules()):
+            raise ValueError(
+                f"weights of modules {modules} cannot load into {self.name!r} "
+                f"(modules {sorted(self.modules())}): another learner's"
+            )
+
     def save(self, directory: str | Path) -> Path:
-        """Write ``config.json`` (with version) and ``model.pt`` (weights + normalizer)."""
+        """Write ``model.pt`` (weights + normalizer), then ``config.json`` (config, version and
+        the sha256 of ``model.pt``, checked on load), each atomically."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
+        tmp = directory / "model.pt.tmp"
+        torch.save(self.state(), tmp)
+        checksum = file_sha256(tmp)
+        tmp.replace(directory / "model.pt")
         meta = {
             "config_version": CONFIG_VERSION,
             "algorithm": self.name,
             "config": self.config.to_dict(),
             "step": self.step,
+            MODEL_CHECKSUM_KEY: checksum,
         }
-        (directory / "config.json").write_text(json.dumps(meta, indent=1))
-        tmp = directory / "model.pt.tmp"
-        torch.save(self.state(), tmp)
-        tmp.replace(directory / "model.pt")
+        tmp = directory / "config.json.tmp"
+        tmp.write_text(json.dumps(meta, indent=1))
+        tmp.replace(directory / "config.json")
         return directory
 
 

@@ -16,6 +16,7 @@ from lcgym_algos import (
     load_learner,
     make_learner,
 )
+from lcgym_algos.api import UncheckedModelWarning
 from lcgym_algos.config import CONFIG_VERSION
 from lcgym_algos.train_log import TrainLogger
 
@@ -143,6 +144,60 @@ def test_clear_errors(tiny_data, tmp_path):
     (tmp_path / "old" / "config.json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match="config version"):
         load_learner(tmp_path / "old")
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"critic.kind": "nosuch"}, r"critic.kind='nosuch'.*kinds: captioner, classifier, reward"),
+        ({"critic.backbone": "nosuch"}, r"critic.backbone='nosuch': not 'tiny' or 'smollm2-135m'"),
+        ({"critic.backbone": "org/no-model"}, r"critic.backbone='org/no-model'.*nothing is down"),
+        ({"device": "cuda"}, r"device='cuda': this machine has 0 CUDA device\(s\)"),
+        ({"device": "gpu"}, r"device='gpu': not a device"),
+    ],
+)
+def test_bad_configs_are_refused_when_the_learner_is_made(overrides, message, monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)  # a CPU-only machine
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")  # a lookup that tried the network would fail
+    with pytest.raises(ValueError, match=message):
+        make_learner("lc-bc", **overrides)
+
+
+def test_saved_weights_are_verified_and_round_trip_bit_for_bit(tiny_data, tmp_path):
+    expert, general = tiny_data
+    bc, dp = tiny("bc", steps=1), tiny("dp", steps=1)
+    bc.fit(expert, general, progress=False)
+    dp.fit(expert, general, progress=False)
+    model = bc.save(tmp_path / "bc")
+    loaded = load_learner(model)
+    saved = {k: m.state_dict() for k, m in bc.modules().items()}
+    for key, module in loaded.modules().items():
+        assert all(torch.equal(v, saved[key][p]) for p, v in module.state_dict().items())
+    obs = expert.obs[:5].numpy()
+    assert np.array_equal(loaded.predict(obs), bc.predict(obs))
+
+    with pytest.raises(ValueError, match="weights of learner 'dp' cannot load into 'bc'"):
+        tiny("bc").load_state(dp.state())
+    weights = (model / "model.pt").read_bytes()
+    (model / "model.pt").write_bytes(dp.save(tmp_path / "dp").joinpath("model.pt").read_bytes())
+    with pytest.raises(ValueError, match="weights of learner 'dp' cannot load into 'bc'"):
+        load_learner(model)
+    flipped = bytearray(weights)
+    first = next(iter(saved["policy"].values())).numpy().tobytes()[:16]
+    flipped[weights.index(first)] ^= 0xFF  # a weight's bytes: it still unpickles
+    (model / "model.pt").write_bytes(bytes(flipped))
+    with pytest.raises(ValueError, match="does not match the sha256 recorded at save time"):
+        load_learner(model)
+
+    (model / "model.pt").write_bytes(weights)
+    meta = json.loads((model / "config.json").read_text())
+    (model / "config.json").write_text(json.dumps([meta]))
+    with pytest.raises(ValueError, match="not written by Learner.save \\(a JSON list"):
+        load_learner(model)
+    del meta["model_sha256"]  # a save from before checksums: loads, unverified, with a warning
+    (model / "config.json").write_text(json.dumps(meta))
+    with pytest.warns(UncheckedModelWarning, match="saved before checksums"):
+        assert np.array_equal(load_learner(model).predict(obs), bc.predict(obs))
 
 
 def test_third_party_learner_via_entry_point(monkeypatch):
