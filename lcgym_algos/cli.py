@@ -14,10 +14,11 @@ import os
 import sys
 import tomllib
 from collections.abc import Sequence
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
-from lcgym.cli import add_root_argument, run_command, show_progress
+from lcgym.cli import add_root_argument, check_at_least, parse_args, run_command, show_progress
 
 
 def _value(text: str) -> Any:
@@ -83,6 +84,8 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
 
 def train(args: argparse.Namespace) -> int:
     """Train (or, with ``--print-config``, show the config of) one learner."""
+    check_at_least(args.threads, 1, "--threads")
+    check_at_least(args.episodes, 0, "--episodes")
     import torch
 
     from lcgym_algos import TrainLogger, load_task_data, make_evaluator, make_learner
@@ -103,21 +106,31 @@ def train(args: argparse.Namespace) -> int:
     general = load_task_data(learner.task, "general", args.root)
     out = Path(args.out or f"runs/{learner.task.name}/{args.algo}/seed{learner.config.seed}")
     writable_folder(out, "--out")
-    logger = TrainLogger(out)
-    evaluator = make_evaluator(args.episodes) if args.episodes > 0 else None
-    learner.fit(
-        expert,
-        general,
-        evaluator=evaluator,
-        logger=logger,
-        checkpoint_dir=out,
-        progress=show_progress(args.quiet),
-        announce=None if args.quiet else _announce,
-    )
-    logger.close()
-    learner.save(out / "model")
+    with run_lock(out):
+        logger = TrainLogger(out)
+        evaluator = make_evaluator(args.episodes) if args.episodes > 0 else None
+        learner.fit(
+            expert,
+            general,
+            evaluator=evaluator,
+            logger=logger,
+            checkpoint_dir=out,
+            progress=show_progress(args.quiet),
+            announce=None if args.quiet else _announce,
+        )
+        logger.close()
+        learner.save(out / "model")
     print(json.dumps({"model": str(out / "model"), **learner.history[-1]}))
     return 0
+
+
+def run_lock(folder: Path) -> AbstractContextManager[None]:
+    """The run folder's lock, as a dataset build's (a ``flock``, so a killed training leaves
+    none held): a second training into ``folder`` is refused, naming the first one's pid."""
+    from lcgym.data.collection import LOCKS, file_lock
+
+    what = f"a training into {folder}"
+    return file_lock(folder / LOCKS / "train.lock", blocking=False, what=what)
 
 
 def writable_folder(folder: Path, flag: str) -> None:
@@ -152,6 +165,7 @@ def evaluate_model(args: argparse.Namespace) -> int:
 
     if args.episodes < 1 or args.envs < 1:
         raise ValueError("--episodes and --envs must be at least 1")
+    check_at_least(args.threads, 1, "--threads")
     if args.records:
         writable_folder(Path(args.records).resolve().parent, "--records")
     torch.set_num_threads(args.threads)
@@ -172,7 +186,7 @@ def evaluate_model(args: argparse.Namespace) -> int:
 def _alias(prog: str, add: Any, argv: Sequence[str] | None) -> int:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__)
     add(parser)
-    return run_command(parser, parser.parse_args(argv))
+    return run_command(parser, parse_args(parser, argv))
 
 
 def train_main(argv: Sequence[str] | None = None) -> int:

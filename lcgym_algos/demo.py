@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from lcgym.cli import add_root_argument, run_command, show_progress
+from lcgym.cli import add_root_argument, parse_args, run_command, show_progress
 
 DEMO = {
     "bc": {"steps": 1000},
@@ -171,7 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         prog="lcgym-demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     add_demo_arguments(parser)
-    return run_command(parser, parser.parse_args(argv))
+    return run_command(parser, parse_args(parser, argv))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 import json
 
 import pytest
+import torch
 
 from lcgym.cli import main as lcgym_main
 from lcgym_algos import available_learners
@@ -62,8 +63,10 @@ def test_train_eval_play(tiny_root, tmp_path, capsys):
 def test_train_alias_writes_a_run(tiny_root, tmp_path, capsys):
     out = tmp_path / "alias"
     argv = ["--task", "boxclose", "--algo", "bc", "--seed", "2", "--root", str(tiny_root)]
-    assert train_main([*argv, "--out", str(out), "--episodes", "0", "steps=3", "hidden=(8,)"]) == 0
-    assert json.loads((out / "model" / "config.json").read_text())["config"]["seed"] == 2
+    # overrides before and after flags
+    assert train_main([*argv, "steps=3", "--out", str(out), "--episodes", "0", "hidden=(8,)"]) == 0
+    config = json.loads((out / "model" / "config.json").read_text())["config"]
+    assert config["seed"] == 2 and config["steps"] == 3 and config["hidden"] == [8]
 
 
 @pytest.mark.parametrize(
@@ -81,12 +84,37 @@ def test_train_alias_writes_a_run(tiny_root, tmp_path, capsys):
         (["--task", "boxclose", "--algo", "bc", "hidden=(0,)"], "sizes must be positive"),
         (["--task", "boxclose", "--algo", "bc", "critic.epochs=5"], "critic.* key applies only"),
         (["--task", "boxclose", "--algo", "bc", "--out", "/proc/no/run"], "--out: cannot create"),
+        (["--task", "boxclose", "--algo", "bc", "--threads", "0"], "--threads must be ≥ 1"),
+        (["--task", "boxclose", "--algo", "bc", "--episodes", "-5"], "--episodes must be ≥ 0"),
+        (["--task", "boxclose", "--algo", "bc", "device='cuda'"], "device='cuda': this machine"),
+        (["--task", "boxclose", "--algo", "bc", "--stpes", "3"], "unrecognized arguments: --stpes"),
+        (["--task", "boxclose", "--algo", "lc-bc", "critic.kind=nosuch"], "kinds: captioner, "),
+        (["--task", "boxclose", "--algo", "lc-bc", "critic.backbone=nosuch"], "critic.backbone="),
     ],
 )
-def test_bad_train_input(argv, message, tiny_root, capsys):
+def test_bad_train_input(argv, message, tiny_root, capsys, monkeypatch):
+    monkeypatch.setattr("torch.cuda.is_available", lambda: False)  # a CPU-only machine
     for run, prefix in ((train_main, []), (lcgym_main, ["train"])):
         code, err = _bad(run, [*prefix, *argv, "--root", str(tiny_root)], capsys)
         assert code == 2 and message in err and "Traceback" not in err
+        assert len(err.strip().splitlines()) == 1
+
+
+def test_a_second_training_into_one_out_is_refused(tiny_root, tmp_path, capsys):
+    from lcgym_algos.cli import run_lock
+
+    out = tmp_path / "run"
+    argv = ["train", "--task", "boxclose", "--algo", "bc", "--root", str(tiny_root)]
+    argv += ["--out", str(out), "--episodes", "0", "steps=10", "log_every=5", "hidden=(8,)"]
+    out.mkdir()
+    with run_lock(out):  # another training holds the folder
+        code, err = _bad(lcgym_main, argv, capsys)
+    assert code == 2 and f"a training into {out} is already running (pid " in err
+    assert not (out / "log.csv").exists()
+    lock = out / ".lcgym-locks" / "train.lock"
+    lock.write_text("999999999")  # left by a killed training: no process holds it
+    assert lcgym_main(argv) == 0
+    assert len((out / "log.csv").read_text().splitlines()) == 1 + 2  # steps 5, 10
 
 
 def test_print_config_names_each_layer(tmp_path, capsys):
@@ -122,10 +150,21 @@ def test_bad_eval_input(tiny_root, tmp_path, capsys):
         lcgym_main, ["eval", "--model", str(model), "--records", f"{blocked}/r.json"], capsys
     )
     assert code == 2 and "--records: cannot create" in err
+    code, err = _bad(lcgym_main, ["eval", "--model", str(model), "--threads", "0"], capsys)
+    assert code == 2 and "--threads must be ≥ 1, got 0" in err
     weights = (model / "model.pt").read_bytes()
+    state = torch.load(model / "model.pt", weights_only=False)
+    at = weights.index(next(iter(state["modules"]["policy"].values())).numpy().tobytes()[:16])
+    (model / "model.pt").write_bytes(weights[:at] + bytes([weights[at] ^ 1]) + weights[at + 1 :])
+    code, err = _bad(lcgym_main, ["eval", "--model", str(model)], capsys)
+    assert code == 2 and "does not match the sha256 recorded" in err
     (model / "model.pt").write_bytes(weights[: len(weights) // 2])
     code, err = _bad(lcgym_main, ["eval", "--model", str(model)], capsys)
     assert code == 2 and "model.pt is unreadable" in err and "Traceback" not in err
+    (model / "config.json").write_text("[1, 2]")
+    code, err = _bad(lcgym_main, ["eval", "--model", str(model)], capsys)
+    assert code == 2 and "(a JSON list, not an object" in err
+    assert len(err.strip().splitlines()) == 1
 
 
 def test_bench_run_defaults_come_from_the_registries(monkeypatch, tmp_path, capsys):
@@ -160,6 +199,8 @@ def test_bench_run_defaults_come_from_the_registries(monkeypatch, tmp_path, caps
         (["run", "--seed-list", "1,1"], "seeds must be distinct and >= 0"),
         (["run", "--seed-list", "one"], "not a comma list of seeds"),
         (["run", "--protocol", "gpu9"], "unknown protocol 'gpu9'"),
+        (["run", "--workers", "0"], "--workers must be ≥ 1, got 0"),
+        (["run", "--dry-run", "--algos", "bc", "steps=abc"], "steps='abc': expected an integer"),
         (["table"], "no records"),
         (["plot"], "no records"),
     ],
