@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from lcgym.cli import add_root_argument, run_command
+from lcgym.cli import add_root_argument, check_at_least, parse_args, run_command
 from lcgym_algos.registry import TABLES
 
 if TYPE_CHECKING:
@@ -72,6 +72,8 @@ def _run(args: argparse.Namespace) -> int:
     from lcgym_algos.cli import parse_overrides
 
     seeds = _seeds(args)
+    if args.workers is not None:
+        check_at_least(args.workers, 1, "--workers")
     protocol = load_protocol(args.protocol)
     tasks = _names(args.tasks, [t.name for t in list_tasks()], "tasks")
     algos = _names(args.algos, available_learners(), "algos")
@@ -266,7 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_bench_commands(parser)
-    return run_command(parser, parser.parse_args(argv))
+    return run_command(parser, parse_args(parser, argv))
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ from typing import Any
 import torch
 
 from lcgym.core.task import get_task
+from lcgym.utils import file_sha256
 from lcgym_algos.config import config_changes, make_config
 
 PACKAGES = ("lcgym", "torch", "numpy", "gymnasium", "metaworld", "mujoco", "minari", "transformers")
@@ -243,14 +244,6 @@ def git_commit() -> str:
         return git("rev-parse", "HEAD") + ("+dirty" if git("status", "--porcelain") else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
-
-
-def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as file:
-        for block in iter(lambda: file.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def ensure_datasets(task: str, scale: float | None, root: str | None) -> None:
@@ -575,6 +568,7 @@ def make_jobs(
 ) -> list[Job]:
     """Seed-major job list; runs whose record exists are dropped, after checking that the
     record's config is the one the protocol gives now (:class:`StaleRecordError` if not).
+    Every (task, algo)'s config is resolved first: a bad override is a ValueError naming it.
 
     ``critics``: folder of trained critics shared across runs (default ``<out>/critics``).
     ``expert_fractions``: shares of the D_E episodes (data-scarcity runs; 1.0 = the main
@@ -595,6 +589,8 @@ def make_jobs(
         for t in tasks
         for a in algos
     ]
+    for job in {(job.task, job.algo): job for job in jobs}.values():
+        job_config(job)  # a bad override (steps=abc) fails here, before any run or dry run
     done = [job.record_path.exists() for job in jobs]
     check_records(job for job, finished in zip(jobs, done, strict=True) if finished)
     return [job for job, finished in zip(jobs, done, strict=True) if not finished]
