@@ -192,7 +192,7 @@ def test_saved_weights_are_verified_and_round_trip_bit_for_bit(tiny_data, tmp_pa
     (model / "model.pt").write_bytes(weights)
     meta = json.loads((model / "config.json").read_text())
     (model / "config.json").write_text(json.dumps([meta]))
-    with pytest.raises(ValueError, match="not written by Learner.save \\(a JSON list"):
+    with pytest.raises(ValueError, match=r"not written by Learner.save \(a JSON list"):
         load_learner(model)
     del meta["model_sha256"]  # a save from before checksums: loads, unverified, with a warning
     (model / "config.json").write_text(json.dumps(meta))
