@@ -3,6 +3,9 @@
     python bench/lambda_grid.py --tasks boxclose --algos lc-bc --seeds 1 \
         --root data/minari --critics docs/results/bench/critics --write docs/results/lambda.md
 
+``--expert-fraction F`` runs the grid on a share F of the D_E episodes (the data-scarcity setting,
+paired with the scarcity runs of the critic-free learner at the same F).
+
 Each weight's runs go to ``<out>/lc_weight=<w>/`` (one JSON record per run, resumable, as
 ``lcgym-bench run``); critics come from the shared ``--critics`` folder, so every weight of a
 (task, seed) scores against the same trained critic. Records of the main benchmark
@@ -24,7 +27,7 @@ from pathlib import Path
 import scipy.stats
 
 from lcgym_algos.bench import load_records, make_jobs, run_local
-from lcgym_algos.bench.report import family
+from lcgym_algos.bench.report import family, load_scarcity_records
 
 GRID = (1.0, 1e-1, 1e-2, 1e-3, 1e-4)
 
@@ -38,11 +41,22 @@ def run_key(record: dict) -> tuple[str, str, int, float]:
     return record["task"], record["algo"], record["seed"], record["config"]["lc_weight"]
 
 
-def collect(out: Path, bench: Path, protocol: str, grid: tuple[float, ...]) -> list[dict]:
-    """Every record on the grid, once per run: the grid's own folders plus matching
-    main-benchmark runs."""
-    records = [r for w in grid for r in load_records(weight_dir(out, w), protocol)]
-    records += [r for r in load_records(bench, protocol) if r["config"].get("lc_weight") in grid]
+def at_fraction(folder: Path, protocol: str, fraction: float) -> list[dict]:
+    """The records under ``folder`` trained on a share ``fraction`` of the D_E episodes."""
+    if fraction == 1.0:
+        return load_records(folder, protocol)
+    return [r for r in load_scarcity_records(folder, protocol) if r["expert_fraction"] == fraction]
+
+
+def collect(
+    out: Path, bench: Path, protocol: str, grid: tuple[float, ...], fraction: float = 1.0
+) -> list[dict]:
+    """Every record on the grid at ``fraction``, once per run: the grid's own folders plus
+    matching main-benchmark (or scarcity) runs."""
+    records = [r for w in grid for r in at_fraction(weight_dir(out, w), protocol, fraction)]
+    records += [
+        r for r in at_fraction(bench, protocol, fraction) if r["config"].get("lc_weight") in grid
+    ]
     return list({run_key(r): r for r in records}.values())
 
 
@@ -65,10 +79,14 @@ def share_table(records: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def paired_baseline(records: list[dict], bench: Path, protocol: str) -> list[dict]:
-    """The critic-free learner's records of the same (task, seed), relabelled as λ = 0."""
+def paired_baseline(
+    records: list[dict], bench: Path, protocol: str, fraction: float = 1.0
+) -> list[dict]:
+    """The critic-free learner's records of the same (task, seed, D_E share), relabelled as
+    λ = 0."""
     wanted = {(r["task"], r["algo"], r["seed"]) for r in records}
-    base = {(r["task"], r["algo"], r["seed"]): r for r in load_records(bench, protocol)}
+    runs = at_fraction(bench, protocol, fraction)
+    base = {(r["task"], r["algo"], r["seed"]): r for r in runs}
     paired = []
     for task, algo, seed in sorted(wanted):
         record = base.get((task, family(algo), seed))
@@ -168,13 +186,17 @@ def main() -> None:
     parser.add_argument("--bench", type=Path, default=Path("docs/results/bench"))
     parser.add_argument("--critics", default="docs/results/bench/critics")
     parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument(
+        "--expert-fraction", type=float, default=1.0, help="share of the D_E episodes (default 1)"
+    )
     parser.add_argument("--table-only", action="store_true")
     parser.add_argument("--write", type=Path, help="also write the Markdown table here")
     args = parser.parse_args()
     grid = tuple(float(w) for w in args.weights.split(","))
     tasks, algos = args.tasks.split(","), args.algos.split(",")
     if not args.table_only:
-        done = {run_key(r) for r in collect(args.out, args.bench, args.protocol, grid)}
+        fraction = args.expert_fraction
+        done = {run_key(r) for r in collect(args.out, args.bench, args.protocol, grid, fraction)}
         for weight in grid:
             jobs = make_jobs(
                 tasks,
@@ -185,16 +207,17 @@ def main() -> None:
                 args.root,
                 {"lc_weight": weight},
                 critics=args.critics,
+                expert_fractions=(fraction,),
             )
             jobs = [j for j in jobs if (j.task, j.algo, j.seed, weight) not in done]
             print(f"λ = {weight:g}: {len(jobs)} runs to do", flush=True)
             run_local(jobs, args.workers)
     records = [
         r
-        for r in collect(args.out, args.bench, args.protocol, grid)
+        for r in collect(args.out, args.bench, args.protocol, grid, args.expert_fraction)
         if r["task"] in tasks and r["algo"] in algos
     ]
-    baseline = paired_baseline(records, args.bench, args.protocol)
+    baseline = paired_baseline(records, args.bench, args.protocol, args.expert_fraction)
     text = "\n".join(
         [
             table(baseline + records, (0.0, *grid)),
