@@ -80,6 +80,8 @@ def load_learner(directory: str | Path, device: str | None = None) -> Learner:
         config["device"] = device
     learner = make_learner(meta.get("algorithm", ""), **flatten(config))
     weights = directory / "model.pt"
+    if weights.is_file():  # before unpickling: a changed file is never loaded
+        verify_weights(weights, meta)
     try:
         state = torch.load(weights, map_location=learner.device, weights_only=False)
         learner.load_state(state)  # another learner's weights: a ValueError naming both
@@ -90,7 +92,6 @@ def load_learner(directory: str | Path, device: str | None = None) -> Learner:
             f"{weights} is unreadable ({err.__class__.__name__}: truncated or not written by "
             "Learner.save); re-save or re-train the learner"
         ) from None
-    verify_weights(weights, meta)
     learner.step = int(meta.get("step", 0))
     for module in learner.modules().values():
         module.eval()

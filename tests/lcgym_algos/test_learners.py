@@ -181,7 +181,7 @@ def test_saved_weights_are_verified_and_round_trip_bit_for_bit(tiny_data, tmp_pa
         tiny("bc").load_state(dp.state())
     weights = (model / "model.pt").read_bytes()
     (model / "model.pt").write_bytes(dp.save(tmp_path / "dp").joinpath("model.pt").read_bytes())
-    with pytest.raises(ValueError, match="weights of learner 'dp' cannot load into 'bc'"):
+    with pytest.raises(ValueError, match="does not match the sha256"):  # checked before unpickling
         load_learner(model)
     flipped = bytearray(weights)
     first = next(iter(saved["policy"].values())).numpy().tobytes()[:16]
