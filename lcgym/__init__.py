@@ -44,6 +44,23 @@ from lcgym.core import (  # noqa: E402
 
 __version__ = "0.1.0"
 
+_LAZY_SUBMODULES = ("data",)
+"""Subpackages imported on first attribute access (``lcgym.data.to_arrays`` after ``import
+lcgym``), so that ``import lcgym`` stays light: no Minari or h5py until data is used."""
+
+
+def __getattr__(name: str):  # PEP 562
+    if name in _LAZY_SUBMODULES:
+        import importlib
+
+        return importlib.import_module(f"lcgym.{name}")
+    raise AttributeError(f"module 'lcgym' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY_SUBMODULES))
+
+
 __all__ = [
     "Critique",
     "InvalidActionError",

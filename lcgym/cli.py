@@ -8,10 +8,11 @@
   lcgym play --task boxclose --seed 3            roll out the expert (or --model) with critiques
   lcgym train --task boxclose --algo lc-bc       train a learner (--print-config: show config)
   lcgym eval --model runs/.../model              evaluate a saved learner
-  lcgym bench run | table | plot                 the benchmark harness
+  lcgym bench run | table | plot | scarcity      the benchmark harness
   lcgym demo [--data-only]                       the main job on a small default
 
-Datasets folder (--root): the flag, else $MINARI_DATASETS_PATH, else data/minari.
+Datasets folder (--root): the flag, else $MINARI_DATASETS_PATH, else Minari's own default
+~/.minari/datasets, so plain `minari.load_dataset(id)` finds what `lcgym build` wrote.
 Bad input exits with one error line and code 2.
 """
 
@@ -28,22 +29,64 @@ from typing import Any
 
 from lcgym.core.task import get_task, list_tasks
 
-DEFAULT_ROOT = "data/minari"
-ROOT_HELP = "Minari datasets folder (default: $MINARI_DATASETS_PATH if set, else data/minari)"
+DEFAULT_ROOT = "~/.minari/datasets"
+"""Minari's own default datasets folder (``minari.storage.get_dataset_path``), expanded."""
+ROOT_HELP = (
+    "Minari datasets folder (default: $MINARI_DATASETS_PATH if set, else ~/.minari/datasets)"
+)
 COMPONENTS = "TAM"
+BENCH_COMMANDS = {
+    "run": "train + evaluate every (task, algo, seed); resumable",
+    "table": "summary table of the records",
+    "plot": "plots of the records",
+    "scarcity": "data-scarcity curve: table and plot",
+}
+"""The subcommands of ``lcgym bench`` (``lcgym_algos.bench.cli`` adds exactly these)."""
 _ALGOS_COMMANDS = {
     "train": "train a learner on a task's datasets (or --print-config)",
     "eval": "evaluate a saved learner on held-out episodes",
-    "bench": "benchmark harness: run | table | plot",
+    "bench": "benchmark harness: " + " | ".join(BENCH_COMMANDS),
     "demo": "the main job: small BoxClose datasets, BC vs LC-BC (--data-only: data table)",
 }
 BAD_INPUT = (KeyError, ValueError, OSError, ImportError)
 """Exceptions that mean bad input: reported as one line with exit code 2."""
 
 
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Descriptions as written, and every option's default in its help, unless the help
+    already says it or there is none (``None``, a flag's ``False``)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (
+            default is None
+            or default is False
+            or default == argparse.SUPPRESS
+            or "default" in text
+            or not action.option_strings
+        ):
+            return action.help
+        return f"{text} (default: %(default)s)"
+
+
+class Parser(argparse.ArgumentParser):
+    """``argparse.ArgumentParser`` with :class:`HelpFormatter`; its subparsers inherit it."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", HelpFormatter)
+        super().__init__(*args, **kwargs)
+
+
+def task_names() -> str:
+    """The registered tasks as a comma list, for help texts (the registry, not a copy)."""
+    return ", ".join(task.name for task in list_tasks())
+
+
 def resolve_root(root: str | None) -> str:
-    """The one ``--root`` rule: the flag, else ``$MINARI_DATASETS_PATH``, else ``data/minari``."""
-    return root or os.environ.get("MINARI_DATASETS_PATH") or DEFAULT_ROOT
+    """The one ``--root`` rule: the flag, else ``$MINARI_DATASETS_PATH``, else Minari's own
+    default ``~/.minari/datasets`` (the folder ``minari.load_dataset`` reads)."""
+    return root or os.environ.get("MINARI_DATASETS_PATH") or os.path.expanduser(DEFAULT_ROOT)
 
 
 def add_root_argument(parser: argparse.ArgumentParser) -> None:
@@ -301,9 +344,7 @@ def _algos_parser(sub: argparse._SubParsersAction, name: str) -> None:
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The ``lcgym`` parser; ``command`` names the subcommand that needs its full arguments
     (the learner-side ones import torch, so the others get a placeholder)."""
-    parser = argparse.ArgumentParser(
-        prog="lcgym", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = Parser(prog="lcgym", description=f"{__doc__}\nTasks: {task_names()}.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("list", help="registered tasks and which datasets exist locally")
@@ -311,8 +352,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_list)
 
     p = sub.add_parser("build", help="collect and write lcgym/<task>/{expert,general}-vN")
-    p.add_argument("task_positional", nargs="?", metavar="task", help="task (or --task)")
-    p.add_argument("--task", help="task name, e.g. boxclose")
+    p.add_argument(
+        "task_positional", nargs="?", metavar="task", help=f"task (or --task): {task_names()}"
+    )
+    p.add_argument("--task", help=f"task name: {task_names()}")
     p.add_argument("--recipe", help="recipe TOML (default: the task's packaged recipe)")
     p.add_argument("--scale", type=float, default=1.0, help="multiply every episode/step budget")
     p.add_argument("--seed", type=int, help="override the recipe's seed")
@@ -334,7 +377,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p = sub.add_parser("relabel", help="re-label a dataset with other label settings, new id")
     p.add_argument("dataset", help="source dataset, e.g. lcgym/boxclose/general-v1")
     p.add_argument("--to", required=True, help="new dataset id, e.g. lcgym/boxclose/general-TA-v1")
-    p.add_argument("--components", default=COMPONENTS, help="label components kept (default TAM)")
+    p.add_argument("--components", default=COMPONENTS, help="label components kept")
     p.add_argument("--verbose", action="store_true", help="paraphrased (verbose) label text")
     add_root_argument(p)
     p.set_defaults(func=_cmd_relabel)
@@ -346,7 +389,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_combine)
 
     p = sub.add_parser("play", help="roll out the expert or a saved model, print each critique")
-    p.add_argument("--task", help="task of the expert (default with --model: the model's)")
+    p.add_argument(
+        "--task", help=f"task of the expert: {task_names()} (default with --model: the model's)"
+    )
     p.add_argument("--model", help="folder written by Learner.save (default: the expert)")
     p.add_argument("--seed", type=int, default=0, help="env seed of the first episode")
     p.add_argument("--episodes", type=int, default=1, help="episodes (seeds seed, seed+1, ...)")

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from lcgym.cli import add_root_argument, run_command, show_progress
+from lcgym.cli import Parser, add_root_argument, run_command, show_progress, task_names
 
 
 def _value(text: str) -> Any:
@@ -62,10 +62,24 @@ def config_layers(args: argparse.Namespace) -> list[tuple[str, dict[str, Any]]]:
 
 def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``lcgym train`` / ``lcgym-train``."""
-    parser.add_argument("--task", help="task name, e.g. boxclose (required to train)")
-    parser.add_argument("--algo", required=True, help="learner, e.g. bc, lc-bc")
+    from lcgym_algos.bench.runner import packaged_protocols
+
+    parser.add_argument("--task", help=f"task name: {task_names()} (required to train)")
+    from lcgym_algos.registry import available_learners
+
+    learners = ", ".join(available_learners())
+    parser.add_argument(
+        "--algo", required=True, help=f"learner: {learners}, or d3rlpy:<ConfigClass>"
+    )
     parser.add_argument("--seed", type=int, help="learner seed (default: the config's, 0)")
-    parser.add_argument("--protocol", help="apply a bench protocol's overrides (cpu, paper, TOML)")
+    parser.add_argument(
+        "--protocol",
+        help=(
+            "apply a bench protocol's overrides: "
+            + ", ".join(packaged_protocols())
+            + " or a TOML file (default: none, the paper's settings)"
+        ),
+    )
     parser.add_argument("--config", help="TOML file of config overrides")
     add_root_argument(parser)
     parser.add_argument("--out", help="run folder (default runs/<task>/<algo>/seed<seed>)")
@@ -170,7 +184,7 @@ def evaluate_model(args: argparse.Namespace) -> int:
 
 
 def _alias(prog: str, add: Any, argv: Sequence[str] | None) -> int:
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__)
+    parser = Parser(prog=prog, description=__doc__)
     add(parser)
     return run_command(parser, parser.parse_args(argv))
 

@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from lcgym.cli import add_root_argument, run_command, show_progress
+from lcgym.cli import Parser, add_root_argument, run_command, show_progress
 
 DEMO = {
     "bc": {"steps": 1000},
@@ -167,9 +167,7 @@ def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``lcgym-demo``: the same as ``lcgym demo``."""
-    parser = argparse.ArgumentParser(
-        prog="lcgym-demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = Parser(prog="lcgym-demo", description=__doc__)
     add_demo_arguments(parser)
     return run_command(parser, parser.parse_args(argv))
 

@@ -32,8 +32,14 @@ def tiny_sweep(tmp_path, minari_root):
 
 
 def test_root_default_rule(monkeypatch, tmp_path):
+    """The default is Minari's own folder, so plain ``minari.load_dataset`` finds a build."""
+    import os
+
+    from minari.storage import get_dataset_path
+
     monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)
-    assert resolve_root(None) == DEFAULT_ROOT == "data/minari"
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert resolve_root(None) == os.path.expanduser(DEFAULT_ROOT) == str(get_dataset_path())
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     assert resolve_root(None) == str(tmp_path)
     assert resolve_root("elsewhere") == "elsewhere"
@@ -177,3 +183,16 @@ def test_a_reader_that_leaves_early_gets_no_broken_pipe_error():
         timeout=120,
     )
     assert done.stdout == "task      " and "Error" not in done.stderr, done.stderr
+
+
+def test_lcgym_data_is_reachable_after_import_lcgym_without_loading_it_eagerly():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, lcgym\n"
+        "assert 'lcgym.data' not in sys.modules and 'torch' not in sys.modules\n"
+        "assert callable(lcgym.data.to_arrays) and 'lcgym.data' in sys.modules\n"
+        "assert 'torch' not in sys.modules and 'data' in dir(lcgym)\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -1,4 +1,4 @@
-"""``lcgym bench run | table | plot`` (also installed as ``lcgym-bench``).
+"""``lcgym bench run | table | plot | scarcity`` (also installed as ``lcgym-bench``).
 
 lcgym bench run --tasks boxclose,sweep --algos bc,lc-bc --num-seeds 5 --protocol cpu
 lcgym bench table --protocol cpu --format md
@@ -18,8 +18,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from lcgym.cli import add_root_argument, run_command
+from lcgym.cli import BENCH_COMMANDS, Parser, add_root_argument, run_command, task_names
 from lcgym_algos.registry import TABLES
+
+TABLE_TITLES = {"il": "the paper's Table 1", "offline-rl": "the paper's Table 3"}
+"""How ``--kind`` help names each table of :data:`lcgym_algos.registry.TABLES`."""
 
 if TYPE_CHECKING:
     from lcgym_algos.bench.runner import Job, Protocol
@@ -202,12 +205,18 @@ def _scarcity(args: argparse.Namespace) -> int:
 
 
 def add_bench_commands(parser: argparse.ArgumentParser) -> None:
-    """The ``run``, ``table`` and ``plot`` subcommands of ``lcgym bench`` / ``lcgym-bench``."""
+    """The subcommands of ``lcgym bench`` / ``lcgym-bench``: :data:`lcgym.cli.BENCH_COMMANDS`."""
+    from lcgym_algos.bench.runner import packaged_protocols
+
+    protocols = packaged_protocols()
+    protocol_help = (
+        f"a packaged protocol ({', '.join(protocols)}) or a TOML file (cpu: superseded by cpu-v2)"
+    )
     sub = parser.add_subparsers(dest="bench_command", required=True)
-    p = sub.add_parser("run", help="train + evaluate every (task, algo, seed); resumable")
-    p.add_argument("--tasks", help="comma list (default: every registered task)")
+    p = sub.add_parser("run", help=BENCH_COMMANDS["run"], description=BENCH_COMMANDS["run"])
+    p.add_argument("--tasks", help=f"comma list of {task_names()} (default: every one)")
     p.add_argument("--algos", help="comma list (default: every registered learner)")
-    p.add_argument("--num-seeds", type=int, default=5, help="seeds 0 .. N-1 (default 5)")
+    p.add_argument("--num-seeds", type=int, default=5, help="seeds 0 .. N-1")
     p.add_argument(
         "--seeds",
         dest="num_seeds",
@@ -216,8 +225,8 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
         help="deprecated alias of --num-seeds",
     )
     p.add_argument("--seed-list", help="only these seeds, e.g. 2,4 (instead of --num-seeds)")
-    p.add_argument("--protocol", default="cpu-v2", help="cpu-v2 (default), cpu, paper, TOML")
-    p.add_argument("--executor", choices=("local", "ray"), default="local")
+    p.add_argument("--protocol", default="cpu-v2", help=protocol_help)
+    p.add_argument("--executor", choices=("local", "ray"), default="local", help="where runs run")
     p.add_argument("--workers", type=int, help="local processes (default: CPU cores)")
     p.add_argument("--ray-address", help="existing Ray cluster (default: start a local one)")
     add_root_argument(p)
@@ -235,21 +244,21 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
     )
     p.add_argument("overrides", nargs="*", help="extra config overrides key=value for every run")
     p.set_defaults(func=_run)
-    for name, func, text in (
-        ("table", _table, "summary table of the records"),
-        ("plot", _plot, "plots of the records"),
-        ("scarcity", _scarcity, "data-scarcity curve: table and plot"),
-    ):
-        p = sub.add_parser(name, help=text)
-        p.add_argument("--protocol", default="cpu-v2", help="cpu-v2 (default), cpu, paper, TOML")
+    for name, func in (("table", _table), ("plot", _plot), ("scarcity", _scarcity)):
+        text = BENCH_COMMANDS[name]
+        p = sub.add_parser(name, help=text, description=text)
+        p.add_argument("--protocol", default="cpu-v2", help=protocol_help)
         p.add_argument("--out", default="runs/bench", help="bench folder to read")
         if name == "table":
-            p.add_argument("--format", choices=("md", "csv", "tex"), default="md")
+            p.add_argument(
+                "--format", choices=("md", "csv", "tex"), default="md", help="table format"
+            )
             p.add_argument(
                 "--kind",
                 choices=("all", *TABLES),
                 default="all",
-                help="all records (default), il (the paper's Table 1) or offline-rl (Table 3)",
+                help="all: every record; "
+                + "; ".join(f"{kind}: {TABLE_TITLES.get(kind, kind)}" for kind in TABLES),
             )
         if name != "plot":
             p.add_argument("--write", help="also write the table to this file")
@@ -260,11 +269,7 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``lcgym-bench``: the same as ``lcgym bench``."""
-    parser = argparse.ArgumentParser(
-        prog="lcgym-bench",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = Parser(prog="lcgym-bench", description=__doc__)
     add_bench_commands(parser)
     return run_command(parser, parser.parse_args(argv))
 

@@ -326,3 +326,51 @@ def test_a_captioner_killed_in_its_second_stage_resumes_bit_identically(
     steps = [r["step"] for r in rows]
     assert len(steps) == len(set(steps))  # one row per step: a step's losses side by side
     assert rows[-1]["finetune_loss"] and rows[-1]["held_out_loss"]
+
+
+def _help(argv, monkeypatch, capsys) -> str:
+    """``lcgym argv --help`` on one wide line per option (no wrapping inside a name)."""
+    monkeypatch.setenv("COLUMNS", "1000")
+    with pytest.raises(SystemExit) as exit_info:
+        lcgym_main([*argv, "--help"])
+    assert exit_info.value.code == 0
+    return capsys.readouterr().out
+
+
+def test_help_texts_list_every_registered_task_protocol_and_table_kind(monkeypatch, capsys):
+    """The lists in the help come from the registries, so a new task, protocol, bench
+    subcommand or table kind shows up without editing a help string."""
+    from pathlib import Path
+
+    from lcgym.cli import BENCH_COMMANDS
+    from lcgym.core.task import list_tasks
+    from lcgym_algos.bench.report import KINDS
+    from lcgym_algos.bench.runner import packaged_protocols
+
+    tasks = [t.name for t in list_tasks()]
+    protocols = packaged_protocols()
+    assert {"cpu", "cpu-v2", "paper"} <= set(protocols) and len(tasks) == 8
+    top = _help([], monkeypatch, capsys)
+    assert all(task in top for task in tasks)
+    assert "run | table | plot | scarcity" in top
+    bench = _help(["bench"], monkeypatch, capsys)
+    assert all(f"    {name} " in bench for name in BENCH_COMMANDS)
+    assert set(BENCH_COMMANDS) == {"run", "table", "plot", "scarcity"}
+    for argv in (["train"], ["bench", "run"], ["bench", "table"], ["bench", "scarcity"]):
+        text = _help(argv, monkeypatch, capsys)
+        assert all(protocol in text for protocol in protocols), argv
+    for argv in (["build"], ["train"], ["bench", "run"], ["play"]):
+        text = _help(argv, monkeypatch, capsys)
+        assert all(task in text for task in tasks), argv
+    table = _help(["bench", "table"], monkeypatch, capsys)
+    assert all(kind in table for kind in KINDS) and "(default: all)" in table
+    assert all(algo in _help(["train"], monkeypatch, capsys) for algo in available_learners())
+    # defaults are shown
+    assert "(default: 1.0)" in _help(["build"], monkeypatch, capsys)
+    assert "(default: cpu-v2)" in _help(["bench", "run"], monkeypatch, capsys)
+    assert "(default: 0.05)" in _help(["demo"], monkeypatch, capsys)
+    # and the CLI page names them all too
+    page = (Path(__file__).resolve().parents[2] / "docs" / "cli.md").read_text()
+    assert all(f"`{task}`" in page for task in tasks)
+    assert all(f"`bench {name}`" in page for name in BENCH_COMMANDS)
+    assert all(f"`{protocol}`" in page for protocol in protocols)
