@@ -32,9 +32,10 @@ html_theme = "furo"
 html_title = "lcgym"
 myst_enable_extensions = ["dollarmath", "colon_fence"]
 myst_heading_anchors = 3
-# Links to files outside the site (scripts, tests, the README) are kept as plain links.
 # Heading jumps (H3 to H5) come from the generated result pages (bench/critic_report.py).
-suppress_warnings = ["myst.xref_missing", "myst.header"]
+# A link to a missing page or file is an error (no `myst.xref_missing` here): dataset cards are
+# linked as their generated site pages, `cards/<name>.md`.
+suppress_warnings = ["myst.header"]
 nb_execution_mode = "force"
 nb_execution_timeout = 600
 nb_execution_raise_on_error = True

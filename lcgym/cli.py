@@ -2,6 +2,7 @@
 
   lcgym list                                     registered tasks, local datasets
   lcgym build --task boxclose [--scale 0.05]     collect lcgym/<task>/{expert,general}-vN
+              [--seed 1 --tag seed1]             ... or {expert,general}-seed1-vN beside them
   lcgym show lcgym/boxclose/general-v1           summarise a dataset
   lcgym relabel SRC --components TA --to DST     re-label a dataset into a new id
   lcgym combine SRC SRC ... --to DST             combine datasets of one task (lcgym metadata kept)
@@ -153,7 +154,11 @@ def _cmd_build(args: argparse.Namespace) -> int:
         recipe = recipe.scaled(args.scale)
     started = time.perf_counter()
     ids, episodes = build(
-        recipe, root=args.root, overwrite=args.overwrite, progress=show_progress(args.quiet)
+        recipe,
+        root=args.root,
+        overwrite=args.overwrite,
+        progress=show_progress(args.quiet),
+        tag=args.tag,
     )
     command = "lcgym " + " ".join(shlex.quote(a) for a in args.argv)
     card = render_card(recipe, episodes, command, seconds=time.perf_counter() - started)
@@ -359,6 +364,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--recipe", help="recipe TOML (default: the task's packaged recipe)")
     p.add_argument("--scale", type=float, default=1.0, help="multiply every episode/step budget")
     p.add_argument("--seed", type=int, help="override the recipe's seed")
+    p.add_argument(
+        "--tag",
+        help="write lcgym/<task>/{expert,general}-TAG-vN instead (a second build beside the "
+        "first, e.g. --seed 1 --tag seed1, to combine)",
+    )
     add_root_argument(p)
     p.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     p.add_argument("--card", help="also write the dataset card (Markdown) to this path")

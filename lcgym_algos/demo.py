@@ -5,9 +5,11 @@
 
 (``lcgym-demo`` is the same command.) CPU-sized settings (every reduction from the paper's
 protocol is listed in ``DEMO``): 5% of the dataset recipe, 1000 policy updates, a ``tiny``
-captioner trained for 300 + 300 updates. The demo builds its small datasets in ``--root``;
-datasets there that another recipe built (e.g. full-size ones) are replaced only with
-``--overwrite``, while its own earlier datasets are reused.
+captioner trained for 300 + 300 updates. Each success rate is printed with its 95% Wilson
+interval over the evaluation episodes, and LC-BC - BC with its 95% interval (Newcombe's hybrid
+score method): at 20 episodes a difference of 10 points is well inside it. The demo builds
+its small datasets in ``--root``; datasets there that another recipe built (e.g. full-size
+ones) are replaced only with ``--overwrite``, while its own earlier datasets are reused.
 """
 
 from __future__ import annotations
@@ -37,6 +39,55 @@ DEMO = {
         "critic.projector_lr": 1e-3,
     },
 }
+
+
+Z95 = 1.959963984540054
+"""The standard normal's 97.5% quantile: two-sided 95% intervals."""
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval of a success rate ``successes / n`` (good at small ``n`` and at
+    rates near 0 or 1, where the normal approximation fails)."""
+    if n < 1:
+        raise ValueError("n must be at least 1")
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * (p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def difference_interval(
+    a: tuple[int, int], b: tuple[int, int], z: float = Z95
+) -> tuple[float, float, float]:
+    """``rate(a) - rate(b)`` and its 95% interval by Newcombe's hybrid score method (his
+    method 10: the two Wilson intervals combined), for ``(successes, n)`` pairs."""
+    pa, pb = a[0] / a[1], b[0] / b[1]
+    la, ua = wilson_interval(*a, z=z)
+    lb, ub = wilson_interval(*b, z=z)
+    d = pa - pb
+    return (
+        d,
+        d - ((pa - la) ** 2 + (ub - pb) ** 2) ** 0.5,
+        d + ((ua - pa) ** 2 + (pb - lb) ** 2) ** 0.5,
+    )
+
+
+def comparison_lines(rows: Sequence[tuple[str, int, int]]) -> list[str]:
+    """Each learner after the first against the first: the difference of success rates in
+    points with its 95% interval, and whether that interval settles the sign."""
+    (base, base_k, base_n), lines = rows[0], []
+    for name, k, n in rows[1:]:
+        d, low, high = difference_interval((k, n), (base_k, base_n))
+        verdict = (
+            "the interval includes 0: undecided, within evaluation noise at this size"
+            if low <= 0 <= high
+            else "the interval excludes 0 (evaluation noise only; one training seed)"
+        )
+        lines.append(
+            f"{name} - {base}: {100 * d:+.1f} points, 95% interval "
+            f"[{100 * low:+.1f}, {100 * high:+.1f}] (Newcombe): {verdict}"
+        )
+    return lines
 
 
 def _canonical(data: Any) -> str:
@@ -135,14 +186,28 @@ def run_demo(args: argparse.Namespace) -> int:
             records = evaluate(learner, episodes=args.episodes)
             seconds = time.perf_counter() - started
             length = float(np.mean([r.length for r in records]))
-            rows.append((name, success_rate(records), length, seconds))
+            successes = round(success_rate(records) * len(records))
+            rows.append((name, successes, len(records), length, seconds))
         print(
             f"\n{learner.task.name}: D_E {len(expert)} steps, D_G {len(general)} steps, "
-            f"{args.episodes} evaluation episodes (seeds 10^9 ...)"
+            f"{args.episodes} evaluation episodes (seeds 10^9 ...), learner seed {args.seed}"
         )
-        print(f"{'algorithm':<10} {'success':>8} {'mean length':>12} {'train+eval s':>13}")
-        for name, success, length, seconds in rows:
-            print(f"{name:<10} {100 * success:>7.1f}% {length:>12.1f} {seconds:>13.0f}")
+        print(
+            f"{'algorithm':<10} {'success':>8} {'95% interval':>14} {'mean length':>12} "
+            f"{'train+eval s':>13}"
+        )
+        for name, k, n, length, seconds in rows:
+            low, high = wilson_interval(k, n)
+            interval = f"[{100 * low:.1f}, {100 * high:.1f}]"
+            print(
+                f"{name:<10} {100 * k / n:>7.1f}% {interval:>14} {length:>12.1f} {seconds:>13.0f}"
+            )
+        for line in comparison_lines([(name, k, n) for name, k, n, *_ in rows]):
+            print(line)
+        print(
+            "(Wilson intervals over the evaluation episodes; they leave out the spread between "
+            "training seeds, which `lcgym bench` measures over 5-10 seeds)"
+        )
     return 0
 
 

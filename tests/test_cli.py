@@ -196,3 +196,14 @@ def test_lcgym_data_is_reachable_after_import_lcgym_without_loading_it_eagerly()
         "assert 'torch' not in sys.modules and 'data' in dir(lcgym)\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_tagged_build_writes_beside_the_untagged_one(tiny_sweep, capsys):
+    capsys.readouterr()
+    argv = ["build", "--task", "sweep", "--recipe", str(tiny_sweep), "--seed", "5", "--quiet"]
+    assert main([*argv, "--tag", "seed5"]) == 0
+    assert (
+        "wrote lcgym/sweep/expert-seed5-v1, lcgym/sweep/general-seed5-v1" in capsys.readouterr().out
+    )
+    code, err = _exit_code([*argv, "--tag", "v2"], capsys)
+    assert code == 2 and "not a version" in err

@@ -74,3 +74,43 @@ def test_the_readme_lists_exactly_the_registered_learners():
     start = text.index("Algorithms (`lcgym_algos.available_learners()`")
     listed = re.findall(r"`([a-z0-9+-]+)`", text[start : text.index(" — ", start)])
     assert sorted(set(listed)) == available_learners()
+
+
+def datasets_section() -> str:
+    text = README.read_text()
+    return text[text.index("## Datasets") : text.index("## Experts")]
+
+
+def test_the_readme_datasets_commands_and_snippet_work_as_written(tmp_path, monkeypatch, capsys):
+    """``build`` (on a smaller scale), ``show``, ``combine`` and ``relabel`` as written, then
+    the Python snippet with plain ``minari.load_dataset``: lcgym's default root is Minari's."""
+    import shlex
+
+    from lcgym.cli import main
+
+    monkeypatch.delenv("MINARI_DATASETS_PATH", raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))  # Minari's default: ~/.minari/datasets
+    section = datasets_section()
+    (bash,) = re.findall(r"```bash\n(.*?)```", section, flags=re.S)
+    lines = [line.split("#", 1)[0].strip() for line in bash.splitlines()]
+    lines = [line for line in lines if line.startswith("lcgym ")]
+    builds = [line for line in lines if line.startswith("lcgym build") and "--scale" in line]
+    assert len(builds) == 2 and all("--root" not in line for line in lines)
+    assert {line.split()[1] for line in lines} == {"build", "show", "combine", "relabel"}
+    for line in lines:
+        argv = shlex.split(line)[1:]
+        if argv[0] == "build":
+            if "--scale" not in argv:
+                continue  # the paper-sized build: too slow for a test
+            argv[argv.index("--scale") + 1] = "0.002"  # the same commands on less data
+            argv.append("--quiet")
+        assert main(argv) == 0, line
+    out = capsys.readouterr().out
+    assert "wrote lcgym/boxclose/combined-v1" in out and "general-TA-v1" in out
+    assert (tmp_path / ".minari" / "datasets" / "lcgym" / "boxclose" / "general-v1").is_dir()
+    (snippet,) = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    namespace: dict = {}
+    exec(compile(snippet, "README.md", "exec"), namespace)
+    labels, shape = eval(snippet.strip().splitlines()[-1], namespace)
+    assert len(labels) == 2 and all(isinstance(label, str) for label in labels)
+    assert len(shape) == 2 and shape[0] > 0

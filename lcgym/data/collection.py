@@ -35,7 +35,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import lcgym
-from lcgym.core.task import get_task
+from lcgym.core.task import Task, get_task
 from lcgym.data.behaviours import Behaviour
 from lcgym.data.episodes import Episode, stack_infos, to_minari_buffer
 from lcgym.data.recipe import Recipe
@@ -399,13 +399,34 @@ def write_atomically(
             shutil.rmtree(staging, ignore_errors=True)
 
 
+def dataset_ids(task: Task, tag: str | None = None) -> dict[str, str]:
+    """``{kind: id}`` of a build: ``Task.dataset_id(kind)``, or with ``tag`` the ids
+    ``lcgym/<task>/<kind>-<tag>-vN`` (a second build beside the first, e.g. another seed)."""
+    ids = {kind: task.dataset_id(kind) for kind in ("expert", "general")}
+    if tag is None:
+        return ids
+    if (
+        not tag
+        or not all(c.isalnum() or c in "_" for c in tag)
+        or (tag[0] == "v" and tag[1:].isdigit())
+    ):
+        raise ValueError(f"tag {tag!r}: use letters, digits and '_' (not a version like v1)")
+    suffix = f"-v{task.dataset_version}"
+    return {kind: i.removesuffix(suffix) + f"-{tag}{suffix}" for kind, i in ids.items()}
+
+
 def write_datasets(
-    recipe: Recipe, episodes: list[Episode], root: str | Path | None = None, overwrite: bool = False
+    recipe: Recipe,
+    episodes: list[Episode],
+    root: str | Path | None = None,
+    overwrite: bool = False,
+    tag: str | None = None,
 ) -> dict[str, str]:
-    """Write D_E and D_G of ``episodes`` as Minari datasets; returns ``{kind: dataset_id}``."""
+    """Write D_E and D_G of ``episodes`` as Minari datasets; returns ``{kind: dataset_id}``
+    (:func:`dataset_ids`: the task's ids, or with ``tag`` tagged ones)."""
     task = get_task(recipe.task)
     root = datasets_root(root)
-    ids = {kind: task.dataset_id(kind) for kind in ("expert", "general")}
+    ids = dataset_ids(task, tag)
     parts = {"expert": [e for e in episodes if e.is_expert], "general": episodes}
     if not parts["expert"]:
         raise ValueError("recipe produced no expert episodes")
@@ -427,11 +448,13 @@ def build(
     root: str | Path | None = None,
     overwrite: bool = False,
     progress: bool = True,
+    tag: str | None = None,
 ) -> tuple[dict[str, str], list[Episode]]:
-    """Collect a recipe (resuming from its cache) and write its two datasets."""
+    """Collect a recipe (resuming from its cache) and write its two datasets (with ``tag``:
+    under the tagged ids of :func:`dataset_ids`)."""
     root = datasets_root(root)
     task = get_task(recipe.task)
-    ids = [task.dataset_id(k) for k in ("expert", "general")]
+    ids = list(dataset_ids(task, tag).values())
     if not overwrite and any((root / i).exists() for i in ids):
         raise FileExistsError(
             f"{' / '.join(ids)} already exist under {root}; pass overwrite=True (--overwrite)"
@@ -441,6 +464,6 @@ def build(
         cache_dir = root / ".lcgym-cache" / f"{task.name}-{recipe_hash(recipe)}"
         cache_dir.mkdir(parents=True, exist_ok=True)
         episodes = collect(recipe, cache_dir=cache_dir, progress=progress)
-        written = write_datasets(recipe, episodes, root=root, overwrite=overwrite)
+        written = write_datasets(recipe, episodes, root=root, overwrite=overwrite, tag=tag)
         shutil.rmtree(cache_dir, ignore_errors=True)
     return written, episodes

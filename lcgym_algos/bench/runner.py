@@ -50,6 +50,9 @@ class Protocol:
     """The reported success is the mean of the last this many evaluations (1: the final)."""
     version: int = 1
     """Bumped when the protocol's meaning changes; records of other versions are archived."""
+    superseded_by: str | None = None
+    """The protocol that replaces this one (its records are kept for reference): generated
+    pages of this protocol carry a banner naming it."""
     budget: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     """Measured cost per learner (``[budget]``: ``s_per_run`` or ``s_per_run_estimate``,
     ``critic_s``, planned ``seeds``)."""
@@ -190,6 +193,7 @@ def load_protocol(name_or_path: str) -> Protocol:
         final_episodes=int(data.get("final_episodes", 0)),
         endpoint_evals=int(data.get("endpoint_evals", 1)),
         version=int(data.get("version", 1)),
+        superseded_by=data.get("superseded_by"),
         budget=data.get("budget", {}),
     )
     protocol.validate()

@@ -374,3 +374,22 @@ def test_help_texts_list_every_registered_task_protocol_and_table_kind(monkeypat
     assert all(f"`{task}`" in page for task in tasks)
     assert all(f"`bench {name}`" in page for name in BENCH_COMMANDS)
     assert all(f"`{protocol}`" in page for protocol in protocols)
+
+
+def test_demo_reports_its_evaluation_noise():
+    """Wilson intervals (reference values: Newcombe 1998, table I) and the difference's
+    hybrid score interval: 10 points at 20 episodes each is undecided."""
+    for k, n, expected in ((81, 263, (0.2553, 0.3662)), (15, 148, (0.0624, 0.1605))):
+        low, high = demo_module.wilson_interval(k, n)
+        assert (round(low, 4), round(high, 4)) == expected
+    assert (
+        demo_module.wilson_interval(0, 20)[0] == 0.0
+        and demo_module.wilson_interval(20, 20)[1] == 1.0
+    )
+    d, low, high = demo_module.difference_interval((17, 20), (15, 20))
+    assert round(d, 6) == 0.1 and low < 0 < high
+    (line,) = demo_module.comparison_lines([("bc", 15, 20), ("lc-bc", 17, 20)])
+    assert line.startswith("lc-bc - bc: +10.0 points, 95% interval [-15.2, +34.0]")
+    assert "undecided" in line
+    (line,) = demo_module.comparison_lines([("bc", 2, 20), ("lc-bc", 18, 20)])
+    assert "excludes 0" in line

@@ -18,3 +18,49 @@ def test_adding_a_learner_example_registers_fits_and_predicts(tiny_data, monkeyp
     learner = namespace["learner"]
     assert learner.step == 20 and "linear-bc" in registry.available_learners()
     assert namespace["actions"].shape == (3, 4)
+
+
+def test_the_run_times_and_seed_counts_in_the_results_prose_match_the_records():
+    """The pages quote these from ``python bench/record_facts.py``; a new or rerun record that
+    changes one fails here until the page is updated."""
+    import importlib.util
+
+    root = DOC.parents[1]
+    spec = importlib.util.spec_from_file_location(
+        "record_facts", root / "bench" / "record_facts.py"
+    )
+    facts = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(facts)
+    from lcgym_algos.bench.report import load_records
+
+    records = load_records(root / "docs" / "results" / "bench", "cpu-v2")
+    seeds = facts.seeds(records)
+
+    def span(algo: str) -> str:
+        walls = facts.walls(records, algo)
+        return f"{walls[0]:.0f}–{walls[-1]:.0f} s"
+
+    page = (root / "docs" / "results" / "cpu_v2.md").read_text()
+    page = re.sub(r"\s+", " ", page)
+    assert (
+        f"A DP run took {span('dp').removesuffix(' s')} s and an LC-DP run {span('lc-dp')}" in page
+    )
+    n_dp, n_lcdp = len(facts.walls(records, "dp")), len(facts.walls(records, "lc-dp"))
+    assert f"whole runs: {n_dp} of DP, {n_lcdp} of LC-DP, whose {10 - n_lcdp} resumed" in page
+    mean_lcbc = sum(facts.walls(records, "lc-bc")) / len(facts.walls(records, "lc-bc"))
+    total, critics = facts.bc_family_core_hours(records)
+    assert f"LC-BC {mean_lcbc:.0f}; the BC-family table" in page
+    assert f"costs {total:.2f} core-hours, {critics:.2f} of them" in page
+    for algo in facts.BC_FAMILY:  # "10 seeds for the BC family, 5 for the DP family"
+        assert seeds[algo] == {"boxclose": 10, "sweep": 10}, algo
+    for algo in ("dp", "lc-dp-reward", "lc-dp-classifier", "lc-dp", "dwbc", "ilid", "edp"):
+        assert seeds[algo] == {"boxclose": 5, "sweep": 5}, algo
+    readme = re.sub(r"\s+", " ", (root / "README.md").read_text())
+    assert "10 seeds for the BC family, 5 for the DP family" in readme
+    assert f"BC-family table at 10 seeds: {total:.1f} core-hours" in readme
+    edp = facts.walls(records, "edp")
+    offline = re.sub(r"\s+", " ", (root / "docs" / "results" / "offline_rl.md").read_text())
+    assert f"EDP {edp[0]:.0f}–{edp[-3]:.0f} s, and {edp[-2]:.0f}–{edp[-1]:.0f} s" in offline
+    assert f"{span('edp')} over its {len(edp)} records" in offline
+    il = re.sub(r"\s+", " ", (root / "docs" / "results" / "il_baselines.md").read_text())
+    assert f"{span('ilid').removesuffix(' s')} s for ILID and {span('lpb-offline')} for LPB" in il
