@@ -64,3 +64,16 @@ def test_the_run_times_and_seed_counts_in_the_results_prose_match_the_records():
     assert f"{span('edp')} over its {len(edp)} records" in offline
     il = re.sub(r"\s+", " ", (root / "docs" / "results" / "il_baselines.md").read_text())
     assert f"{span('ilid').removesuffix(' s')} s for ILID and {span('lpb-offline')} for LPB" in il
+
+
+def test_reading_tables_says_which_std_the_tables_print():
+    """The table's ± is the population std over seeds (ddof = 0), its intervals use ddof = 1."""
+    from lcgym_algos.bench.report import Paired, summarise
+
+    records = [{"task": "t", "algo": "bc", "success": s} for s in (0.0, 1.0)]
+    assert summarise(records)["t"]["bc"].std == 50.0  # ddof = 1 would give 70.7
+    _, high = Paired("t", "a", "b", (0.0, 10.0)).interval()
+    assert round(high - 5.0, 2) == round(12.706 * 7.0711 / 2**0.5, 2)  # t(0.975, 1) s / √n
+    page = (DOC.parent / "results" / "reading_tables.md").read_text()
+    assert "**population** standard deviation" in page and "`ddof=0`" in page
+    assert "**sample** std of the differences (`ddof=1`)" in page
