@@ -35,12 +35,10 @@ test: lint
 OUTCOMES ?= outcomes.jsonl
 test-outcomes: setup
 	rm -f $(OUTCOMES)
-	$(BIN)/python -m pytest -n auto -q -m outcome --outcome-seeds 5 --outcome-report $(OUTCOMES)
-	ATEN_CPU_CAPABILITY=default $(BIN)/python -m pytest -n auto -q -m outcome --outcome-seeds 5 \
-		--outcome-report $(OUTCOMES)
-	MKL_CBWR=COMPATIBLE $(BIN)/python -m pytest -n auto -q -m outcome --outcome-seeds 5 \
-		--outcome-report $(OUTCOMES)
-	$(BIN)/python -m tests.outcomes $(OUTCOMES)
+	status=0; for numerics in "" ATEN_CPU_CAPABILITY=default MKL_CBWR=COMPATIBLE; do \
+		env $$numerics $(BIN)/python -m pytest -n auto -q -m outcome --outcome-seeds 5 \
+			--outcome-report $(OUTCOMES) || status=1; \
+	done; $(BIN)/python -m tests.outcomes $(OUTCOMES) && exit $$status
 
 # The documentation site in docs/_build/html; executes every tutorial (one per core); warnings
 # are errors.

@@ -158,8 +158,14 @@ def test_bad_eval_input(tiny_root, tmp_path, capsys):
     (model / "model.pt").write_bytes(weights[:at] + bytes([weights[at] ^ 1]) + weights[at + 1 :])
     code, err = _bad(lcgym_main, ["eval", "--model", str(model)], capsys)
     assert code == 2 and "does not match the sha256 recorded" in err
-    (model / "model.pt").write_bytes(weights[: len(weights) // 2])
+    (model / "model.pt").write_bytes(weights[: len(weights) // 2])  # truncated: checked first
     code, err = _bad(lcgym_main, ["eval", "--model", str(model)], capsys)
+    assert code == 2 and "does not match the sha256 recorded" in err and "Traceback" not in err
+    meta = json.loads((model / "config.json").read_text())
+    del meta["model_sha256"]  # a save from before checksums: unpickled, then refused as unreadable
+    (model / "config.json").write_text(json.dumps(meta))
+    with pytest.warns(UserWarning, match="saved before checksums"):
+        code, err = _bad(lcgym_main, ["eval", "--model", str(model)], capsys)
     assert code == 2 and "model.pt is unreadable" in err and "Traceback" not in err
     (model / "config.json").write_text("[1, 2]")
     code, err = _bad(lcgym_main, ["eval", "--model", str(model)], capsys)

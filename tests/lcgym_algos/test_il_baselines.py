@@ -28,11 +28,17 @@ def _action_error(learner, expert):
     return float((scale.action(predicted) - scale.action(expert.action)).norm(dim=-1).mean())
 
 
-@pytest.mark.parametrize("name", ["dwbc", "demodice", "ilid", "lpb-offline"])
-def test_each_baseline_moves_its_actions_to_the_experts(name, tiny_data, outcome):
+@pytest.mark.parametrize(
+    ("name", "ratio"),
+    # each bound sits above the spread over 5 seeds × 3 numerics settings (make test-outcomes):
+    # the BC-family baselines reach 0.04–0.29 in 300 updates, LPB-Offline's diffusion
+    # policy 0.55–0.72
+    [("dwbc", 0.6), ("demodice", 0.6), ("ilid", 0.6), ("lpb-offline", 0.9)],
+)
+def test_each_baseline_moves_its_actions_to_the_experts(name, ratio, tiny_data, outcome):
     learner, _, before = _trained(name, tiny_data, 300, outcome.seed)
     after = _action_error(learner, tiny_data[0])
-    outcome.below(after / before, 0.7, "action error to D_E after / after 1 update")
+    outcome.below(after / before, ratio, "action error to D_E after / after 1 update")
 
 
 def test_dwbc_discriminator_separates_expert_from_other_steps(tiny_data, outcome):

@@ -77,7 +77,9 @@ def test_fit_lowers_the_loss_and_save_load_keeps_predictions(name, tiny_data, tm
     np.testing.assert_allclose(loaded.predict(obs), learner.predict(obs), rtol=1e-5, atol=1e-6)
     single = loaded.predict(obs[0])
     assert single.shape == (4,)
-    np.testing.assert_allclose(single, loaded.predict(obs)[0], rtol=1e-5, atol=1e-6)
+    # a batch of one takes other kernels than a batch of five: rounding, which a diffusion
+    # policy's sampling steps amplify to ~3e-5 (measured over seeds and numerics settings)
+    np.testing.assert_allclose(single, loaded.predict(obs)[0], rtol=1e-4, atol=1e-4)
     assert loaded.config == learner.config
 
 

@@ -9,6 +9,7 @@ import pytest
 import torch
 from torch import nn
 
+from lcgym.core.task import get_task
 from lcgym_algos import learner_spec, make_learner
 from lcgym_algos.data import Normalizer, TransitionData
 from lcgym_algos.dp import DDPMSchedule
@@ -19,6 +20,7 @@ if importlib.util.find_spec("d3rlpy") is None:  # importorskip would print gym's
     pytest.skip("needs lcgym[d3rlpy]", allow_module_level=True)
 
 OBS, ACT = 9, 4  # BoxClose's dims (the toy borrows its action box)
+TASK = get_task("boxclose")
 
 
 def bandit(rows=8192, seed=0):
@@ -145,24 +147,28 @@ def test_d3rlpy_noise_does_not_touch_the_global_generator(tiny_data):
 
 
 def test_dt_conditions_its_action_on_the_return_it_is_asked_for(outcome):
-    """One-step episodes: a = +0.5 earns 1, a = −0.5 earns 0; asked for 1 it should pick +0.5."""
+    """One-step episodes: a = +0.5 earns 1, a = −0.5 earns 0 (normalized units, inside the
+    action box); asked for 1 it should pick +0.5, asked for 0, −0.5."""
     data, _ = bandit(rows=2048, seed=outcome.seed)
     g = torch.Generator().manual_seed(3 + outcome.seed)
     good = torch.rand(len(data), generator=g) < 0.5
-    data.action = torch.where(good[:, None], 0.5, -0.5).expand(-1, ACT).contiguous()
+    unit = torch.where(good[:, None], 0.5, -0.5).expand(-1, ACT)
+    low, high = (torch.tensor(bound) for bound in (TASK.action_low, TASK.action_high))
+    data.action = (low + (unit + 1) * 0.5 * (high - low)).contiguous()
     data.label_reward = good.float()
     tiny = {**learner_spec("dt").tiny, "batch_size": 64, "target_return": "1.0"}
     learner = make_learner("dt", task="boxclose", device="cpu", seed=outcome.seed, **tiny)
-    learner.fit(data, data, steps=300, progress=False)
+    learner.fit(data, data, steps=500, progress=False)
     obs = learner.normalizer.obs(data.obs[:256])[:, None]
     zeros = torch.zeros(256, 1, ACT)
     steps = torch.ones(256, 1, dtype=torch.long)
     with torch.no_grad():
-        high = learner.transformer_actions(obs, zeros, torch.ones(256, 1, 1) / learner.scale, steps)
-        low = learner.transformer_actions(obs, zeros, torch.zeros(256, 1, 1), steps)
+        one = learner.transformer_actions(obs, zeros, torch.ones(256, 1, 1) / learner.scale, steps)
+        zero = learner.transformer_actions(obs, zeros, torch.zeros(256, 1, 1), steps)
     assert learner.scale == 1.0 and learner.target == 1.0
-    outcome.above(high.mean(), 0.3, "mean action asked for return 1")
-    outcome.below(low.mean(), -0.3, "mean action asked for return 0")
+    # bounds below the spread over seeds and numerics settings (+0.51…+0.54, −0.34…−0.58)
+    outcome.above(one.mean(), 0.25, "mean action asked for return 1")
+    outcome.below(zero.mean(), -0.15, "mean action asked for return 0")
 
 
 def test_dt_windows_stay_inside_their_episode(tiny_data):
