@@ -10,7 +10,11 @@ an older dataset version (e.g. ``-v0``) is re-run against a worktree of a commit
 version: ``PYTHONPATH=<worktree> python bench/reproduce_record.py ...``. Prints, per
 field, whether the new run equals the record: the per-episode results, the success rate and the
 training history (losses and evaluations at every logged step, wall-clock columns excluded).
-Exit code 0 when episodes, success and history are identical, 1 otherwise.
+Exit code 0 when episodes, success and history are identical, 1 otherwise. The last line names
+the record's machine (CPU, kernels, threads, numerics mode; "not recorded" for records older
+than the field) beside this one's: bits reproduce only where these agree (run under
+``LCGYM_NUMERICS=reproducible`` and its variables, :data:`lcgym.numerics.REPRODUCIBLE_ENV`, to
+rerun a record made in that mode).
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from typing import Any
 import torch
 
 from lcgym.core.task import get_task
+from lcgym_algos.bench.report import machine_key
 from lcgym_algos.bench.runner import Job, run_job
 
 
@@ -76,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     for name, same in checks.items():
         print(f"  {name:<9} {'identical' if same else 'DIFFERENT'}")
+    # bits reproduce only on the same kernels, threads and numerics settings
+    print(f"machine: record {machine_key(ref) or 'not recorded'}; here {machine_key(new)}")
     return 0 if all(checks[k] for k in ("episodes", "success", "history")) else 1
 
 

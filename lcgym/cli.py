@@ -367,6 +367,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``lcgym``; bad input (unknown task, existing dataset, bad recipe) exits with code 2."""
     argv = list(sys.argv[1:] if argv is None else argv)
     command = next((a for a in argv if not a.startswith("-")), None)
+    if command in ("train", "bench"):
+        from lcgym.numerics import prepare_numerics
+
+        prepare_numerics(argv)  # --numerics reproducible: its environment before torch loads
     parser = build_parser(command)
     args = parser.parse_args(argv)
     args.argv = argv

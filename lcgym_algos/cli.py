@@ -2,6 +2,7 @@
 
 lcgym train --task boxclose --algo lc-bc --seed 0 [--protocol cpu] [--config f.toml] [k=v ...]
 lcgym train --task boxclose --algo lc-bc --print-config
+lcgym train --task boxclose --algo bc --numerics reproducible   # the same bits on any x86-64
 lcgym eval --model runs/boxclose/lc-bc/seed0/model --episodes 50
 """
 
@@ -18,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from lcgym.cli import add_root_argument, run_command, show_progress
+from lcgym.numerics import MODES, ensure_numerics, machine_info, numerics_mode
 
 
 def _value(text: str) -> Any:
@@ -71,6 +73,7 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="run folder (default runs/<task>/<algo>/seed<seed>)")
     parser.add_argument("--episodes", type=int, default=50, help="evaluation episodes (0: none)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    add_numerics_argument(parser)
     parser.add_argument(
         "--print-config",
         action="store_true",
@@ -81,12 +84,29 @@ def add_train_arguments(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(func=train)
 
 
+def add_numerics_argument(parser: argparse.ArgumentParser) -> None:
+    """``--numerics native|reproducible`` (:mod:`lcgym.numerics`)."""
+    parser.add_argument(
+        "--numerics",
+        choices=MODES,
+        help="reproducible: torch's generic CPU kernels, MKL_CBWR=COMPATIBLE, no oneDNN; the "
+        "same bits on any x86-64 CPU, slower (docs/results/README.md, 'What reproduces "
+        "where'); default: $LCGYM_NUMERICS, else native",
+    )
+
+
+def use_numerics(args: argparse.Namespace, command: str) -> int | None:
+    """Run in ``--numerics``' mode: None to go on here, else the exit code of the same command
+    re-run in a process that starts with the mode's environment (:func:`ensure_numerics`)."""
+    mode = args.numerics or numerics_mode()
+    argv = getattr(args, "argv", None)
+    if argv is None:  # lcgym-train / lcgym-bench: the same command as ``lcgym <command>``
+        argv = [command, *sys.argv[1:]]
+    return ensure_numerics(mode, argv)
+
+
 def train(args: argparse.Namespace) -> int:
     """Train (or, with ``--print-config``, show the config of) one learner."""
-    import torch
-
-    from lcgym_algos import TrainLogger, load_task_data, make_evaluator, make_learner
-
     layers = config_layers(args)
     if args.print_config:
         from lcgym_algos.config import format_config, resolve_config
@@ -96,6 +116,13 @@ def train(args: argparse.Namespace) -> int:
         return 0
     if not args.task:
         raise ValueError("--task is required to train (e.g. --task boxclose)")
+    code = use_numerics(args, "train")
+    if code is not None:
+        return code
+    import torch
+
+    from lcgym_algos import TrainLogger, load_task_data, make_evaluator, make_learner
+
     torch.set_num_threads(args.threads)
     overrides = {k: v for _, layer in layers for k, v in layer.items()}
     learner = make_learner(args.algo, task=args.task, **overrides)
@@ -116,7 +143,12 @@ def train(args: argparse.Namespace) -> int:
     )
     logger.close()
     learner.save(out / "model")
-    print(json.dumps({"model": str(out / "model"), **learner.history[-1]}))
+    machine = machine_info()
+    tmp = out / "machine.json.tmp"
+    tmp.write_text(json.dumps(machine, indent=1))
+    tmp.replace(out / "machine.json")
+    numerics = {k: machine[k] for k in ("numerics", "cpu_capability")}
+    print(json.dumps({"model": str(out / "model"), **numerics, **learner.history[-1]}))
     return 0
 
 
@@ -172,7 +204,10 @@ def evaluate_model(args: argparse.Namespace) -> int:
 def _alias(prog: str, add: Any, argv: Sequence[str] | None) -> int:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__)
     add(parser)
-    return run_command(parser, parser.parse_args(argv))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(argv)
+    args.argv = [prog.removeprefix("lcgym-"), *argv]  # the same as ``lcgym <command> ...``
+    return run_command(parser, args)
 
 
 def train_main(argv: Sequence[str] | None = None) -> int:

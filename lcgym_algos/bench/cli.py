@@ -5,6 +5,7 @@ lcgym bench table --protocol cpu --format md
 lcgym bench plot --protocol cpu --dest docs/results
 lcgym bench run --tasks boxclose --algos bc,lc-bc --expert-fractions 0.05,0.1,0.25,0.5 ...
 lcgym bench run --tasks boxclose,sweep --num-seeds 5 --dry-run   # what is left, in core-hours
+lcgym bench run --tasks boxclose --algos bc --numerics reproducible  # same bits on any x86-64
 lcgym bench run --tasks boxclose --algos edp --seed-list 2 --out runs/ablation alpha=0
 lcgym bench scarcity --protocol cpu-v2 --out docs/results/bench --dest docs/results
 """
@@ -19,6 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from lcgym.cli import add_root_argument, run_command
+from lcgym_algos.cli import add_numerics_argument
 from lcgym_algos.registry import TABLES
 
 if TYPE_CHECKING:
@@ -69,7 +71,7 @@ def _run(args: argparse.Namespace) -> int:
     from lcgym.core.task import list_tasks
     from lcgym_algos import available_learners
     from lcgym_algos.bench.runner import ensure_datasets, load_protocol, make_jobs, run_local
-    from lcgym_algos.cli import parse_overrides
+    from lcgym_algos.cli import parse_overrides, use_numerics
 
     seeds = _seeds(args)
     protocol = load_protocol(args.protocol)
@@ -90,6 +92,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(_plan(jobs, protocol), end="")
         return 0
+    code = use_numerics(args, "bench")
+    if code is not None:
+        return code
     for task in tasks:
         ensure_datasets(task, protocol.dataset_scale, args.root)
     print(f"{len(jobs)} runs to do under protocol {protocol.name!r}", flush=True)
@@ -132,6 +137,7 @@ def _table(args: argparse.Namespace) -> int:
         load_records,
         offline_rl_comparisons,
         paired,
+        provenance,
         render,
         render_paired,
         select_kind,
@@ -154,6 +160,8 @@ def _table(args: argparse.Namespace) -> int:
     if args.format == "md" and pairs:
         text += f"\nPaired differences (same seeds; {heading}):\n\n"
         text += render_paired(pairs)
+    if args.format == "md":
+        text += "\n" + provenance(records)
     if args.write:
         kind = "" if args.kind == "all" else f", table {args.kind!r}"
         title = f"Results, protocol `{args.protocol}`{kind}"
@@ -181,7 +189,12 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _scarcity(args: argparse.Namespace) -> int:
-    from lcgym_algos.bench.report import load_scarcity_records, plot_scarcity, scarcity_table
+    from lcgym_algos.bench.report import (
+        load_scarcity_records,
+        plot_scarcity,
+        provenance,
+        scarcity_table,
+    )
 
     records = load_scarcity_records(args.out, args.protocol)
     if not any(r["expert_fraction"] < 1.0 for r in records):
@@ -189,7 +202,7 @@ def _scarcity(args: argparse.Namespace) -> int:
             f"no data-scarcity records of protocol {args.protocol!r} under {args.out} "
             "(run `lcgym bench run --expert-fractions 0.05,0.1,...` first)"
         )
-    text = scarcity_table(records)
+    text = scarcity_table(records) + "\n" + provenance(records)
     if args.write:
         command = (
             f"scarcity --protocol {args.protocol} --out {args.out} --write {args.write} "
@@ -220,6 +233,7 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--executor", choices=("local", "ray"), default="local")
     p.add_argument("--workers", type=int, help="local processes (default: CPU cores)")
     p.add_argument("--ray-address", help="existing Ray cluster (default: start a local one)")
+    add_numerics_argument(p)
     add_root_argument(p)
     p.add_argument("--out", default="runs/bench", help="bench folder (records, critics)")
     p.add_argument("--critics", help="shared folder of trained critics (default <out>/critics)")
@@ -266,7 +280,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_bench_commands(parser)
-    return run_command(parser, parser.parse_args(argv))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(argv)
+    args.argv = ["bench", *argv]  # the same as ``lcgym bench ...``
+    return run_command(parser, args)
 
 
 if __name__ == "__main__":

@@ -404,6 +404,76 @@ def select_kind(records: list[dict], kind: str) -> list[dict]:
     return [r for r in records if member(r["algo"])]
 
 
+DIRTY = "+dirty"
+"""Suffix of a record's ``git_commit`` when its tree had uncommitted changes
+(:func:`lcgym_algos.bench.runner.git_commit`)."""
+
+
+def machine_key(record: dict) -> str | None:
+    """``"<cpu>, <kernels>, <n> thread(s), <numerics>"`` of a record's ``machine`` block
+    (None for records written before it existed)."""
+    machine = record.get("machine")
+    if not machine:
+        return None
+    threads = machine.get("torch_threads")
+    return (
+        f"{machine.get('cpu', 'unknown')}, {machine.get('cpu_capability', '?')} kernels, "
+        f"{threads} thread{'s' if threads != 1 else ''}, {machine.get('numerics', 'native')}"
+    )
+
+
+def provenance(records: list[dict]) -> str:
+    """Markdown footnotes on where a table's records come from: trees with uncommitted changes,
+    commits per cell, resumed runs, the machines (where recorded) and what ± means."""
+    n = len(records)
+    commits: dict[tuple[str, str], set[str]] = defaultdict(set)
+    dirty: dict[str, list[int]] = defaultdict(lambda: [0, 0])  # family: [dirty, all]
+    for record in records:
+        commit = str(record.get("git_commit", "unknown"))
+        commits[record["task"], record["algo"]].add(commit.removesuffix(DIRTY))
+        counts = dirty[family(record["algo"]).upper()]
+        counts[0] += commit.endswith(DIRTY)
+        counts[1] += 1
+    n_dirty = sum(d for d, _ in dirty.values())
+    by_family = ", ".join(f"{name} {d} of {t}" for name, (d, t) in sorted(dirty.items()) if d)
+    mixed = [len(c) for c in commits.values() if len(c) > 1]
+    distinct = {c for cell in commits.values() for c in cell}
+    resumed = sum(bool(record.get("resumed")) for record in records)
+    machines = defaultdict(int)
+    for record in records:
+        key = machine_key(record)
+        if key is not None:
+            machines[key] += 1
+    recorded = sum(machines.values())
+    lines = [
+        f"Provenance of these {n} records (computed from them by this command):",
+        "",
+        f"- {n_dirty} of {n} ran from a source tree with uncommitted changes (their `git_commit` "
+        f"ends in `{DIRTY}`: the code that ran is no commit exactly)"
+        + (f"; by family: {by_family}." if by_family else "."),
+        f"- {len(distinct)} distinct commits; {len(mixed)} of {len(commits)} cells (task × "
+        f"learner) mix records of several commits"
+        + (f" (up to {max(mixed)} in one cell)." if mixed else "."),
+        f"- {resumed} runs were resumed from a checkpoint (`resumed`); their `wall_time_s` "
+        "counts only the part after the resume.",
+        (
+            f"- {recorded} of {n} records name their machine and numerics settings "
+            "(`machine`): "
+            + "; ".join(f"{k} ({v})" for k, v in sorted(machines.items()))
+            + "."
+            + (" The others predate the field." if recorded < n else "")
+            if machines
+            else f"- None of the {n} records names its machine (the `machine` field is newer "
+            "than they are): the CPU, kernels and threads that made them are not recorded."
+        ),
+        "- A record's numbers reproduce bit for bit only on the same CPU kernels, threads and "
+        'numerics settings (docs/results/README.md, "What reproduces where").',
+        "- ± is the population standard deviation over seeds (numpy `ddof=0`); the paired "
+        "95% intervals use the sample standard deviation (`ddof=1`).",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def render(summary: dict[str, dict[str, Cell]], fmt: str, by_family: bool = True) -> str:
     """The results table as ``md``, ``csv`` or ``tex``; bold / underlined: best / second per
     task within each family (``by_family``) or among all rows."""

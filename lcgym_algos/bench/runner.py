@@ -1,7 +1,9 @@
 """Benchmark runs: (task, algorithm, seed) under a protocol → one JSON record each.
 
-A record holds the config, package versions, git commit, dataset ids and hashes, per-episode
-evaluation results, the training history and the wall time. Runs whose record exists are
+A record holds the config, package versions, git commit, the machine and its numerics settings
+(``machine``: CPU, the kernels torch picked, threads; :func:`lcgym.numerics.machine_info`;
+absent from older records), dataset ids and hashes, per-episode evaluation results, the
+training history and the wall time. Runs whose record exists are
 skipped, so ``lcgym-bench run`` resumes where it stopped; a record whose config is not the
 one the protocol now gives is refused (:func:`check_records`), not silently kept.
 """
@@ -27,6 +29,7 @@ from typing import Any
 import torch
 
 from lcgym.core.task import get_task
+from lcgym.numerics import apply_numerics, machine_info
 from lcgym_algos.config import config_changes, make_config
 
 PACKAGES = ("lcgym", "torch", "numpy", "gymnasium", "metaworld", "mujoco", "minari", "transformers")
@@ -479,6 +482,7 @@ def run_job(job: Job) -> dict[str, Any]:
     torch.set_num_threads(1)
     if job.record_path.exists():
         return json.loads(job.record_path.read_text())
+    apply_numerics()  # --numerics reproducible: oneDNN off (the environment came before torch)
     commit = git_commit()
     protocol = load_protocol(job.protocol)
     started = time.perf_counter()
@@ -535,6 +539,8 @@ def run_job(job: Job) -> dict[str, Any]:
         "config": learner.config.to_dict(),
         "versions": versions(),
         "git_commit": commit,
+        # what the numbers' last bits depend on (records before this field lack it)
+        "machine": machine_info(),
         "datasets": {
             kind: {
                 "id": spec.dataset_id(kind),
