@@ -426,11 +426,12 @@ def provenance(records: list[dict]) -> str:
     """Markdown footnotes on where a table's records come from: trees with uncommitted changes,
     commits per cell, resumed runs, the machines (where recorded) and what ± means."""
     n = len(records)
-    commits: dict[tuple[str, str], set[str]] = defaultdict(set)
+    commits: dict[tuple[str, str, float], set[str]] = defaultdict(set)
     dirty: dict[str, list[int]] = defaultdict(lambda: [0, 0])  # family: [dirty, all]
     for record in records:
         commit = str(record.get("git_commit", "unknown"))
-        commits[record["task"], record["algo"]].add(commit.removesuffix(DIRTY))
+        share = float(record.get("expert_fraction", 1.0))
+        commits[record["task"], record["algo"], share].add(commit.removesuffix(DIRTY))
         counts = dirty[family(record["algo"]).upper()]
         counts[0] += commit.endswith(DIRTY)
         counts[1] += 1
@@ -438,7 +439,10 @@ def provenance(records: list[dict]) -> str:
     by_family = ", ".join(f"{name} {d} of {t}" for name, (d, t) in sorted(dirty.items()) if d)
     mixed = [len(c) for c in commits.values() if len(c) > 1]
     distinct = {c for cell in commits.values() for c in cell}
+    scarce = any(share < 1.0 for _, _, share in commits)
+    cell = "task × D_E share × learner" if scarce else "task × learner"
     resumed = sum(bool(record.get("resumed")) for record in records)
+    unmarked = sum("resumed" not in record for record in records)
     machines = defaultdict(int)
     for record in records:
         key = machine_key(record)
@@ -449,13 +453,18 @@ def provenance(records: list[dict]) -> str:
         f"Provenance of these {n} records (computed from them by this command):",
         "",
         f"- {n_dirty} of {n} ran from a source tree with uncommitted changes (their `git_commit` "
-        f"ends in `{DIRTY}`: the code that ran is no commit exactly)"
+        f"ends in `{DIRTY}`: the code that ran matches no commit exactly)"
         + (f"; by family: {by_family}." if by_family else "."),
-        f"- {len(distinct)} distinct commits; {len(mixed)} of {len(commits)} cells (task × "
-        f"learner) mix records of several commits"
+        f"- {len(distinct)} distinct commits; {len(mixed)} of {len(commits)} cells ({cell}) "
+        "mix records of several commits"
         + (f" (up to {max(mixed)} in one cell)." if mixed else "."),
         f"- {resumed} runs were resumed from a checkpoint (`resumed`); their `wall_time_s` "
-        "counts only the part after the resume.",
+        "counts only the part after the resume"
+        + (
+            f"; {unmarked} records predate the field (resumed or not: unknown)."
+            if unmarked
+            else "."
+        ),
         (
             f"- {recorded} of {n} records name their machine and numerics settings "
             "(`machine`): "

@@ -29,7 +29,7 @@ from typing import Any
 import torch
 
 from lcgym.core.task import get_task
-from lcgym.numerics import apply_numerics, machine_info
+from lcgym.numerics import NUMERICS_VARIABLES, apply_numerics, machine_info
 from lcgym_algos.config import config_changes, make_config
 
 PACKAGES = ("lcgym", "torch", "numpy", "gymnasium", "metaworld", "mujoco", "minari", "transformers")
@@ -636,7 +636,10 @@ def run_ray(jobs: Sequence[Job], address: str | None = None) -> list[dict[str, A
     if started_here:
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
     try:
-        remote = ray.remote(num_cpus=1)(run_job)
+        # the workers start with this process's numerics variables (read when torch loads)
+        env = {k: os.environ[k] for k in NUMERICS_VARIABLES if k in os.environ}
+        options = {"runtime_env": {"env_vars": env}} if env else {}
+        remote = ray.remote(num_cpus=1, **options)(run_job)
         return ray.get([remote.remote(job) for job in jobs])
     finally:
         if started_here:

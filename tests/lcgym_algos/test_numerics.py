@@ -70,11 +70,13 @@ def test_provenance_counts_dirty_trees_commits_resumes_and_tolerates_old_records
         return {**base, "resumed": resumed, **({"machine": machine} if machine else {})}
 
     old = [record(0, "a1+dirty"), record(1, "a1"), record(2, "b2", resumed=True)]
+    del old[1]["resumed"]  # older still: no resumed field
     text = provenance(old)  # records from before the machine block
     assert "1 of 3 ran from a source tree with uncommitted changes" in text
     assert "BC 1 of 3" in text and "2 distinct commits" in text
     assert "1 of 1 cells (task × learner) mix records of several commits (up to 2" in text
-    assert "1 runs were resumed" in text and "None of the 3 records names its machine" in text
+    assert "1 runs were resumed" in text and "1 records predate the field (resumed" in text
+    assert "None of the 3 records names its machine" in text
     assert "population standard deviation over seeds (numpy `ddof=0`)" in text
     machine = {"cpu": "X", "cpu_capability": "DEFAULT", "torch_threads": 1}
     new = provenance([*old, record(3, "b2", machine={**machine, "numerics": "reproducible"})])
