@@ -1,7 +1,9 @@
 """Benchmark runs: (task, algorithm, seed) under a protocol → one JSON record each.
 
-A record holds the config, package versions, git commit, dataset ids and hashes, per-episode
-evaluation results, the training history and the wall time. Runs whose record exists are
+A record holds the config, package versions, git commit, the machine and its numerics settings
+(``machine``: CPU, the kernels torch picked, threads; :func:`lcgym.numerics.machine_info`;
+absent from older records), dataset ids and hashes, per-episode evaluation results, the
+training history and the wall time. Runs whose record exists are
 skipped, so ``lcgym-bench run`` resumes where it stopped; a record whose config is not the
 one the protocol now gives is refused (:func:`check_records`), not silently kept.
 """
@@ -27,6 +29,7 @@ from typing import Any
 import torch
 
 from lcgym.core.task import get_task
+from lcgym.numerics import NUMERICS_VARIABLES, apply_numerics, machine_info
 from lcgym.utils import file_sha256
 from lcgym_algos.config import config_changes, make_config
 
@@ -476,6 +479,7 @@ def run_job(job: Job) -> dict[str, Any]:
     torch.set_num_threads(1)
     if job.record_path.exists():
         return json.loads(job.record_path.read_text())
+    apply_numerics()  # --numerics reproducible: oneDNN off (the environment came before torch)
     commit = git_commit()
     protocol = load_protocol(job.protocol)
     started = time.perf_counter()
@@ -532,6 +536,8 @@ def run_job(job: Job) -> dict[str, Any]:
         "config": learner.config.to_dict(),
         "versions": versions(),
         "git_commit": commit,
+        # what the numbers' last bits depend on (records before this field lack it)
+        "machine": machine_info(),
         "datasets": {
             kind: {
                 "id": spec.dataset_id(kind),
@@ -630,7 +636,10 @@ def run_ray(jobs: Sequence[Job], address: str | None = None) -> list[dict[str, A
     if started_here:
         ray.init(address=address, include_dashboard=False, log_to_driver=False)
     try:
-        remote = ray.remote(num_cpus=1)(run_job)
+        # the workers start with this process's numerics variables (read when torch loads)
+        env = {k: os.environ[k] for k in NUMERICS_VARIABLES if k in os.environ}
+        options = {"runtime_env": {"env_vars": env}} if env else {}
+        remote = ray.remote(num_cpus=1, **options)(run_job)
         return ray.get([remote.remote(job) for job in jobs])
     finally:
         if started_here:
