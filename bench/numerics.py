@@ -152,18 +152,9 @@ def compare(a: dict, b: dict) -> tuple[bool, str, str]:
 
 
 def build_tiny(root: Path) -> None:
-    from lcgym.data import Behaviour, MixtureEntry, Recipe, build
+    from lcgym.data import build, tiny_recipe
 
-    recipe = Recipe(
-        task="boxclose",
-        seed=7,
-        expert_episodes=6,
-        mixture=(
-            MixtureEntry(Behaviour("noisy-0.05", "noisy", noise=0.05), steps=120),
-            MixtureEntry(Behaviour("random", "random"), steps=60),
-        ),
-    )
-    build(recipe, root=root, progress=False)
+    build(tiny_recipe("boxclose"), root=root, progress=False)
 
 
 def parse_steps(text: str) -> dict[str, int]:

@@ -18,7 +18,7 @@ from lcgym.data.episodes import (
     load_episodes,
     to_arrays,
 )
-from lcgym.data.recipe import MixtureEntry, Recipe, load_recipe
+from lcgym.data.recipe import MixtureEntry, Recipe, load_recipe, tiny_recipe
 from lcgym.data.relabel import relabel_dataset
 
 __all__ = [
@@ -38,6 +38,7 @@ __all__ = [
     "load_recipe",
     "relabel_dataset",
     "render_card",
+    "tiny_recipe",
     "to_arrays",
     "use_datasets_root",
     "write_datasets",

@@ -132,3 +132,24 @@ def load_recipe(task_or_path: str | Path) -> Recipe:
     if not resource.is_file():
         raise FileNotFoundError(f"task {task.name!r} has no packaged dataset recipe")
     return _parse(tomllib.loads(resource.read_text()), f"{task.name}.toml")
+
+
+def tiny_recipe(
+    task: str = "boxclose",
+    seed: int = 7,
+    expert_episodes: int = 6,
+    noisy_steps: int = 120,
+    random_steps: int = 60,
+) -> Recipe:
+    """A recipe built in seconds: a few expert episodes, noisy-0.05 and random steps (the tests'
+    datasets and quick checks such as ``bench/numerics.py``)."""
+    return Recipe(
+        task=task,
+        seed=seed,
+        expert_episodes=expert_episodes,
+        mixture=(
+            MixtureEntry(Behaviour("noisy-0.05", "noisy", noise=0.05), steps=noisy_steps),
+            MixtureEntry(Behaviour("random", "random"), steps=random_steps),
+        ),
+        description="tiny recipe",
+    )

@@ -12,13 +12,11 @@ import lcgym.data.collection as collect_module
 from lcgym.core.task import get_task
 from lcgym.core.wrapper import LanguageLabelWrapper
 from lcgym.data import (
-    Behaviour,
     MissingLabelsError,
-    MixtureEntry,
-    Recipe,
     build,
     load_episodes,
     render_card,
+    tiny_recipe,
 )
 from lcgym.data.episodes import INFO_FIELDS, from_minari_episode
 
@@ -31,16 +29,7 @@ class Interrupted(Exception):
 
 
 def tiny(task="boxclose", seed=0):
-    return Recipe(
-        task=task,
-        seed=seed,
-        expert_episodes=2,
-        mixture=(
-            MixtureEntry(Behaviour("noisy-0.05", "noisy", noise=0.05), steps=20),
-            MixtureEntry(Behaviour("random", "random"), steps=20),
-        ),
-        description="tiny test recipe",
-    )
+    return tiny_recipe(task, seed, expert_episodes=2, noisy_steps=20, random_steps=20)
 
 
 def hdf5_digest(root: Path, dataset_id: str) -> str:

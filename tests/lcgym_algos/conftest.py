@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from lcgym.data import Behaviour, MixtureEntry, Recipe, build
+from lcgym.data import build, tiny_recipe
 from lcgym_algos import load_task_data
 
 SMALL_CAPTIONER = {
@@ -31,16 +31,7 @@ def small_captioner() -> dict:
 @pytest.fixture(scope="session")
 def tiny_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("algos-minari")
-    recipe = Recipe(
-        task="boxclose",
-        seed=7,
-        expert_episodes=6,
-        mixture=(
-            MixtureEntry(Behaviour("noisy-0.05", "noisy", noise=0.05), steps=120),
-            MixtureEntry(Behaviour("random", "random"), steps=60),
-        ),
-    )
-    build(recipe, root=root, progress=False)
+    build(tiny_recipe("boxclose"), root=root, progress=False)
     return root
 
 
