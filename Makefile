@@ -31,13 +31,14 @@ test: lint
 
 # The learning-outcome tests (tests/outcomes.py) at 5 seeds under the native kernels and two
 # other numerics settings (another machine's bits); prints each check's min / max against its
-# threshold. About 25 min on two cores; not part of `make test`.
+# threshold. About 25 min on two cores; not part of `make test`. (`--opt=value`: pytest would
+# take a bare existing path after an option it does not know yet as its rootdir.)
 OUTCOMES ?= outcomes.jsonl
 test-outcomes: setup
 	rm -f $(OUTCOMES)
 	status=0; for numerics in "" ATEN_CPU_CAPABILITY=default MKL_CBWR=COMPATIBLE; do \
-		env $$numerics $(BIN)/python -m pytest -n auto -q -m outcome --outcome-seeds 5 \
-			--outcome-report $(OUTCOMES) || status=1; \
+		env $$numerics $(BIN)/python -m pytest -n auto -q -m outcome --outcome-seeds=5 \
+			--outcome-report=$(OUTCOMES) || status=1; \
 	done; $(BIN)/python -m tests.outcomes $(OUTCOMES) && exit $$status
 
 # The documentation site in docs/_build/html; executes every tutorial (one per core); warnings
