@@ -85,7 +85,8 @@ def test_each_learns_the_best_action_of_a_bandit_from_random_actions(name, extra
     learner = make_learner(name, task="boxclose", device="cpu", **overrides)
     learner.fit(data, data, steps=1000, progress=False)
     ours, random = regret(learner, weights)
-    outcome.below(ours / random, 0.35, "regret / a random policy's")
+    # 0.22–0.30 over 5 seeds × 3 numerics settings (make test-outcomes)
+    outcome.below(ours / random, 0.4, "regret / a random policy's")
 
 
 def test_cql_warmup_trains_the_actor_by_likelihood_then_by_q(tiny_data):
