@@ -7,7 +7,9 @@ Trains each (task, algo) under the CPU protocol with seed 0 and, every ``--every
 measures on 8 fixed D_E batches the policy-gradient norms ‖∇L_BC‖ and ‖λ ∇L_LC‖, their ratio,
 the cosine between the two gradients and the share of batches where the hinge
 [L(π) − L(π_E)]_+ is active. The critic is loaded from ``--critics`` when the benchmark already
-trained it (same file the benchmark would use), otherwise trained here.
+trained it (same file the benchmark would use), otherwise trained here. ``--weights`` measures
+each λ on its own run (default: the protocol's λ); ``--expert-fraction F`` trains on the share
+F of the D_E episodes that the benchmark's data-scarcity run of seed 0 uses.
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ import torch
 from lcgym_algos import load_task_data, make_learner
 from lcgym_algos.bench.runner import Job, critic_path, load_protocol
 from lcgym_algos.critics import load_critic
+from lcgym_algos.data import episode_fraction
 from lcgym_algos.loop import expert_batches
+from lcgym_algos.sampling import EXPERT_SUBSET_STREAM, stream_seed
 
 
 def policy_grad(learner, loss: torch.Tensor) -> torch.Tensor:
@@ -54,12 +58,17 @@ def measure(learner, batches: list[dict]) -> dict[str, float]:
     }
 
 
-def run(task: str, algo: str, args: argparse.Namespace) -> list[str]:
+def run(task: str, algo: str, weight: float | None, args: argparse.Namespace) -> list[str]:
+    """Rows of one (task, algo, λ) run: gradient statistics every ``args.every`` updates."""
     protocol = load_protocol(args.protocol)
     overrides = protocol.overrides(algo) | ({"steps": args.steps} if args.steps else {})
+    if weight is not None:
+        overrides["lc_weight"] = weight
     learner = make_learner(algo, task=task, seed=0, device="cpu", **overrides)
     expert = load_task_data(task, "expert", args.root)
     general = load_task_data(task, "general", args.root)
+    subset = stream_seed(0, EXPERT_SUBSET_STREAM)  # as the benchmark's scarcity run of seed 0
+    expert = episode_fraction(expert, args.expert_fraction, subset)
     job = Job(task, algo, 0, args.protocol, "unused", args.root, (), args.critics)
     critic_file = critic_path(job, learner.config.critic)
     if critic_file.exists():
@@ -91,6 +100,10 @@ def main() -> None:
     parser.add_argument("--critics", default="docs/results/bench/critics")
     parser.add_argument("--every", type=int, default=1000)
     parser.add_argument("--steps", type=int, help="train this long (default: the protocol's)")
+    parser.add_argument("--weights", help="λ values, one run each (default: the protocol's λ)")
+    parser.add_argument(
+        "--expert-fraction", type=float, default=1.0, help="share of the D_E episodes (default 1)"
+    )
     parser.add_argument("--write", type=Path)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -99,8 +112,13 @@ def main() -> None:
         "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     print("\n".join(header), flush=True)
+    weights = [float(w) for w in args.weights.split(",")] if args.weights else [None]
     rows = [
-        r for t in args.tasks.split(",") for a in args.algos.split(",") for r in run(t, a, args)
+        r
+        for t in args.tasks.split(",")
+        for a in args.algos.split(",")
+        for w in weights
+        for r in run(t, a, w, args)
     ]
     if args.write:
         title = [
