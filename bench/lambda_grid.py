@@ -27,7 +27,7 @@ from pathlib import Path
 import scipy.stats
 
 from lcgym_algos.bench import load_records, make_jobs, run_local
-from lcgym_algos.bench.report import family, load_scarcity_records
+from lcgym_algos.bench.report import Paired, family, holm, load_scarcity_records
 
 GRID = (1.0, 1e-1, 1e-2, 1e-3, 1e-4)
 
@@ -97,7 +97,8 @@ def paired_baseline(
 
 
 def paired_table(records: list[dict], baseline: list[dict]) -> str:
-    """Markdown: per (task, algo, λ), the per-seed success difference to λ = 0 (same seed)."""
+    """Markdown: per (task, algo, λ), the per-seed success difference to λ = 0 (same seed), its
+    paired-t interval, verdict and Holm-adjusted p over the table's rows of two seeds or more."""
     base = {(r["task"], r["algo"], r["seed"]): 100 * r["success"] for r in baseline}
     diffs: dict[tuple[str, str, float], list[float]] = defaultdict(list)
     for r in records:
@@ -106,16 +107,22 @@ def paired_table(records: list[dict], baseline: list[dict]) -> str:
             diffs[(r["task"], r["algo"], r["config"]["lc_weight"])].append(
                 100 * r["success"] - base[key]
             )
+    rows = {key: Paired(key[0], key[1], "λ = 0", tuple(v)) for key, v in sorted(diffs.items())}
+    testable = [key for key, row in rows.items() if len(row.differences) > 1]
+    adjusted = dict(zip(testable, holm([rows[k].p_value for k in testable]), strict=True))
     lines = [
         "| task | algo | λ | seeds | mean Δ vs λ = 0 (points) | 95% CI (paired t) "
-        "| seeds better / worse |",
-        "|---|---|---:|---:|---:|---:|---:|",
+        "| seeds better / worse | verdict | p (Holm) |",
+        "|---|---|---:|---:|---:|---:|---:|---|---:|",
     ]
-    for (task, algo, weight), values in sorted(diffs.items()):
+    for (task, algo, weight), row in rows.items():
+        values = row.differences
         better, worse = sum(v > 0 for v in values), sum(v < 0 for v in values)
+        p = adjusted.get((task, algo, weight))
         lines.append(
-            f"| {task} | {algo} | {weight:g} | {len(values)} | "
-            f"{sum(values) / len(values):+.1f} | {paired_interval(values)} | {better} / {worse} |"
+            f"| {task} | {algo} | {weight:g} | {len(values)} | {row.mean:+.1f} | "
+            f"{paired_interval(list(values))} | {better} / {worse} | {row.verdict} | "
+            f"{'–' if p is None else f'{p:.3f}'} |"
         )
     return "\n".join(lines) + "\n"
 
