@@ -20,6 +20,7 @@ rerun a record made in that mode).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import tempfile
@@ -30,7 +31,8 @@ import torch
 
 from lcgym.core.task import get_task
 from lcgym_algos.bench.report import machine_key
-from lcgym_algos.bench.runner import Job, run_job
+from lcgym_algos.bench.runner import Job, job_config, run_job
+from lcgym_algos.config import flatten
 
 
 def _plain(value: Any) -> Any:
@@ -40,6 +42,25 @@ def _plain(value: Any) -> Any:
 
 def _history(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return [{k: v for k, v in row.items() if k != "time"} for row in rows]
+
+
+def record_job(ref: dict[str, Any], out: str, root: str, critics: str | None) -> Job:
+    """The job that made ``ref``: its task, learner, seed, protocol and share of D_E, with the
+    config fields where the record departs from its protocol (e.g. a λ-grid run's
+    ``lc_weight``) as the job's own overrides."""
+    job = Job(
+        ref["task"],
+        ref["algo"],
+        int(ref["seed"]),
+        ref["protocol"],
+        out,
+        root,
+        critics=critics,
+        expert_fraction=float(ref.get("expert_fraction", 1.0)),
+    )
+    planned, recorded = flatten(_plain(job_config(job))), flatten(_plain(ref["config"]))
+    extra = {k: v for k, v in recorded.items() if k in planned and planned[k] != v}
+    return dataclasses.replace(job, extra=tuple(sorted(extra.items())))
 
 
 def compare(new: dict[str, Any], ref: dict[str, Any]) -> dict[str, bool]:
@@ -56,6 +77,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("record", type=Path, help="a committed record (JSON)")
     parser.add_argument("--root", required=True, help="Minari folder holding the record's data")
+    parser.add_argument(
+        "--critics", help="folder of cached critics to reuse (default: train the critic afresh)"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     ref = json.loads(args.record.read_text())
@@ -69,7 +93,9 @@ def main(argv: list[str] | None = None) -> int:
                 "a commit of that dataset version\n",
             )
     with tempfile.TemporaryDirectory() as out:
-        job = Job(ref["task"], ref["algo"], int(ref["seed"]), ref["protocol"], out, args.root)
+        job = record_job(ref, out, args.root, args.critics)
+        if job.extra:
+            print("departures from the protocol: " + ", ".join(f"{k}={v!r}" for k, v in job.extra))
         new = run_job(job)
     checks = compare(new, ref)
     for kind, entry in ref["datasets"].items():
