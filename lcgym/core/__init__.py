@@ -11,6 +11,7 @@ from lcgym.core.critique import (
     Stage,
 )
 from lcgym.core.task import (
+    ActionOracle,
     Expert,
     InvalidActionError,
     Labeler,
@@ -27,6 +28,7 @@ from lcgym.core.templates import Style
 from lcgym.core.wrapper import LanguageLabelWrapper, language_rng, make_labelled_env
 
 __all__ = [
+    "ActionOracle",
     "AxisSlot",
     "ConnectiveRule",
     "Critique",

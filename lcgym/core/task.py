@@ -125,6 +125,24 @@ def _describe(action: Any, array: np.ndarray | None) -> str:
 
 
 @dataclass(frozen=True)
+class ActionOracle:
+    """A simulator-free ground truth of "action a is worse than the expert's a^E at s".
+
+    The task's exact <A> rule needs s_{t+1}; an oracle approximates it from (s, a^E, a) alone
+    (e.g. MetaWorld's: the hand's next position taken as the commanded target). The critic
+    report scores a critic's "ℓ says worse" against it.
+
+    Attributes:
+        name: how reports name it (``"kinematic <A>"``).
+        worse: (obs (N, O), expert action (N, A), action (N, A)), unnormalised torch tensors
+            → bool tensor (N,), True where ``action`` is truly worse.
+    """
+
+    name: str
+    worse: Callable[[Any, Any, Any], Any]
+
+
+@dataclass(frozen=True)
 class Task:
     """Everything lcgym knows about one task.
 
@@ -155,6 +173,8 @@ class Task:
             paper, see docs/algorithms.md).
         card_statistics: optional per-task rows of the dataset card: episodes → {statistic:
             share of the episodes}, e.g. BlockPush's share of each (block, target) order.
+        action_oracle: optional :class:`ActionOracle`, the critic report's ground truth of a
+            perturbed action (None: the report falls back on the distance to a^E).
     """
 
     name: str
@@ -174,6 +194,7 @@ class Task:
     dataset_version: int = 0
     critic_features: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
     card_statistics: Callable[[Sequence[Any]], dict[str, float]] | None = None
+    action_oracle: ActionOracle | None = None
 
     def __post_init__(self) -> None:
         n = len(self.action_names)

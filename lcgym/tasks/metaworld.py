@@ -42,7 +42,7 @@ from lcgym.core.critique import (
     PhraseSlot,
     Stage,
 )
-from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
+from lcgym.core.task import ActionOracle, Task, Transition, TransitionLabeler, register_task
 from lcgym.utils import require
 
 GRAB_THRESHOLD = 0.5
@@ -295,6 +295,10 @@ BOXCLOSE_SCHEMA = LabelSchema(
 )
 
 
+REACH_TOLERANCE = 0.01
+"""<A>: a hand within this distance of the expert target is never judged bad (m)."""
+
+
 class MetaWorldLabeler(TransitionLabeler):
     """<A>, gripper clause and axis guidance shared by Sweep and BoxClose (label-rules §4).
 
@@ -308,7 +312,9 @@ class MetaWorldLabeler(TransitionLabeler):
     Subclasses decide the stage <T> (from s_{t+1}, label-rules §1.1).
     """
 
-    def __init__(self, axis_dead_band: float = 1e-3, reach_tolerance: float = 0.01) -> None:
+    def __init__(
+        self, axis_dead_band: float = 1e-3, reach_tolerance: float = REACH_TOLERANCE
+    ) -> None:
         self.axis_dead_band = axis_dead_band
         self.reach_tolerance = reach_tolerance
         self.object_at_reset = np.zeros(3)
@@ -410,6 +416,18 @@ def target_minus_hand(obs: np.ndarray, action: np.ndarray) -> np.ndarray:
     return action[..., :3] - obs[..., :3]
 
 
+def commanded_target_worse(obs: Any, expert_action: Any, action: Any) -> Any:
+    """The <A> rule with the hand's next position taken as the commanded target (the
+    P-controller's set point), torch tensors (N, ·): bad iff ‖e − a_xyz‖ > ‖e − p₀‖ and
+    ‖e − a_xyz‖ ≥ :data:`REACH_TOLERANCE`, e = a^E_xyz, p₀ the hand."""
+    target = expert_action[:, :3]
+    after = (target - action[:, :3]).norm(dim=1)
+    return (after > (target - obs[:, :3]).norm(dim=1)) & (after >= REACH_TOLERANCE)
+
+
+KINEMATIC_ORACLE = ActionOracle("kinematic <A>", commanded_target_worse)
+"""The critic report's ground truth of a perturbed action on Sweep and BoxClose."""
+
 _REQUIREMENTS = ("metaworld==3.1.1", "mujoco==3.3.0")
 _ACTIONS = ("target_x", "target_y", "target_z", "grab_effort")
 _ACTION_LOW = (-0.5, 0.4, 0.05, -1.0)
@@ -439,6 +457,7 @@ SWEEP = register_task(
         requirements=_REQUIREMENTS,
         dataset_version=1,
         critic_features=target_minus_hand,
+        action_oracle=KINEMATIC_ORACLE,
     )
 )
 
@@ -464,5 +483,6 @@ BOXCLOSE = register_task(
         requirements=_REQUIREMENTS,
         dataset_version=1,
         critic_features=target_minus_hand,
+        action_oracle=KINEMATIC_ORACLE,
     )
 )

@@ -267,16 +267,22 @@ def critic_kind(algo: str) -> str | None:
 
 def comparisons(algos: set[str]) -> list[tuple[str, str]]:
     """(method, baseline) pairs among ``algos``: every learner against the critic-free learner
-    of its family, and each captioner learner against its family's reward and classifier
-    learners (the paper's "language > reward" claim)."""
+    of its family, and each learner of a language critic (``CriticSpec.language``: the
+    captioner) against its family's learners of the other critics (reward, classifier: the
+    paper's "language > reward" claim)."""
+    from lcgym_algos.critics import critic_spec
+
     pairs = [(a, family(a)) for a in algos if family(a) in algos and family(a) != a]
     kinds = {a: critic_kind(a) for a in algos}
+    language = {a: kind is not None and critic_spec(kind).language for a, kind in kinds.items()}
     for algo in algos:
-        if kinds[algo] == "captioner":
+        if language[algo]:
             pairs += [
                 (algo, other)
                 for other in algos
-                if family(other) == family(algo) and kinds[other] in ("reward", "classifier")
+                if family(other) == family(algo)
+                and kinds[other] is not None
+                and not language[other]
             ]
     return pairs
 

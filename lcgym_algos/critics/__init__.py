@@ -1,4 +1,8 @@
-"""Critics trained on D_G and frozen: captioner μ_φ, reward model R_φ, classifier C_φ."""
+"""Critics trained on D_G and frozen: captioner μ_φ, reward model R_φ, classifier C_φ.
+
+Each kind registers itself in its module (:func:`~.registry.register_critic`); importing this
+package registers the built-in ones.
+"""
 
 from __future__ import annotations
 
@@ -11,8 +15,15 @@ from lcgym.core.task import get_task
 from lcgym_algos.critics.base import Critic, CriticConfig, Targets, holdout_split, take
 from lcgym_algos.critics.captioner import Captioner, CaptionerConfig
 from lcgym_algos.critics.classifier import ClassifierConfig, ClassifierCritic
+from lcgym_algos.critics.registry import (
+    CriticSpec,
+    UnknownCriticError,
+    critic_kinds,
+    critic_spec,
+    learners_using,
+    register_critic,
+)
 from lcgym_algos.critics.reward import RewardConfig, RewardCritic
-from lcgym_algos.init import init_weights
 
 
 def make_critic(
@@ -24,34 +35,22 @@ def make_critic(
 ) -> Critic:
     """Build (untrained) the critic of ``config`` for ``task``.
 
-    With ``config.features`` the critic (captioner, reward model, classifier) takes the
-    task's ``critic_features`` as extra inputs.
+    The registered builder of ``config.kind`` makes it; with ``config.features`` the critic
+    takes the task's ``critic_features`` as extra inputs.
     """
     spec = get_task(task)
-    extra = extra or {}
     features = None
     if config.features:
         if spec.critic_features is None:
             raise ValueError(f"critic.features is on but task {spec.name!r} declares none")
         features = spec.critic_features
-    if isinstance(config, CaptionerConfig):
-        return Captioner.create(
-            config,
-            spec.obs_dim,
-            spec.act_dim,
-            labels,
-            generator,
-            extra.get("tokenizer_json"),
-            features,
+    kind = critic_spec(config.kind)
+    if not isinstance(config, kind.config_cls):
+        raise ValueError(
+            f"critic kind {config.kind!r} needs a {kind.config_cls.__name__}, "
+            f"got a {type(config).__name__}"
         )
-    if isinstance(config, ClassifierConfig):
-        classes = config.classes or tuple(len(h.classes) for h in spec.schema.heads)
-        critic = ClassifierCritic(config, spec.obs_dim, spec.act_dim, classes, features)
-        return init_weights(critic, generator)
-    if isinstance(config, RewardConfig):
-        critic = RewardCritic(config, spec.obs_dim, spec.act_dim, features)
-        return init_weights(critic, generator)
-    raise ValueError(f"unknown critic config {type(config).__name__}")
+    return kind.build(config, spec, labels, generator, extra or {}, features)
 
 
 def critic_state(critic: Critic) -> dict[str, Any]:
@@ -94,14 +93,20 @@ __all__ = [
     "ClassifierCritic",
     "Critic",
     "CriticConfig",
+    "CriticSpec",
     "RewardConfig",
     "RewardCritic",
     "Targets",
+    "UnknownCriticError",
     "critic_from_state",
+    "critic_kinds",
+    "critic_spec",
     "critic_state",
     "holdout_split",
+    "learners_using",
     "load_critic",
     "make_critic",
+    "register_critic",
     "save_critic",
     "take",
 ]

@@ -39,6 +39,7 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from lcgym_algos.critics.registry import critic_kinds
 from lcgym_algos.data import Normalizer, TransitionData, normalized_batch
 from lcgym_algos.sampling import BatchSampler, epochs_to_steps
 from lcgym_algos.train_log import format_duration
@@ -98,7 +99,8 @@ class CriticConfig:
     """Fields every critic has.
 
     Attributes:
-        kind: ``"captioner"``, ``"reward"`` or ``"classifier"``.
+        kind: the registered critic kind (:func:`~.registry.critic_kinds`): ``"captioner"``,
+            ``"reward"``, ``"classifier"`` or a third party's.
         epochs: training epochs over D_G (used when ``steps`` is 0).
         steps: optimizer updates; 0 derives them from ``epochs``.
         batch_size: samples per update.
@@ -159,16 +161,6 @@ class CriticConfig:
         if self.holdout <= 0.0:
             return len(data)
         return len(holdout_split(data, self.holdout, self.split_seed)[0])
-
-
-def critic_kinds() -> list[str]:
-    """The kinds of every critic config class defined (subclasses of :class:`CriticConfig`)."""
-    kinds, classes = set(), list(CriticConfig.__subclasses__())
-    while classes:
-        cls = classes.pop()
-        kinds.add(cls.kind)
-        classes.extend(cls.__subclasses__())
-    return sorted(kind for kind in kinds if kind)
 
 
 @dataclasses.dataclass

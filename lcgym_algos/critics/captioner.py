@@ -42,16 +42,21 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import inspect
+import math
 import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from lcgym.core.task import Task
 from lcgym.utils import MissingDependencyError, require
 from lcgym_algos.critics.base import Critic, CriticConfig, FeatureFn, Targets, lr_lambda
+from lcgym_algos.critics.registry import register_critic
+from lcgym_algos.critics.report import balanced_accuracy, chunks, flip_optimality, per_slot
 from lcgym_algos.data import Normalizer, TransitionData
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
@@ -259,6 +264,102 @@ def length_cuts(lengths: torch.Tensor, groups: int, min_rows: int) -> list[int]:
             row, col = divmod(k, len(i))
             cuts = [int(i[row]), int(i[col])]
     return cuts
+
+
+# ------------------------------------------------------------------ registry and report hooks
+
+
+def _build(
+    config: CaptionerConfig,
+    task: Task,
+    labels: list[str],
+    generator: torch.Generator,
+    extra: dict[str, Any],
+    features: FeatureFn | None,
+) -> Captioner:
+    return Captioner.create(
+        config,
+        task.obs_dim,
+        task.act_dim,
+        labels,
+        generator,
+        extra.get("tokenizer_json"),
+        features,
+    )
+
+
+def _scores(
+    critic: Captioner,
+    obs: torch.Tensor,
+    action: torch.Tensor,
+    data: TransitionData,
+    task: Task,
+    chunk: int,
+    max_generate: int,
+) -> dict[str, Any]:
+    """<A>: ℓ_CE of the bad minus the good variant of the true label (rows with an <A>
+    fragment); greedy :meth:`Captioner.generate` of the first ``max_generate`` rows, parsed."""
+    schema = task.schema
+    variants = [flip_optimality(schema, text) for text in data.labels]
+    ok = np.array([v is not None for v in variants])
+    optimal = data.codes[:, 1].numpy() == 1
+    good = [t if o else v for t, v, o in zip(data.labels, variants, optimal, strict=True)]
+    bad = [v if o else t for t, v, o in zip(data.labels, variants, optimal, strict=True)]
+    score = np.full(len(data), np.nan)
+    rows = np.nonzero(ok)[0]
+    for piece in np.array_split(rows, max(1, math.ceil(len(rows) / chunk))):
+        if len(piece) == 0:
+            continue
+        index = torch.as_tensor(piece)
+        nll_good = critic.nll(obs[index], action[index], [good[i] for i in piece])
+        nll_bad = critic.nll(obs[index], action[index], [bad[i] for i in piece])
+        score[piece] = (nll_bad - nll_good).cpu().numpy()
+    texts: list[str] = []
+    for index in chunks(min(len(data), max_generate), chunk):
+        texts += critic.generate(obs[index], action[index])
+    return {
+        "a_score": score,
+        "a_pred": (score > 0).astype(np.int64),
+        "a_rows": ok,
+        "generated": np.stack([schema.parse(t) for t in texts]) if texts else np.zeros((0, 2)),
+        "example": {"generated": texts[0], "truth": data.labels[0]} if texts else {},
+    }
+
+
+def _held_out_extra(scores: dict[str, Any], data: TransitionData, task: Task) -> dict[str, Any]:
+    """The <A> score's source and coverage, and the accuracy of the generated critiques."""
+    parsed = scores["generated"]
+    n = len(parsed)
+    truth = data.codes.numpy()[:n]
+    return {
+        "a_source": "nll of the good vs bad variant of the label",
+        "a_scored": int(scores["a_rows"].sum()),
+        "generate": {
+            "samples": n,
+            "a_balanced_accuracy": balanced_accuracy(truth[:, 1], parsed[:, 1]),
+            "a_unparsed": float(np.mean(parsed[:, 1] < 0)) if n else math.nan,
+            "t_accuracy": float(np.mean(parsed[:, 0] == truth[:, 0])) if n else math.nan,
+            "m": per_slot(truth[:, 2:], parsed[:, 2:], task.schema) if n else {},
+            "whole": float(np.mean(np.all(parsed == truth, 1))) if n else math.nan,
+            "example": scores["example"],
+        },
+    }
+
+
+def _loss_tokens(targets: Targets) -> torch.Tensor:
+    """Label tokens per row: ℓ_CE is their mean, so ℓ × tokens is the summed NLL in nats."""
+    return targets["mask"].sum(1).to(torch.float32)
+
+
+register_critic(
+    "captioner",
+    CaptionerConfig,
+    _build,
+    scores=_scores,
+    held_out_extra=_held_out_extra,
+    loss_tokens=_loss_tokens,
+    language=True,
+)
 
 
 class Captioner(Critic):

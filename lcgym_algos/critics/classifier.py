@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from lcgym.core.task import Task
 from lcgym_algos.critics.base import Critic, CriticConfig, FeatureFn, Targets
+from lcgym_algos.critics.registry import register_critic
+from lcgym_algos.critics.report import chunks
 from lcgym_algos.data import TransitionData
+from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
 
 
@@ -71,3 +76,41 @@ class ClassifierCritic(Critic):
             for h, logits in enumerate(self.logits(obs, action))
         ]
         return torch.stack(per_head, dim=1).mean(dim=1)
+
+
+def _build(
+    config: ClassifierConfig,
+    task: Task,
+    labels: list[str],
+    generator: torch.Generator,
+    extra: dict[str, Any],
+    features: FeatureFn | None,
+) -> ClassifierCritic:
+    del labels, extra
+    classes = config.classes or tuple(len(h.classes) for h in task.schema.heads)
+    critic = ClassifierCritic(config, task.obs_dim, task.act_dim, classes, features)
+    return init_weights(critic, generator)
+
+
+def _scores(
+    critic: ClassifierCritic,
+    obs: torch.Tensor,
+    action: torch.Tensor,
+    data: TransitionData,
+    task: Task,
+    chunk: int,
+    max_generate: int,
+) -> dict[str, Any]:
+    """<A>: P(good) of the <A> head; <T>, <M>: the argmax of their heads."""
+    del task, max_generate
+    parts = [critic.logits(obs[i], action[i]) for i in chunks(len(data), chunk)]
+    heads = [torch.cat([p[h] for p in parts]) for h in range(len(parts[0]))]
+    return {
+        "a_score": heads[1].softmax(-1)[:, 1].cpu().numpy(),
+        "a_pred": heads[1].argmax(-1).cpu().numpy(),
+        "t_pred": heads[0].argmax(-1).cpu().numpy(),
+        "m_pred": torch.stack([h.argmax(-1) for h in heads[2:]], 1).cpu().numpy(),
+    }
+
+
+register_critic("classifier", ClassifierConfig, _build, scores=_scores)

@@ -3,7 +3,8 @@
 The critique loss L_LC = [E ℓ(s, π_θ(s)) − sg(E ℓ(s, a^E))]_+ (Eq. lc_loss; Eq.
 reward_critique_loss for R_φ) only helps the policy if the frozen critic's per-sample loss ℓ
 (i) tells good from bad actions and (ii) has a gradient in the action that points back to the
-expert's. :func:`critic_report` measures both, for the three critic kinds:
+expert's. :func:`critic_report` measures both, for every registered critic kind (each kind's
+predictions come from the hooks of its :class:`~lcgym_algos.critics.registry.CriticSpec`):
 
 **Held-out D_G episodes** (a seeded episode split the critic did not train on, the same
 :func:`~lcgym_algos.critics.base.holdout_split` as training; ``in_sample`` is True when the
@@ -26,12 +27,13 @@ critic's normalised action space, for each σ:
   ``loss_rise_nats``, the mean token CE times the label's token count);
 * ``worse_share``: share of a_σ with ℓ(s, a_σ) > ℓ(s, a^E);
 * ``oracle_*``: agreement of "ℓ says worse" with a ground truth of "a_σ is truly worse".
-  The task's exact <A> rule needs the simulator's s_{t+1}; for MetaWorld (Sweep, BoxClose)
-  the report uses the rule with the hand's next position taken as the commanded target
-  (the P-controller's set point): bad iff ‖e − a_σ,xyz‖ > ‖e − p₀‖ and ≥ the reach tolerance,
-  e = a^E,xyz (``oracle = "kinematic <A>"``). Other tasks fall back on the distance to the
-  expert action, by which every a_σ ≠ a^E is worse (``oracle = "distance"``: the agreement
-  then equals ``worse_share``);
+  The task's exact <A> rule needs the simulator's s_{t+1}; a task may declare a
+  simulator-free one (``Task.action_oracle``), e.g. MetaWorld's (Sweep, BoxClose) rule with
+  the hand's next position taken as the commanded target (the P-controller's set point): bad
+  iff ‖e − a_σ,xyz‖ > ‖e − p₀‖ and ≥ the reach tolerance, e = a^E,xyz (``oracle =
+  "kinematic <A>"``). Other tasks fall back on the distance to the expert action, by which
+  every a_σ ≠ a^E is worse (``oracle = "distance"``: the agreement then equals
+  ``worse_share``);
 * ``cosine``: mean cos(−∇ₐℓ(s, a_σ), a^E − a_σ) (and its share > 0): does descending the
   critic loss move the action back to the expert's (the property L_LC relies on)?
 
@@ -50,6 +52,7 @@ from lcgym.core.critique import LabelSchema
 from lcgym.core.task import Task
 from lcgym.core.templates import NEGATIVE, POSITIVE, lower_first, upper_first
 from lcgym_algos.critics.base import Critic, holdout_split, take
+from lcgym_algos.critics.registry import critic_spec
 from lcgym_algos.data import Normalizer, TransitionData
 
 GATE_BALANCED_ACCURACY = 0.9
@@ -168,13 +171,8 @@ def flip_optimality(schema: LabelSchema, text: str) -> str | None:
 # ---------------------------------------------------------------- per-kind predictions
 
 
-def _reward_threshold(schema: LabelSchema) -> float:
-    """Halfway between the largest bad and the smallest good label reward (±1 + progress)."""
-    progress = [s.progress for s in schema.stages]
-    return 0.5 * ((-1.0 + max(progress)) + (1.0 + min(progress)))
-
-
-def _chunks(n: int, size: int) -> list[torch.Tensor]:
+def chunks(n: int, size: int) -> list[torch.Tensor]:
+    """Row indices 0 … n − 1 in pieces of ``size`` (one critic call each)."""
     return list(torch.arange(n).split(size))
 
 
@@ -187,58 +185,19 @@ def _held_out_scores(
     chunk: int,
     max_generate: int,
 ) -> dict[str, Any]:
-    """<A> score and predictions, <T> and <M> predictions of ``data`` (the held-out rows)."""
+    """<A> score and predictions, <T> and <M> predictions of ``data`` (the held-out rows),
+    by the ``scores`` hook of the critic's kind (:class:`~.registry.CriticSpec`)."""
     device = next(critic.parameters()).device
     obs = normalizer.obs(data.obs.to(device))
     action = normalizer.action(data.action.to(device))
-    schema = task.schema
-    kind = critic.config.kind
-    out: dict[str, Any] = {}
-    if kind == "classifier":
-        parts = [critic.logits(obs[i], action[i]) for i in _chunks(len(data), chunk)]
-        heads = [torch.cat([p[h] for p in parts]) for h in range(len(parts[0]))]
-        out["a_score"] = heads[1].softmax(-1)[:, 1].cpu().numpy()
-        out["a_pred"] = heads[1].argmax(-1).cpu().numpy()
-        out["t_pred"] = heads[0].argmax(-1).cpu().numpy()
-        out["m_pred"] = torch.stack([h.argmax(-1) for h in heads[2:]], 1).cpu().numpy()
-    elif kind == "reward":
-        score = torch.cat([critic.predict(obs[i], action[i]) for i in _chunks(len(data), chunk)])
-        score = score.cpu().numpy()
-        threshold = _reward_threshold(schema)
-        out["a_score"], out["a_pred"] = score, (score > threshold).astype(np.int64)
-        progress = np.array([s.progress for s in schema.stages])
-        sign = np.where(out["a_pred"] == 1, 1.0, -1.0)
-        out["t_pred"] = np.abs(score[:, None] - (sign[:, None] + progress[None])).argmin(1)
-    elif kind == "captioner":
-        variants = [flip_optimality(schema, text) for text in data.labels]
-        ok = np.array([v is not None for v in variants])
-        optimal = data.codes[:, 1].numpy() == 1
-        good = [t if o else v for t, v, o in zip(data.labels, variants, optimal, strict=True)]
-        bad = [v if o else t for t, v, o in zip(data.labels, variants, optimal, strict=True)]
-        score = np.full(len(data), np.nan)
-        rows = np.nonzero(ok)[0]
-        for piece in np.array_split(rows, max(1, math.ceil(len(rows) / chunk))):
-            if len(piece) == 0:
-                continue
-            index = torch.as_tensor(piece)
-            nll_good = critic.nll(obs[index], action[index], [good[i] for i in piece])
-            nll_bad = critic.nll(obs[index], action[index], [bad[i] for i in piece])
-            score[piece] = (nll_bad - nll_good).cpu().numpy()
-        out["a_score"], out["a_pred"] = score, (score > 0).astype(np.int64)
-        out["a_rows"] = ok
-        limit = min(len(data), max_generate)
-        texts: list[str] = []
-        for index in _chunks(limit, chunk):
-            texts += critic.generate(obs[index], action[index])
-        parsed = np.stack([schema.parse(t) for t in texts]) if texts else np.zeros((0, 2))
-        out["generated"] = parsed
-        out["example"] = {"generated": texts[0], "truth": data.labels[0]} if texts else {}
-    else:
-        raise ValueError(f"unknown critic kind {kind!r}")
-    return out
+    return critic_spec(critic.config.kind).scores(
+        critic, obs, action, data, task, chunk, max_generate
+    )
 
 
-def _per_slot(truth: np.ndarray, predicted: np.ndarray, schema: LabelSchema) -> dict[str, Any]:
+def per_slot(truth: np.ndarray, predicted: np.ndarray, schema: LabelSchema) -> dict[str, Any]:
+    """Per <M> slot: accuracy of ``predicted`` (N, M) against ``truth`` (N, M), beside the
+    share of the slot's most frequent class."""
     slots = [h.name for h in schema.heads[2:]]
     return {
         name: {
@@ -268,36 +227,14 @@ def _held_out_report(
     if "t_pred" in scores:
         report["t_accuracy"] = float(np.mean(scores["t_pred"] == t_truth))
     if "m_pred" in scores:
-        report["m"] = _per_slot(codes[:, 2:], scores["m_pred"], task.schema)
-    if critic.config.kind == "captioner":
-        report["a_source"] = "nll of the good vs bad variant of the label"
-        report["a_scored"] = int(rows.sum())
-        parsed = scores["generated"]
-        n = len(parsed)
-        truth = codes[:n]
-        report["generate"] = {
-            "samples": n,
-            "a_balanced_accuracy": balanced_accuracy(truth[:, 1], parsed[:, 1]),
-            "a_unparsed": float(np.mean(parsed[:, 1] < 0)) if n else math.nan,
-            "t_accuracy": float(np.mean(parsed[:, 0] == truth[:, 0])) if n else math.nan,
-            "m": _per_slot(truth[:, 2:], parsed[:, 2:], task.schema) if n else {},
-            "whole": float(np.mean(np.all(parsed == truth, 1))) if n else math.nan,
-            "example": scores["example"],
-        }
+        report["m"] = per_slot(codes[:, 2:], scores["m_pred"], task.schema)
+    extra = critic_spec(critic.config.kind).held_out_extra
+    if extra is not None:
+        report.update(extra(scores, held, task))
     return report
 
 
 # ---------------------------------------------------------------- perturbations
-
-
-def _kinematic_oracle(task: Task) -> float | None:
-    """The MetaWorld <A> rule's reach tolerance if ``task`` uses it, else None."""
-    try:
-        from lcgym.tasks.metaworld import MetaWorldLabeler
-    except ImportError:  # pragma: no cover - lcgym ships it
-        return None
-    labeler = task.make_labeler()
-    return float(labeler.reach_tolerance) if isinstance(labeler, MetaWorldLabeler) else None
 
 
 def _mean_or_nan(values: torch.Tensor) -> float:
@@ -321,19 +258,18 @@ def _perturbation_report(
     obs = normalizer.obs(sub.obs.to(device))
     base = normalizer.action(sub.action.to(device))
     noise = torch.randn(base.shape, generator=generator).to(device)
-    tokens = None
-    if critic.config.kind == "captioner":
-        tokens = targets["mask"].sum(1).to(torch.float32).to(device)
-    tolerance = _kinematic_oracle(task)
-    hand = sub.obs[:, :3].to(device) if tolerance is not None else None
-    pieces = _chunks(len(sub), chunk)
+    loss_tokens = critic_spec(critic.config.kind).loss_tokens
+    tokens = loss_tokens(targets).to(device) if loss_tokens is not None else None
+    oracle = task.action_oracle
+    states = sub.obs.to(device) if oracle is not None else None
+    pieces = chunks(len(sub), chunk)
     with torch.no_grad():
         expert_loss = torch.cat(
             [critic.loss(obs[i], base[i], take(targets, i, device)) for i in pieces]
         )
     out: dict[str, Any] = {
         "states": len(sub),
-        "oracle": "kinematic <A>" if tolerance is not None else "distance",
+        "oracle": oracle.name if oracle is not None else "distance",
         "sigmas": {},
     }
     for sigma in sigmas:
@@ -352,12 +288,8 @@ def _perturbation_report(
         valid = norm > 0
         cosine = torch.where(valid, (-grad * direction).sum(1) / norm.clamp_min(1e-30), 0.0)
         worse = rise > 0
-        if tolerance is not None:
-            assert hand is not None
-            target_e = normalizer.unaction(base)[:, :3]
-            target_s = normalizer.unaction(moved)[:, :3]
-            after = (target_e - target_s).norm(dim=1)
-            truly = (after > (target_e - hand).norm(dim=1)) & (after >= tolerance)
+        if oracle is not None:
+            truly = oracle.worse(states, normalizer.unaction(base), normalizer.unaction(moved))
         else:
             truly = direction.norm(dim=1) > 0
         agree = (worse == truly).float()
@@ -506,7 +438,7 @@ def format_report(report: dict[str, Any]) -> str:
             )
         lines.append(f"| generate: whole structure | {_f(generated['whole'])} | |")
     perturbation = report["perturbation"]
-    nats = report["kind"] == "captioner"
+    nats = any("loss_rise_nats" in row for row in report["perturbation"]["sigmas"].values())
     lines += [
         "",
         f"Perturbed expert actions on {perturbation['states']} D_E states "

@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
+import numpy as np
 import torch
 
+from lcgym.core.critique import LabelSchema
+from lcgym.core.task import Task
 from lcgym_algos.critics.base import Critic, CriticConfig, FeatureFn, Targets
+from lcgym_algos.critics.registry import register_critic
+from lcgym_algos.critics.report import chunks
 from lcgym_algos.data import TransitionData
+from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
 
 
@@ -54,3 +61,45 @@ class RewardCritic(Critic):
 
     def loss(self, obs: torch.Tensor, action: torch.Tensor, targets: Targets) -> torch.Tensor:
         return (self.predict(obs, action) - targets["reward"]) ** 2
+
+
+def _build(
+    config: RewardConfig,
+    task: Task,
+    labels: list[str],
+    generator: torch.Generator,
+    extra: dict[str, Any],
+    features: FeatureFn | None,
+) -> RewardCritic:
+    del labels, extra
+    return init_weights(RewardCritic(config, task.obs_dim, task.act_dim, features), generator)
+
+
+def reward_threshold(schema: LabelSchema) -> float:
+    """Halfway between the largest bad and the smallest good label reward (±1 + progress)."""
+    progress = [s.progress for s in schema.stages]
+    return 0.5 * ((-1.0 + max(progress)) + (1.0 + min(progress)))
+
+
+def _scores(
+    critic: RewardCritic,
+    obs: torch.Tensor,
+    action: torch.Tensor,
+    data: TransitionData,
+    task: Task,
+    chunk: int,
+    max_generate: int,
+) -> dict[str, Any]:
+    """<A>: R_φ(s, a) above :func:`reward_threshold`; <T>: the stage whose label reward is
+    nearest the score, given the predicted <A>."""
+    del max_generate
+    score = torch.cat([critic.predict(obs[i], action[i]) for i in chunks(len(data), chunk)])
+    score = score.cpu().numpy()
+    a_pred = (score > reward_threshold(task.schema)).astype(np.int64)
+    progress = np.array([s.progress for s in task.schema.stages])
+    sign = np.where(a_pred == 1, 1.0, -1.0)
+    t_pred = np.abs(score[:, None] - (sign[:, None] + progress[None])).argmin(1)
+    return {"a_score": score, "a_pred": a_pred, "t_pred": t_pred}
+
+
+register_critic("reward", RewardConfig, _build, scores=_scores)
