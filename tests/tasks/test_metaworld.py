@@ -45,6 +45,25 @@ def test_action_good_iff_distance_to_expert_target_did_not_grow(sweep):
     assert not label(sweep, (0, 0.6, 0.2), (-0.05, 0.6, 0.2), expert).optimal
 
 
+def test_the_kinematic_oracle_is_the_a_rule_with_the_hand_at_the_commanded_target(sweep):
+    import torch
+
+    from lcgym.tasks.metaworld import KINEMATIC_ORACLE
+
+    rng = np.random.default_rng(0)
+    hand0 = rng.uniform(-0.1, 0.1, (64, 3)) + np.array([0.0, 0.6, 0.2])
+    expert = np.concatenate([hand0 + rng.normal(0, 0.05, (64, 3)), np.zeros((64, 1))], 1)
+    action = np.concatenate([expert[:, :3] + rng.normal(0, 0.05, (64, 3)), np.zeros((64, 1))], 1)
+    action[:8, :3] = expert[:8, :3] + 0.004  # within the reach tolerance: never worse
+    states = np.stack([obs(h) for h in hand0])
+    worse = KINEMATIC_ORACLE.worse(*(torch.as_tensor(x) for x in (states, expert, action)))
+    rows = zip(hand0, action, expert, strict=True)
+    assert worse.tolist() == [not label(sweep, h, a[:3], e).optimal for h, a, e in rows]
+    assert not worse[:8].any() and worse.any()
+    assert get_task("boxclose").action_oracle is KINEMATIC_ORACLE
+    assert get_task("sweep").action_oracle is KINEMATIC_ORACLE
+
+
 def test_ending_within_reach_tolerance_is_good(sweep):
     expert = [0.1, 0.6, 0.2, -1.0]
     assert label(sweep, (0.1, 0.6, 0.2), (0.104, 0.6, 0.2), expert).optimal
