@@ -168,7 +168,7 @@ def flip_optimality(schema: LabelSchema, text: str) -> str | None:
     return " ".join(out)
 
 
-# ---------------------------------------------------------------- per-kind predictions
+# ---------------------------------------------------------------- predictions (the kind's hooks)
 
 
 def chunks(n: int, size: int) -> list[torch.Tensor]:
