@@ -31,11 +31,7 @@ import torch
 from lcgym.core.task import get_task
 from lcgym_algos.bench.report import machine_key
 from lcgym_algos.bench.runner import Job, run_job
-
-
-def _plain(value: Any) -> Any:
-    """JSON's view of a value (tuples become lists), so a config compares as it was stored."""
-    return json.loads(json.dumps(value))
+from lcgym_algos.config import config_changes
 
 
 def _history(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -48,7 +44,9 @@ def compare(new: dict[str, Any], ref: dict[str, Any]) -> dict[str, bool]:
         "episodes": new["episodes"] == ref["episodes"],
         "success": new["success"] == ref["success"],
         "history": _history(new["history"]) == _history(ref["history"]),
-        "config": _plain(new["config"]) == _plain(ref["config"]),
+        # as stored: a field on one side only (added, or retired like bc's critique settings)
+        # is no difference
+        "config": not config_changes(ref["config"], new["config"]),
     }
 
 

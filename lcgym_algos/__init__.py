@@ -10,7 +10,9 @@ import lcgym_algos.learners  # noqa: F401  (registers the built-in learners)
 from lcgym_algos.api import load_learner, make_learner
 from lcgym_algos.base import GradientLearner, Learner
 from lcgym_algos.config import (
+    CritiqueConfig,
     LearnerConfig,
+    RunSettings,
     flatten,
     format_config,
     make_config,
@@ -29,11 +31,13 @@ from lcgym_algos.registry import (
 from lcgym_algos.train_log import TrainLogger
 
 __all__ = [
+    "CritiqueConfig",
     "EpisodeRecord",
     "GradientLearner",
     "Learner",
     "LearnerConfig",
     "Normalizer",
+    "RunSettings",
     "TrainLogger",
     "TransitionData",
     "UnknownLearnerError",

@@ -12,7 +12,7 @@ import torch
 
 from lcgym.utils import file_sha256
 from lcgym_algos.base import MODEL_CHECKSUM_KEY, Learner
-from lcgym_algos.config import CONFIG_VERSION, flatten, make_config
+from lcgym_algos.config import CONFIG_VERSION, record_overrides, resolve_config
 from lcgym_algos.registry import learner_spec
 
 
@@ -21,9 +21,10 @@ class UncheckedModelWarning(UserWarning):
 
 
 def make_learner(name: str, **overrides: Any) -> Learner:
-    """A fresh learner of algorithm ``name`` (e.g. ``"lc-bc"``) with config overrides."""
-    config = make_config(name, **overrides)
-    return learner_spec(name).learner_cls(config, name=name)
+    """A fresh learner of algorithm ``name`` (e.g. ``"lc-bc"``) with config overrides (its
+    fields and the run settings: ``steps``, ``epochs``, ``eval_every``, ...)."""
+    config, run, _ = resolve_config(name, layers=[("overrides", overrides)])
+    return learner_spec(name).learner_cls(config, name=name, run=run)
 
 
 def read_saved_config(directory: Path) -> dict[str, Any]:
@@ -75,10 +76,11 @@ def load_learner(directory: str | Path, device: str | None = None) -> Learner:
     verifying the weights' checksum."""
     directory = Path(directory)
     meta = read_saved_config(directory)
-    config = dict(meta["config"])
+    name = meta.get("algorithm", "")
+    config = record_overrides(name, meta["config"])
     if device is not None:
         config["device"] = device
-    learner = make_learner(meta.get("algorithm", ""), **flatten(config))
+    learner = make_learner(name, **config)
     weights = directory / "model.pt"
     if weights.is_file():  # before unpickling: a changed file is never loaded
         verify_weights(weights, meta)

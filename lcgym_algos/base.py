@@ -27,7 +27,14 @@ import torch
 
 from lcgym.core.task import get_task
 from lcgym.utils import file_sha256
-from lcgym_algos.config import CONFIG_VERSION, LearnerConfig, resolve_device
+from lcgym_algos.config import (
+    CONFIG_VERSION,
+    LearnerConfig,
+    RunSettings,
+    config_record,
+    critic_of,
+    resolve_device,
+)
 from lcgym_algos.critics import Critic, critic_from_state, critic_state, make_critic
 from lcgym_algos.critique import CritiqueTerm
 from lcgym_algos.data import RL_FIELDS, Normalizer, TransitionData, normalized_batch
@@ -49,10 +56,13 @@ class Learner(ABC):
     data_needs: ClassVar[tuple[str, ...]] = ("expert",)
     """Batch streams :meth:`train_step` draws (``"expert"``, ``"general"``, ``"dataset"``)."""
     epoch_data: ClassVar[str] = "expert"
-    """The data whose passes ``config.epochs`` counts."""
+    """The data whose passes ``run.epochs`` counts."""
 
-    def __init__(self, config: LearnerConfig, name: str) -> None:
+    def __init__(self, config: LearnerConfig, name: str, run: RunSettings | None = None) -> None:
+        config.check()
         self.config = config
+        self.run = run if run is not None else RunSettings()
+        self.run.check()
         self.name = name
         self.task = get_task(config.task)
         self.device = resolve_device(config.device)
@@ -101,12 +111,13 @@ class Learner(ABC):
         critic-free learner of the same family and seed: paired comparisons).
         """
         self.use_data(expert, general)
-        if self.config.critic is None:
+        critic_config = critic_of(self.config)
+        if critic_config is None:
             return
         assert self.normalizer is not None
         if self.critic is None:
             self.critic = make_critic(
-                self.config.critic, self.task.name, general.labels, self.critic_generator
+                critic_config, self.task.name, general.labels, self.critic_generator
             )
             self.critic.to(self.device)
             self.critic.fit_run = critic_run
@@ -143,12 +154,10 @@ class Learner(ABC):
         return self
 
     def total_steps(self, n: int) -> int:
-        """``config.steps``, or the optimizer updates of ``config.epochs`` over ``n`` rows."""
-        if self.config.steps > 0:
-            return self.config.steps
-        return epochs_to_steps(
-            self.config.epochs, n, self.config.batch_size * self.config.grad_accum
-        )
+        """``run.steps``, or the optimizer updates of ``run.epochs`` over ``n`` rows."""
+        if self.run.steps > 0:
+            return self.run.steps
+        return epochs_to_steps(self.run.epochs, n, self.config.batch_size * self.config.grad_accum)
 
     def last_stage_start(self, expert: TransitionData, general: TransitionData) -> int:
         """Updates before the last training stage begins (0: the run is one stage)."""
@@ -228,9 +237,10 @@ class Learner(ABC):
         self.check_state(state)
         for key, module in self.modules().items():
             module.load_state_dict(state["modules"][key])
-        if "critic" in state and self.config.critic is not None:
+        critic_config = critic_of(self.config)
+        if "critic" in state and critic_config is not None:
             self.critic = critic_from_state(
-                self.config.critic, self.task.name, state["critic"], self.device
+                critic_config, self.task.name, state["critic"], self.device
             )
 
     def check_state(self, state: dict[str, Any]) -> None:
@@ -258,7 +268,7 @@ class Learner(ABC):
         meta = {
             "config_version": CONFIG_VERSION,
             "algorithm": self.name,
-            "config": self.config.to_dict(),
+            "config": config_record(self.config, self.run),
             "step": self.step,
             MODEL_CHECKSUM_KEY: checksum,
         }

@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from lcgym_algos.base import GradientLearner
-from lcgym_algos.config import LearnerConfig
+from lcgym_algos.config import CritiqueConfig, LearnerConfig
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
 
@@ -33,6 +33,11 @@ class BCConfig(LearnerConfig):
 
     hidden: tuple[int, ...] = (256, 256)
     activation: str = "relu"
+
+
+@dataclasses.dataclass
+class LCBCConfig(CritiqueConfig, BCConfig):
+    """LC-BC (and -reward / -classifier): BC's policy with the critique of its critic."""
 
 
 class BCLearner(GradientLearner):

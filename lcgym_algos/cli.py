@@ -136,8 +136,8 @@ def train(args: argparse.Namespace) -> int:
     if args.print_config:
         from lcgym_algos.config import format_config, resolve_config
 
-        config, sources = resolve_config(args.algo, task=args.task, layers=layers)
-        print(format_config(config, sources))
+        config, run, sources = resolve_config(args.algo, task=args.task, layers=layers)
+        print(format_config(config, run, sources))
         return 0
     if not args.task:
         raise ValueError("--task is required to train (e.g. --task boxclose)")

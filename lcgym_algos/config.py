@@ -1,18 +1,22 @@
 """Learner configs and their resolution: defaults → preset → task file → given layers.
 
-``resolve_config("lc-bc", "sweep", [("command line", {"steps": 100})])`` returns the config and,
-for every flattened field path (``"critic.epochs"``), the layer that set it last::
+``resolve_config("lc-bc", "sweep", [("command line", {"steps": 100})])`` returns the learner's
+config (:class:`LearnerConfig` subclass: the algorithm's fields, with :class:`CritiqueConfig`'s
+on the LC learners), the run's :class:`RunSettings` and, for every flattened field path
+(``"critic.epochs"``), the layer that set it last::
 
     default     the config dataclass's field default
     preset      the registered variant's factory (e.g. lc-bc's batch 16 × 8)
     task file   lcgym_algos/configs/<task>.toml, section [<name>]
     <layer>     each given (name, mapping) layer, in order (protocol, config file, command line)
+
+Each config checks its own fields (:mod:`lcgym_algos.fields`: rules declared on the fields,
+cross-field rules in ``check``); a field of another learner is refused naming those that take it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 import typing
 from collections.abc import Mapping, Sequence
@@ -23,7 +27,9 @@ import torch
 
 from lcgym.core.task import get_task
 from lcgym_algos.critics.base import CriticConfig
-from lcgym_algos.registry import learner_spec
+from lcgym_algos.fields import Checked, field_names, one_of, positive
+from lcgym_algos.registry import learner_spec, learner_specs
+from lcgym_algos.schedule import SCHEDULES
 
 CONFIG_VERSION = 1
 """Bumped whenever a saved config would load into a different model; checked by ``load``."""
@@ -50,25 +56,39 @@ def resolve_device(device: str) -> torch.device:
 
 
 @dataclasses.dataclass
-class LearnerConfig:
-    """Fields every learner has.
+class LearnerConfig(Checked):
+    """Fields every learner has (its algorithm's; the run's are :class:`RunSettings`).
 
     Attributes:
         task: task name; fixes observation/action dims and the action box.
         seed: seeds the torch generator of initialisation, batches and noise.
         device: ``"auto"``, ``"cpu"``, ``"cuda"``, ...
-        epochs: policy epochs over D_E (the paper's unit); used when ``steps`` is 0.
-        steps: policy optimizer updates; 0 derives them from ``epochs``.
         batch_size: samples per forward pass.
         grad_accum: forward passes per optimizer update (effective batch = product).
         lr: policy learning rate (the base rate of every optimizer's param groups).
         lr_schedule: ``"constant"`` or ``"cosine"`` (decay to 0 at the last update).
         warmup_steps: linear learning-rate warm-up over this many updates (either schedule).
-        eval_every: evaluate every this many steps (0: only at the end, if an evaluator is given).
-        checkpoint_every: write a resumable checkpoint every this many updates of the policy
-            and of the critic (0: only at the end of each stage); needs a checkpoint folder.
-        log_every: write a log row every this many steps.
-        critic: the critic of the LC variants (None: plain BC/DP); trained on D_G, frozen.
+    """
+
+    task: str = "boxclose"
+    seed: int = 0
+    device: str = "auto"
+    batch_size: int = positive(128)
+    grad_accum: int = positive(1)
+    lr: float = positive(1e-3)
+    lr_schedule: str = one_of("constant", SCHEDULES)
+    warmup_steps: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass
+class CritiqueConfig(Checked):
+    """The critique of the LC learners (mixed into their configs, e.g. :class:`LCBCConfig`).
+
+    Attributes:
+        critic: the critic config; trained on D_G, then frozen.
         lc_weight: λ of L + λ L_LC.
         recompute_expert_loss: evaluate the critic at the expert action every batch instead of
             caching it once (same loss, slower; kept for checking).
@@ -84,27 +104,71 @@ class LearnerConfig:
             critic's cost. Counted per forward pass: per update when ``grad_accum`` is 1.
     """
 
-    task: str = "boxclose"
-    seed: int = 0
-    device: str = "auto"
-    epochs: float = 1001
-    steps: int = 0
-    batch_size: int = 128
-    grad_accum: int = 1
-    lr: float = 1e-3
-    lr_schedule: str = "constant"
-    warmup_steps: int = 0
-    eval_every: int = 0
-    checkpoint_every: int = 500
-    log_every: int = 50
     critic: Any = None
     lc_weight: float = 0.0
     recompute_expert_loss: bool = False
     lc_group: int = 16
     lc_microbatches: int = 0
 
+    def check(self, prefix: str = "") -> None:
+        """Also: there is a critic (a learner without one is the plain BC / DP)."""
+        if not isinstance(self.critic, CriticConfig):
+            raise ValueError(
+                f"{prefix}critic={self.critic!r}: an LC learner needs a critic config "
+                "(the critic-free learner is plain bc / dp)"
+            )
+        super().check(prefix)
+
+
+def critic_of(config: LearnerConfig) -> CriticConfig | None:
+    """The critic config of an LC learner's config; None for a learner without critique."""
+    return config.critic if isinstance(config, CritiqueConfig) else None
+
+
+@dataclasses.dataclass
+class RunSettings(Checked):
+    """Settings of a training run, not of the algorithm: its length, evaluations, checkpoints
+    and log rows. Resolved by the same layers and user keys as the learner's fields
+    (``make_learner("bc", steps=100)``); stored flat beside them in saved configs.
+
+    Attributes:
+        epochs: policy epochs over the learner's ``epoch_data`` (the paper's unit); used when
+            ``steps`` is 0.
+        steps: policy optimizer updates; 0 derives them from ``epochs``.
+        eval_every: evaluate every this many steps (0: only at the end, if an evaluator is given).
+        checkpoint_every: write a resumable checkpoint every this many updates of the policy
+            and of the critic (0: only at the end of each stage); needs a checkpoint folder.
+        log_every: write a log row every this many steps.
+    """
+
+    epochs: float = 1001
+    steps: int = 0
+    eval_every: int = 0
+    checkpoint_every: int = 500
+    log_every: int = positive(50)
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+RUN_FIELDS = field_names(RunSettings)
+"""User keys of the run settings (the rest are the learner config's)."""
+
+
+def config_record(config: LearnerConfig, run: RunSettings) -> dict[str, Any]:
+    """The learner config and run settings as one flat mapping (saved models, checkpoints,
+    bench records; the layout of records written before they were split)."""
+    return {**config.to_dict(), **run.to_dict()}
+
+
+def record_overrides(name: str, record: Mapping[str, Any]) -> dict[str, Any]:
+    """A saved :func:`config_record` of learner ``name`` as dotted override keys; a critique
+    setting that learners without critique carried before they lost it is dropped."""
+    flat = flatten(record)
+    if critic_of(learner_spec(name).make_config()) is None:
+        retired = field_names(CritiqueConfig)
+        flat = {k: v for k, v in flat.items() if k.split(".")[0] not in retired}
+    return flat
 
 
 def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -177,18 +241,6 @@ def _typed(key: str, kind: Any, value: Any) -> Any:
     return value
 
 
-POSITIVE = frozenset(
-    "batch_size grad_accum lr log_every projector_batch_size projector_grad_accum projector_lr "
-    "finetune_projector_lr max_tokens tiny_hidden tiny_layers tiny_heads tiny_vocab "
-    "diffusion_steps sample_steps kernel action_horizon obs_horizon pred_horizon".split()
-)
-"""Numeric fields (of any learner or critic config) that must be > 0; all others ≥ 0."""
-FREE_TABLES = frozenset({"options"})
-"""Dict fields whose entries are another library's settings (``D3rlpyConfig.options``)."""
-FRACTIONS = {"holdout": (0.0, 1.0, False), "ema_max_decay": (0.0, 1.0, True)}
-"""Fields in [low, high) (or [low, high] with the flag)."""
-
-
 def config_changes(
     saved: Any, current: Any, prefix: str = "", ignore: frozenset[str] = frozenset()
 ) -> list[str]:
@@ -220,37 +272,6 @@ def _same_value(a: Any, b: Any) -> bool:
     return isinstance(a, numbers) and isinstance(b, numbers) and float(a) == float(b)
 
 
-def check_config(config: Any) -> None:
-    """Every numeric field finite and in range, every size tuple of positive integers, the
-    critic's own checks (:meth:`CriticConfig.check`); a ValueError names the first field that
-    is not."""
-    if isinstance(getattr(config, "critic", None), CriticConfig):
-        config.critic.check()
-    for path, value in _values(config).items():
-        name = path.rsplit(".", 1)[-1]
-        if path.split(".")[0] in FREE_TABLES:  # checked by the library they configure
-            continue
-        if isinstance(value, bool):
-            continue
-        if isinstance(value, (int, float)):
-            if not math.isfinite(value):
-                raise ValueError(f"{path}={value!r}: must be finite")
-            if name in FRACTIONS:
-                low, high, closed = FRACTIONS[name]
-                if not (low <= value < high or (closed and value == high)):
-                    raise ValueError(
-                        f"{path}={value!r}: must be in [{low:g}, {high:g}{']' if closed else ')'}"
-                    )
-            elif name in POSITIVE and value <= 0:
-                raise ValueError(f"{path}={value!r}: must be positive")
-            elif value < 0:
-                raise ValueError(f"{path}={value!r}: must not be negative")
-        elif isinstance(value, tuple) and any(
-            isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in value
-        ):
-            raise ValueError(f"{path}={value!r}: sizes must be positive integers")
-
-
 def task_defaults(task: str, name: str) -> dict[str, Any]:
     """Per-task hyperparameters of learner ``name`` from ``lcgym_algos/configs/<task>.toml``."""
     resource = resources.files("lcgym_algos") / "configs" / f"{get_task(task).name}.toml"
@@ -267,49 +288,75 @@ def resolve_config(
     name: str,
     task: str | None = None,
     layers: Sequence[tuple[str, Mapping[str, Any]]] = (),
-) -> tuple[LearnerConfig, dict[str, str]]:
-    """The config of learner ``name`` for ``task`` and the layer that set each field path.
+) -> tuple[LearnerConfig, RunSettings, dict[str, str]]:
+    """The config of learner ``name`` for ``task``, its run settings and the layer that set
+    each field path.
 
     Layers apply in order: dataclass defaults, the registered preset, the task file, then each
-    ``(layer name, overrides)`` of ``layers`` (nested mappings or dotted keys). A ``task`` key
-    in a layer changes the task whose file is read (the last one wins).
+    ``(layer name, overrides)`` of ``layers`` (nested mappings or dotted keys; a run setting's
+    key sets the run settings, any other the learner's field). A ``task`` key in a layer
+    changes the task whose file is read (the last one wins).
     """
     spec = learner_spec(name)
     flat_layers = [(layer, flatten(values)) for layer, values in layers]
     for _, values in flat_layers:
         if "task" in values:
             task = values["task"]
-    config = spec.make_config()
+    config, run = spec.make_config(), RunSettings()
+    clash = field_names(type(config)) & RUN_FIELDS
+    if clash:
+        raise ValueError(
+            f"{type(config).__name__} declares run settings {sorted(clash)} as its own fields; "
+            "they belong to RunSettings"
+        )
     base = type(config)()
-    if config.critic is not None:
-        base.critic = type(config.critic)()
+    critic = critic_of(config)
+    if critic is not None:
+        base.critic = type(critic)()  # type: ignore[attr-defined]
     defaults, preset = _values(base), _values(config)
     sources = {
         path: "default" if defaults.get(path) == v else "preset" for path, v in preset.items()
     }
+    sources.update(dict.fromkeys(_values(run), "default"))
     task_name = get_task(task if task is not None else config.task).name
     apply_overrides(config, {"task": task_name})
     if task_name != base.task:
         sources["task"] = "task file"
     for layer, values in [("task file", task_defaults(task_name, name)), *flat_layers]:
         values = {k: v for k, v in values.items() if k != "task"}
-        apply_overrides(config, values)
+        for key, value in values.items():
+            head = key.partition(".")[0]
+            if head not in RUN_FIELDS and head not in field_names(type(config)):
+                raise ValueError(f"{key}={value!r}: {unknown_field(name, head)}")
+            apply_overrides(run if head in RUN_FIELDS else config, {key: value})
         sources.update(dict.fromkeys(values, layer))
     for layer, values in flat_layers:
         if "task" in values:
             sources["task"] = layer
-    check_config(config)
-    return config, sources
+    config.check()
+    run.check()
+    return config, run, sources
 
 
-def format_config(config: LearnerConfig, sources: Mapping[str, str]) -> str:
+def unknown_field(name: str, field: str) -> str:
+    """Why learner ``name`` refuses ``field``: the learners that take it, else its fields."""
+    takers = [s.name for s in learner_specs() if field in field_names(type(s.make_config()))]
+    if takers:
+        return f"{name} has no field {field!r} (a field of {', '.join(takers)})"
+    config = type(learner_spec(name).make_config())
+    known = sorted(field_names(config) | RUN_FIELDS)
+    return f"{name} has no field {field!r}; fields: {', '.join(known)}"
+
+
+def format_config(config: LearnerConfig, run: RunSettings, sources: Mapping[str, str]) -> str:
     """One line per field: ``path = value  # layer`` (the ``--print-config`` output)."""
     lines = []
-    for path, value in _values(config).items():
+    for path, value in {**_values(config), **_values(run)}.items():
         lines.append(f"{path} = {value!r}  # {sources.get(path, 'default')}")
     return "\n".join(lines)
 
 
 def make_config(name: str, **overrides: Any) -> LearnerConfig:
-    """The default config of a registered learner with ``overrides`` applied."""
+    """The default config of a registered learner with ``overrides`` applied (run settings
+    among them are checked; they belong to the run, :func:`resolve_config`'s second value)."""
     return resolve_config(name, layers=[("overrides", overrides)])[0]

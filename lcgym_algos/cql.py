@@ -30,6 +30,7 @@ from lcgym_algos.d3rlpy_adapter import (
     actor_critic_fields,
     make_d3rlpy_config,
 )
+from lcgym_algos.fields import positive
 from lcgym_algos.sampling import epochs_to_steps
 
 if TYPE_CHECKING:
@@ -47,27 +48,27 @@ class CQLConfig(D3rlpyConfig):
         conservative_weight: α', the fixed weight of the CQL regulariser ("CQL α'").
         n_action_samples: actions sampled per state for the log-sum-exp ("CQL action samples").
         bc_epochs: passes over D_G of the BC warm-up of the actor ("BC Training Epochs");
-            with ``steps`` > 0 ``bc_steps`` counts instead.
+            with the run's ``steps`` > 0 ``bc_steps`` counts instead.
         bc_steps: warm-up updates when > 0 (overrides ``bc_epochs``).
         hidden: hidden sizes of actor and critic MLPs (d3rlpy's default).
         gamma: discount.
         tau: target-network soft update rate.
-        epochs: passes over D_G in all ("Policy Epochs").
+
+    The run setting ``epochs`` counts passes over D_G in all ("Policy Epochs").
     """
 
     algo: str = "CQLConfig"
-    batch_size: int = 128
-    lr: float = 1e-4
-    critic_lr: float = 1e-4
-    temp_lr: float = 1e-4
+    batch_size: int = positive(128)
+    lr: float = positive(1e-4)
+    critic_lr: float = positive(1e-4)
+    temp_lr: float = positive(1e-4)
     conservative_weight: float = 5.0
-    n_action_samples: int = 64
+    n_action_samples: int = positive(64)
     bc_epochs: float = 200
     bc_steps: int = 0
     hidden: tuple[int, ...] = (256, 256)
     gamma: float = 0.99
     tau: float = 0.005
-    epochs: float = 1001
 
 
 class CQLLearner(D3rlpyLearner):

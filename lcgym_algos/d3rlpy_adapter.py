@@ -28,6 +28,7 @@ from torch import nn
 from lcgym.utils import require
 from lcgym_algos.base import Learner
 from lcgym_algos.config import LearnerConfig
+from lcgym_algos.fields import FREE, RULE, positive
 
 if TYPE_CHECKING:
     from lcgym_algos.loop import Batches
@@ -89,15 +90,15 @@ class D3rlpyConfig(LearnerConfig):
         algo: the d3rlpy config class (``"IQLConfig"``, ``"CQLConfig"``, ...), its defaults.
         options: d3rlpy config fields set on top (``options.expectile=0.8`` on the command
             line, ``options={"expectile": 0.8}`` in Python).
-        epochs: passes over D_G (the dataset stream) when ``steps`` is 0.
 
     ``lr`` is not passed on: the d3rlpy config's own learning rates apply (set them in
-    ``options``); the loop's schedule scales them.
+    ``options``); the loop's schedule scales them. The run setting ``epochs`` counts passes
+    over D_G (the dataset stream) when ``steps`` is 0.
     """
 
     algo: str = "IQLConfig"
-    options: dict[str, Any] = dataclasses.field(default_factory=dict)
-    batch_size: int = 256
+    options: dict[str, Any] = dataclasses.field(default_factory=dict, metadata={RULE: FREE})
+    batch_size: int = positive(256)
 
 
 class D3rlpyLearner(Learner):

@@ -39,6 +39,7 @@ from torch import nn
 from lcgym_algos.base import Learner
 from lcgym_algos.config import LearnerConfig
 from lcgym_algos.data import RL_FIELDS, TransitionData, normalized_batch
+from lcgym_algos.fields import positive
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import TanhGaussianPolicy, mlp
 
@@ -68,10 +69,10 @@ class DemoDICEConfig(LearnerConfig):
     alpha: float = 0.1
     gamma: float = 0.99
     critic_hidden: tuple[int, ...] = (256, 256)
-    critic_lr: float = 3e-4
+    critic_lr: float = positive(3e-4)
     cost_penalty: float = 10.0
     nu_penalty: float = 1e-4
-    lr: float = 3e-4
+    lr: float = positive(3e-4)
 
 
 def _input_gradient(output: torch.Tensor, inputs: torch.Tensor) -> torch.Tensor:

@@ -20,9 +20,10 @@ import torch
 from torch import nn
 
 from lcgym_algos.base import GradientLearner
-from lcgym_algos.config import LearnerConfig
+from lcgym_algos.config import CritiqueConfig, LearnerConfig
 from lcgym_algos.data import TransitionData, normalized_batch
 from lcgym_algos.evaluation import PlanningSession
+from lcgym_algos.fields import fraction, one_of, positive
 from lcgym_algos.init import init_weights
 from lcgym_algos.schedule import EMA
 
@@ -218,17 +219,32 @@ class DPConfig(LearnerConfig):
     """
 
     dims: tuple[int, ...] = (256, 512, 1024)
-    kernel: int = 5
-    diffusion_steps: int = 100
-    obs_horizon: int = 1
-    pred_horizon: int = 4
-    action_horizon: int = 1
-    sampler: str = "ddim"
-    sample_steps: int = 10
-    batch_size: int = 256
+    kernel: int = positive(5)
+    diffusion_steps: int = positive(100)
+    obs_horizon: int = positive(1)
+    pred_horizon: int = positive(4)
+    action_horizon: int = positive(1)
+    sampler: str = one_of("ddim", ("ddpm", "ddim"))
+    sample_steps: int = positive(10)
+    batch_size: int = positive(256)
     ema: bool = False
     ema_power: float = 0.75
-    ema_max_decay: float = 0.9999
+    ema_max_decay: float = fraction(0.9999, closed=True)
+
+    def check(self, prefix: str = "") -> None:
+        """Also: the UNet halves ``pred_horizon`` at each of its levels below the first."""
+        super().check(prefix)
+        levels = len(self.dims) - 1
+        if self.pred_horizon % (2**levels):
+            raise ValueError(
+                f"{prefix}pred_horizon={self.pred_horizon}: must be divisible by 2^{levels} "
+                f"for a UNet with {len(self.dims)} levels"
+            )
+
+
+@dataclasses.dataclass
+class LCDPConfig(CritiqueConfig, DPConfig):
+    """LC-DP (and -reward / -classifier): DP's policy with the critique of its critic."""
 
 
 def sequence_index(episode: torch.Tensor, offsets: range) -> torch.Tensor:
@@ -256,14 +272,6 @@ class DPLearner(GradientLearner):
     config: DPConfig
 
     def build(self, obs_dim: int, act_dim: int) -> None:
-        levels = len(self.config.dims) - 1
-        if self.config.pred_horizon % (2**levels):
-            raise ValueError(
-                f"pred_horizon {self.config.pred_horizon} must be divisible by 2^{levels} "
-                f"for a UNet with {len(self.config.dims)} levels"
-            )
-        if self.config.sampler not in ("ddpm", "ddim"):
-            raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {self.config.sampler!r}")
         self.schedule = DDPMSchedule(self.config.diffusion_steps)
         self.model = init_weights(
             ConditionalUnet1D(

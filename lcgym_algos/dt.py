@@ -32,6 +32,7 @@ from lcgym_algos.d3rlpy_adapter import (
 )
 from lcgym_algos.data import TransitionData
 from lcgym_algos.evaluation import StatelessSession
+from lcgym_algos.fields import fraction, positive
 
 if TYPE_CHECKING:
     from lcgym_algos.loop import Batches
@@ -45,7 +46,6 @@ class DTConfig(D3rlpyConfig):
 
     Attributes:
         lr: learning rate ("Policy Learning Rate").
-        epochs: passes over D_G's transitions, one window per transition ("Policy Epochs").
         target_return: R̂_0 of rollouts: ``"expert-mean"`` / ``"expert-max"`` of the D_E
             episodes' label returns, or a number ("Target Return", on lcgym's reward scale).
         return_scale: R̂ is divided by this; 0 = the largest |label return| of a D_G episode.
@@ -55,18 +55,21 @@ class DTConfig(D3rlpyConfig):
         num_heads: attention heads.
         dropout: attention, residual and embedding dropout.
         hidden: the observation encoder's hidden sizes (d3rlpy's default).
+
+    The run setting ``epochs`` counts passes over D_G's transitions, one window per transition
+    ("Policy Epochs").
     """
 
     algo: str = "DecisionTransformerConfig"
-    batch_size: int = 256
-    lr: float = 1e-4
+    batch_size: int = positive(256)
+    lr: float = positive(1e-4)
     target_return: str = "expert-mean"
     return_scale: float = 0.0
-    context_size: int = 20
-    max_timestep: int = 1000
-    num_layers: int = 3
-    num_heads: int = 1
-    dropout: float = 0.1
+    context_size: int = positive(20)
+    max_timestep: int = positive(1000)
+    num_layers: int = positive(3)
+    num_heads: int = positive(1)
+    dropout: float = fraction(0.1)
     hidden: tuple[int, ...] = (256, 256)
 
 

@@ -31,6 +31,7 @@ from torch import nn
 from lcgym_algos.base import Learner
 from lcgym_algos.config import LearnerConfig
 from lcgym_algos.data import TransitionData
+from lcgym_algos.fields import fraction, positive
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import TanhGaussianPolicy, mlp
 
@@ -56,11 +57,11 @@ class DWBCConfig(LearnerConfig):
     hidden: tuple[int, ...] = (256, 256)
     activation: str = "relu"
     alpha: float = 7.5
-    eta: float = 0.5
-    disc_hidden: int = 128
-    disc_lr: float = 3e-4
+    eta: float = fraction(0.5)
+    disc_hidden: int = positive(128)
+    disc_lr: float = positive(3e-4)
     weight_decay: float = 1e-3
-    lr: float = 3e-4
+    lr: float = positive(3e-4)
 
 
 class Discriminator(nn.Module):

@@ -28,6 +28,7 @@ from torch import nn
 
 from lcgym_algos.data import RL_FIELDS, TransitionData
 from lcgym_algos.dp import DPConfig, DPLearner
+from lcgym_algos.fields import positive
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
 from lcgym_algos.stages import PretrainThenFinetune
@@ -43,7 +44,6 @@ class EDPConfig(DPConfig):
     Attributes:
         lr: policy learning rate while pretraining ("Pretrain Policy Learning Rate").
         alpha: α of the Q-guidance while pretraining ("Pretrain Policy Alpha").
-        epochs: pretraining passes over D_G ("Pretrain Policy Epochs").
         finetune_lr: policy learning rate on D_E ("Policy Learning Rate").
         finetune_alpha: α on D_E ("Policy Alpha").
         finetune_epochs: passes over D_E ("Policy Epochs").
@@ -53,16 +53,19 @@ class EDPConfig(DPConfig):
         gamma: discount.
         tau: Polyak rate of the target Q-networks.
         target_sample_steps: DDIM steps of the target action a'.
+
+    The run setting ``epochs`` counts the pretraining passes over D_G ("Pretrain Policy
+    Epochs").
     """
 
-    lr: float = 1e-4
+    lr: float = positive(1e-4)
     alpha: float = 1e-3
-    finetune_lr: float = 1e-4
+    finetune_lr: float = positive(1e-4)
     finetune_alpha: float = 1e-3
     finetune_epochs: float = 1001
     finetune_steps: int = 0
     critic_hidden: tuple[int, ...] = (256, 256)
-    critic_lr: float = 3e-4
+    critic_lr: float = positive(3e-4)
     gamma: float = 0.99
     tau: float = 0.005
     target_sample_steps: int = 5

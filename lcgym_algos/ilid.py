@@ -33,6 +33,7 @@ from torch import nn
 from lcgym_algos.base import Learner
 from lcgym_algos.config import LearnerConfig
 from lcgym_algos.data import TransitionData
+from lcgym_algos.fields import fraction, positive
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
 from lcgym_algos.sampling import BatchSampler
@@ -63,13 +64,13 @@ class ILIDConfig(LearnerConfig):
     hidden: tuple[int, ...] = (256, 256)
     activation: str = "relu"
     disc_hidden: tuple[int, ...] = (256,)
-    disc_lr: float = 1e-4
+    disc_lr: float = positive(1e-4)
     disc_steps: int = 5000
-    disc_batch_size: int = 256
-    eta: float = 0.0
-    threshold: float = 0.89
+    disc_batch_size: int = positive(256)
+    eta: float = fraction(0.0)
+    threshold: float = fraction(0.89, closed=True)
     rollback: int = 3
-    decay: float = 0.9
+    decay: float = fraction(0.9, closed=True)
 
 
 def rollback_weights(

@@ -12,13 +12,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from lcgym_algos.bc import BCConfig, BCLearner
+from lcgym_algos.bc import BCConfig, BCLearner, LCBCConfig
 from lcgym_algos.config import LearnerConfig
 from lcgym_algos.cql import CQLConfig, CQLLearner
 from lcgym_algos.critics import CaptionerConfig, ClassifierConfig, RewardConfig
 from lcgym_algos.d3rlpy_adapter import D3RLPY_PREFIX, d3rlpy_learner
 from lcgym_algos.demodice import DemoDICEConfig, DemoDICELearner
-from lcgym_algos.dp import DPConfig, DPLearner
+from lcgym_algos.dp import DPConfig, DPLearner, LCDPConfig
 from lcgym_algos.dt import DTConfig, DTLearner
 from lcgym_algos.dwbc import DWBCConfig, DWBCLearner
 from lcgym_algos.edp import EDPConfig, EDPLearner
@@ -55,7 +55,9 @@ TINY_MLP_CRITIC = {"critic.hidden": (32, 32), "critic.steps": 30}
 def _preset(
     cls: type[LearnerConfig], critic: type | None = None, **fields: Any
 ) -> Callable[[], LearnerConfig]:
-    return lambda: cls(critic=critic() if critic else None, **fields)
+    if critic is None:
+        return lambda: cls(**fields)
+    return lambda: cls(critic=critic(), **fields)  # type: ignore[call-arg]
 
 
 def _register(
@@ -83,14 +85,14 @@ def _register(
 # display order within a family: plain, the IL baselines, reward, classifier, captioner (the
 # paper's Table 1)
 _register("bc", BCLearner, BCConfig, None, 0, TINY_BC)
-_register("lc-bc-reward", BCLearner, BCConfig, RewardConfig, 4, {**TINY_BC, **TINY_MLP_CRITIC})
+_register("lc-bc-reward", BCLearner, LCBCConfig, RewardConfig, 4, {**TINY_BC, **TINY_MLP_CRITIC})
 _register(
-    "lc-bc-classifier", BCLearner, BCConfig, ClassifierConfig, 5, {**TINY_BC, **TINY_MLP_CRITIC}
+    "lc-bc-classifier", BCLearner, LCBCConfig, ClassifierConfig, 5, {**TINY_BC, **TINY_MLP_CRITIC}
 )
 _register(
     "lc-bc",
     BCLearner,
-    BCConfig,
+    LCBCConfig,
     CaptionerConfig,
     6,
     {**TINY_BC, "batch_size": 16, "grad_accum": 1, **TINY_CAPTIONER},
@@ -102,18 +104,18 @@ _register("dp", DPLearner, DPConfig, None, 0, TINY_DP)
 _register(
     "lc-dp-reward",
     DPLearner,
-    DPConfig,
+    LCDPConfig,
     RewardConfig,
     2,
     {**TINY_DP, "lc_weight": 1e-4, "critic.hidden": (32,), "critic.steps": 30},
 )
 _register(
-    "lc-dp-classifier", DPLearner, DPConfig, ClassifierConfig, 3, {**TINY_DP, **TINY_MLP_CRITIC}
+    "lc-dp-classifier", DPLearner, LCDPConfig, ClassifierConfig, 3, {**TINY_DP, **TINY_MLP_CRITIC}
 )
 _register(
     "lc-dp",
     DPLearner,
-    DPConfig,
+    LCDPConfig,
     CaptionerConfig,
     4,
     {**TINY_DP, "grad_accum": 1, **TINY_CAPTIONER},

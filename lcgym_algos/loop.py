@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from tqdm.auto import tqdm
 
-from lcgym_algos.config import config_changes
+from lcgym_algos.config import config_changes, config_record, critic_of
 from lcgym_algos.data import Normalizer, TransitionData
 from lcgym_algos.sampling import BatchSampler, epochs_to_steps
 from lcgym_algos.schedule import set_learning_rates
@@ -106,7 +106,7 @@ def fit(
     """Train ``learner`` on D_E (and D_G); resumes from ``checkpoint_dir`` if it holds one.
 
     The length is ``steps`` updates, else ``epochs`` over the learner's ``epoch_data``, else
-    the config's. The normalizer is fit on D_G. With ``checkpoint_dir`` every stage is
+    the run's. The normalizer is fit on D_G. With ``checkpoint_dir`` every stage is
     resumable: the critic's training (``critic_checkpoint.pt``, every ``checkpoint_every``
     critic updates) and the policy's (``checkpoint.pt``). With ``logger`` the critic's rows go
     to a second logger in ``<logger dir>/critic``. ``announce`` gets the plan, ETAs and resume
@@ -115,7 +115,7 @@ def fit(
     general = general if general is not None else expert
     _check_data(learner, expert, general)
     data = {"expert": expert, "general": general, "dataset": general}
-    config = learner.config
+    config, run = learner.config, learner.run
     n = len(data[learner.epoch_data])
     if steps is None and epochs is not None:
         steps = epochs_to_steps(epochs, n, config.batch_size * config.grad_accum)
@@ -133,7 +133,7 @@ def fit(
     # the schedule spans the configured run, so a run stopped early (``steps``) resumes exactly
     horizon = learner.total_steps(n)
     learner.lr_factor(0, horizon)  # bad names fail before training
-    trains_critic = config.critic is not None and learner.critic is None
+    trains_critic = critic_of(config) is not None and learner.critic is None
     if announce is not None and not resumed:
         announce(plan(learner, total, expert, general, evaluator is not None))
     if logger is not None:
@@ -170,10 +170,10 @@ def fit(
                 f"{format_duration(per * (total - step))} of updates left (+ evaluations)"
             )
         row: dict[str, float] | None = None
-        if step % config.log_every == 0 or step == total:
+        if step % run.log_every == 0 or step == total:
             row = {"step": step, **sums, "time": elapsed}
         evaluate = evaluator is not None and (
-            step == total or (config.eval_every and step % config.eval_every == 0)
+            step == total or (run.eval_every and step % run.eval_every == 0)
         )
         if evaluate:
             assert evaluator is not None
@@ -188,7 +188,7 @@ def fit(
             if "loss" in sums:
                 bar.set_postfix(loss=f"{sums['loss']:.4f}")
         if checkpoint is not None and (
-            step == total or (config.checkpoint_every and step % config.checkpoint_every == 0)
+            step == total or (run.checkpoint_every and step % run.checkpoint_every == 0)
         ):
             save_checkpoint(learner, checkpoint, batches, elapsed)
     bar.close()
@@ -211,15 +211,15 @@ def plan(
     """What :func:`fit` is about to train, as text: the critic's stages and the policy's run."""
     config = learner.config
     lines = [f"{learner.name} on {learner.task.name}: D_E {len(expert)} / D_G {len(general)} steps"]
-    if config.critic is not None and learner.critic is None:
-        critic = config.critic
+    critic = critic_of(config)
+    if critic is not None and learner.critic is None:
         stages = critic.stages(critic.training_rows(general))
         text = ", ".join(f"{name} {updates} updates" for name, updates in stages)
         lines.append(f"  critic {critic.kind}: {text} (early stopping may end it sooner)")
-    elif config.critic is not None:
-        lines.append(f"  critic {config.critic.kind}: given (not trained)")
+    elif critic is not None:
+        lines.append(f"  critic {critic.kind}: given (not trained)")
     evaluation = (
-        f", evaluation every {config.eval_every} updates and at the end" if evaluates else ""
+        f", evaluation every {learner.run.eval_every} updates and at the end" if evaluates else ""
     )
     lines.append(
         f"  policy: {total} updates of batch {config.batch_size} x {config.grad_accum}{evaluation}"
@@ -246,7 +246,7 @@ def _critic_run(
         critic_logger = TrainLogger(logger.directory / "critic", tensorboard=logger.tensorboard)
     return CriticRun(
         checkpoint=checkpoint.with_name(CRITIC_CHECKPOINT) if checkpoint else None,
-        every=learner.config.checkpoint_every,
+        every=learner.run.checkpoint_every,
         logger=critic_logger,
         announce=announce,
     )
@@ -265,7 +265,7 @@ def save_checkpoint(
         "history": learner.history,
         "generator": learner.generator.get_state(),
         "samplers": batches.state_dict() if batches is not None else {},
-        "config": learner.config.to_dict(),
+        "config": config_record(learner.config, learner.run),
         "elapsed": elapsed,
     }
     tmp = path.with_suffix(".tmp")
@@ -283,7 +283,7 @@ def restore(learner: Learner, path: Path) -> dict[str, Any]:
             f"checkpoint {path} is unreadable ({err.__class__.__name__}); "
             "delete it to train from the start"
         ) from err
-    changes = config_changes(state["config"], learner.config.to_dict())
+    changes = config_changes(state["config"], config_record(learner.config, learner.run))
     if changes:  # a field added to the config since the checkpoint is not a change
         raise ValueError(
             f"checkpoint {path} was written with a different config ({'; '.join(changes)}); "

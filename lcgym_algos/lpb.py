@@ -27,11 +27,15 @@ from torch import nn
 
 from lcgym_algos.data import TransitionData, normalized_batch
 from lcgym_algos.dp import DPConfig, DPLearner
+from lcgym_algos.fields import one_of, positive
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
 
 if TYPE_CHECKING:
     from lcgym_algos.loop import Batches
+
+
+REFINE_OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD}
 
 
 @dataclasses.dataclass
@@ -51,15 +55,12 @@ class LPBConfig(DPConfig):
     """
 
     dynamics_hidden: tuple[int, ...] = (256, 256)
-    dynamics_lr: float = 1e-4
-    dynamics_batch_size: int = 256
+    dynamics_lr: float = positive(1e-4)
+    dynamics_batch_size: int = positive(256)
     refine_steps: int = 10
-    refine_lr: float = 0.05
+    refine_lr: float = positive(0.05)
     anchor: float = 1.0
-    refine_optimizer: str = "adam"
-
-
-REFINE_OPTIMIZERS = {"adam": torch.optim.Adam, "sgd": torch.optim.SGD}
+    refine_optimizer: str = one_of("adam", REFINE_OPTIMIZERS)
 
 
 class Dynamics(nn.Module):
@@ -93,11 +94,6 @@ class LPBLearner(DPLearner):
 
     def build(self, obs_dim: int, act_dim: int) -> None:
         config = self.config
-        if config.refine_optimizer not in REFINE_OPTIMIZERS:
-            raise ValueError(
-                f"refine_optimizer must be one of {sorted(REFINE_OPTIMIZERS)}, "
-                f"got {config.refine_optimizer!r}"
-            )
         super().build(obs_dim, act_dim)
         self.dynamics = init_weights(
             Dynamics(obs_dim, act_dim, config.dynamics_hidden), self.critic_generator

@@ -118,7 +118,7 @@ def make_spec(
         raise ValueError(f"unknown family {family!r}; known: {', '.join(FAMILIES)}")
     if data is None:
         needs = set(learner_cls.data_needs)
-        if make_config().critic is not None:
+        if getattr(make_config(), "critic", None) is not None:  # an LC learner's critic
             needs.add("general")
         data = tuple(k for k in DATA_KINDS if k in needs)
     unknown = set(data) - set(DATA_KINDS)

@@ -27,6 +27,7 @@ class PretrainThenFinetune:
     then ``"expert"`` (D_E) batches."""
 
     config: Any
+    run: Any
     step: int
     epoch_data: str
     expert_rows = 0
@@ -45,10 +46,10 @@ class PretrainThenFinetune:
 
     def total_steps(self, n: int) -> int:
         """All updates, for ``n`` D_G rows."""
-        c = self.config
-        if c.steps > 0:
-            return c.steps
-        return epochs_to_steps(c.epochs, n, c.batch_size * c.grad_accum) + self.finetune_steps()
+        c, run = self.config, self.run
+        if run.steps > 0:
+            return run.steps
+        return epochs_to_steps(run.epochs, n, c.batch_size * c.grad_accum) + self.finetune_steps()
 
     def pretrain_steps(self, total: int) -> int:
         """Updates before fine-tuning begins, of ``total`` in all."""

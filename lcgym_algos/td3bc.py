@@ -22,6 +22,7 @@ from lcgym_algos.d3rlpy_adapter import (
     make_d3rlpy_config,
 )
 from lcgym_algos.data import TransitionData
+from lcgym_algos.fields import positive
 from lcgym_algos.stages import PretrainThenFinetune
 
 if TYPE_CHECKING:
@@ -35,8 +36,6 @@ class TD3PlusBCConfig(D3rlpyConfig):
     Attributes:
         lr: actor and critic learning rate while pretraining ("Pretrain Learning Rate").
         alpha: α while pretraining ("Pretrain Alpha").
-        epochs: pretraining passes over D_G ("Pretrain Epochs"); ``steps`` > 0 counts all
-            updates instead (the last ``finetune_steps`` of them fine-tune).
         finetune_lr: learning rate while fine-tuning on D_E ("FT Learning Rate").
         finetune_alpha: α while fine-tuning ("FT Alpha").
         finetune_epochs: fine-tuning passes over D_E ("FT Epochs").
@@ -44,14 +43,16 @@ class TD3PlusBCConfig(D3rlpyConfig):
         hidden: hidden sizes of actor and critic MLPs (d3rlpy's default).
         gamma: discount.
         tau: target-network soft update rate.
+
+    The run settings: ``epochs`` counts the pretraining passes over D_G ("Pretrain Epochs");
+    ``steps`` > 0 counts all updates instead (the last ``finetune_steps`` of them fine-tune).
     """
 
     algo: str = "TD3PlusBCConfig"
-    batch_size: int = 128
-    lr: float = 1e-3
+    batch_size: int = positive(128)
+    lr: float = positive(1e-3)
     alpha: float = 1e-3
-    epochs: float = 1001
-    finetune_lr: float = 1e-3
+    finetune_lr: float = positive(1e-3)
     finetune_alpha: float = 1e-3
     finetune_epochs: float = 1001
     finetune_steps: int = 0

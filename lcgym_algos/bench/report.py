@@ -260,8 +260,9 @@ class Paired:
 def critic_kind(algo: str) -> str | None:
     """The critic kind of a registered learner's default config (None: critic-free)."""
     from lcgym_algos import make_config
+    from lcgym_algos.config import critic_of
 
-    critic = make_config(algo).critic
+    critic = critic_of(make_config(algo))
     return None if critic is None else critic.kind
 
 

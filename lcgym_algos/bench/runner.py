@@ -31,7 +31,7 @@ import torch
 from lcgym.core.task import get_task
 from lcgym.numerics import NUMERICS_VARIABLES, apply_numerics, machine_info
 from lcgym.utils import file_sha256
-from lcgym_algos.config import config_changes, make_config
+from lcgym_algos.config import config_changes, config_record, critic_of, resolve_config
 
 PACKAGES = ("lcgym", "torch", "numpy", "gymnasium", "metaworld", "mujoco", "minari", "transformers")
 
@@ -430,7 +430,9 @@ def job_overrides(job: Job, protocol: Protocol) -> tuple[dict[str, Any], int]:
 def job_config(job: Job) -> dict[str, Any]:
     """The resolved learner config a run of ``job`` trains with (as in its record)."""
     overrides, _ = job_overrides(job, load_protocol(job.protocol))
-    return make_config(job.algo, task=job.task, seed=job.seed, **overrides).to_dict()
+    layer = {**overrides, "task": job.task, "seed": job.seed}
+    config, run, _ = resolve_config(job.algo, layers=[("job", layer)])
+    return config_record(config, run)
 
 
 class StaleRecordError(ValueError):
@@ -501,9 +503,10 @@ def run_job(job: Job) -> dict[str, Any]:
     elif every:
         evaluator = make_evaluator(protocol.episodes)
     critic_info = None
-    if learner.config.critic is not None:
+    critic_config = critic_of(learner.config)
+    if critic_config is not None:
         critic, critic_file, critic_reused, critic_rep = shared_critic(
-            job, learner.config.critic, expert, general, learner.device
+            job, critic_config, expert, general, learner.device
         )
         learner.critic = critic
         critic_info = {
@@ -533,7 +536,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "algo": job.algo,
         "seed": job.seed,
         "protocol": protocol.name,
-        "config": learner.config.to_dict(),
+        "config": config_record(learner.config, learner.run),
         "versions": versions(),
         "git_commit": commit,
         # what the numbers' last bits depend on (records before this field lack it)

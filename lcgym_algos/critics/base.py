@@ -40,6 +40,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from lcgym_algos.data import Normalizer, TransitionData, normalized_batch
+from lcgym_algos.fields import Checked, fraction, one_of, positive
 from lcgym_algos.sampling import BatchSampler, epochs_to_steps
 from lcgym_algos.train_log import format_duration
 
@@ -94,7 +95,7 @@ class CriticRun:
 
 
 @dataclasses.dataclass
-class CriticConfig:
+class CriticConfig(Checked):
     """Fields every critic has.
 
     Attributes:
@@ -123,24 +124,35 @@ class CriticConfig:
     kind: str = ""
     epochs: float = 100
     steps: int = 0
-    batch_size: int = 256
-    lr: float = 1e-4
-    holdout: float = 0.0
+    batch_size: int = positive(256)
+    lr: float = positive(1e-4)
+    holdout: float = fraction(0.0)
     split_seed: int = 0
-    schedule: str = "constant"
+    schedule: str = one_of("constant", ("constant", "cosine"))
     warmup_steps: int = 0
     eval_every: int = 0
     patience: int = 0
     features: bool = False
 
-    def check(self) -> None:
-        """``kind`` is this config class's (the learner name picks the critic, not
-        ``critic.kind``): ValueError listing the kinds if not."""
+    def check(self, prefix: str = "critic.") -> None:
+        """Also: ``kind`` is this config class's (the learner name picks the critic, not
+        ``critic.kind``), and early stopping has held-out episodes to score."""
         if self.kind != type(self).kind:
             raise ValueError(
-                f"critic.kind={self.kind!r}: this learner's critic is a {type(self).kind!r}; "
+                f"{prefix}kind={self.kind!r}: this learner's critic is a {type(self).kind!r}; "
                 f"kinds: {', '.join(critic_kinds())} (the learner name picks the critic, "
                 "e.g. lc-bc-reward)"
+            )
+        super().check(prefix)
+        if self.patience and not self.eval_every:
+            raise ValueError(
+                f"{prefix}patience={self.patience}: needs {prefix}eval_every > 0 (evaluations "
+                "to count)"
+            )
+        if self.eval_every and self.holdout == 0:
+            raise ValueError(
+                f"{prefix}eval_every={self.eval_every}: needs {prefix}holdout > 0 (held-out "
+                "episodes to score)"
             )
 
     def total_steps(self, n: int) -> int:

@@ -53,6 +53,7 @@ from torch import nn
 from lcgym.utils import MissingDependencyError, require
 from lcgym_algos.critics.base import Critic, CriticConfig, FeatureFn, Targets, lr_lambda
 from lcgym_algos.data import Normalizer, TransitionData
+from lcgym_algos.fields import positive
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
 from lcgym_algos.sampling import epochs_to_steps
@@ -90,24 +91,24 @@ class CaptionerConfig(CriticConfig):
     projector_hidden: tuple[int, ...] = (256,)
     projector_epochs: float = 100
     projector_steps: int = 0
-    projector_lr: float = 1e-4
-    projector_batch_size: int = 128
-    projector_grad_accum: int = 2
+    projector_lr: float = positive(1e-4)
+    projector_batch_size: int = positive(128)
+    projector_grad_accum: int = positive(2)
     epochs: float = 10
     steps: int = 0
-    lr: float = 5e-5
-    finetune_projector_lr: float = 5e-5
-    batch_size: int = 128
-    grad_accum: int = 1
-    max_tokens: int = 64
-    tiny_hidden: int = 64
-    tiny_layers: int = 2
-    tiny_heads: int = 4
-    tiny_vocab: int = 400
+    lr: float = positive(5e-5)
+    finetune_projector_lr: float = positive(5e-5)
+    batch_size: int = positive(128)
+    grad_accum: int = positive(1)
+    max_tokens: int = positive(64)
+    tiny_hidden: int = positive(64)
+    tiny_layers: int = positive(2)
+    tiny_heads: int = positive(4)
+    tiny_vocab: int = positive(400)
 
-    def check(self) -> None:
+    def check(self, prefix: str = "critic.") -> None:
         """Also: the backbone loads without the network (:func:`check_backbone`)."""
-        super().check()
+        super().check(prefix)
         check_backbone(self.backbone)
 
     def stage_steps(self, n: int) -> tuple[int, int]:
