@@ -44,7 +44,12 @@ def test_packaged_protocols():
 
 def test_protocol_v2_settles_every_learner_and_pairs_its_schedules():
     from lcgym_algos import make_config
+    from lcgym_algos.config import config_record, critic_of, resolve_config
     from lcgym_algos.registry import available_learners, family_of
+
+    def record(name, task, overrides):
+        config, run, _ = resolve_config(name, task, [("protocol", overrides)])
+        return config_record(config, run)
 
     v2 = load_protocol("cpu-v2")
     assert v2.version == 2 and v2.endpoint_evals == 3 and v2.final_episodes == 100
@@ -57,11 +62,11 @@ def test_protocol_v2_settles_every_learner_and_pairs_its_schedules():
         if baseline not in available_learners():  # offline RL: no critic-free twin to pair
             continue
         keys = ["steps", "lr_schedule", "warmup_steps", "eval_every"]
-        if make_config(algo).critic is not None:  # an LC variant: exactly its baseline's run
+        if critic_of(make_config(algo)) is not None:  # an LC variant: its baseline's run
             keys += ["lr", "batch_size"]
         for task in ("boxclose", "sweep"):
-            mine = make_config(algo, task=task, **own).to_dict()
-            theirs = make_config(baseline, task=task, **v2.overrides(baseline)).to_dict()
+            mine = record(algo, task, own)
+            theirs = record(baseline, task, v2.overrides(baseline))
             for key in keys:
                 assert mine[key] == theirs[key], (task, algo, key)  # its baseline's schedule
             assert mine.get("ema") == theirs.get("ema")
@@ -560,6 +565,8 @@ def test_a_record_trained_with_another_config_is_refused_not_skipped(tmp_path, c
     recorded = job_config(job)
     recorded.pop("hidden")  # a field added to the config after the record was written
     recorded["checkpoint_every"] = 0  # run mechanics: not a change of what was learned
+    # a record from before bc lost its critique settings (run settings flat, as now)
+    recorded.update(critic=None, lc_weight=0.0, recompute_expert_loss=False, lc_group=16)
     job.record_path.parent.mkdir(parents=True)
     job.record_path.write_text(json.dumps({"config": recorded}))
     assert make_jobs(["boxclose"], ["bc"], [0], str(path), str(out)) == []

@@ -95,7 +95,7 @@ def test_lpb_refinement_pulls_predicted_states_toward_the_experts(optimizer, tin
 
 
 def test_lpb_refuses_an_unknown_refinement_optimizer(tiny_data):
-    with pytest.raises(ValueError, match="refine_optimizer must be one of"):
+    with pytest.raises(ValueError, match="refine_optimizer='lbfgs': must be one of"):
         _trained("lpb-offline", tiny_data, 1, refine_optimizer="lbfgs")
 
 

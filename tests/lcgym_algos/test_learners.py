@@ -17,7 +17,7 @@ from lcgym_algos import (
     make_learner,
 )
 from lcgym_algos.api import UncheckedModelWarning
-from lcgym_algos.config import CONFIG_VERSION
+from lcgym_algos.config import CONFIG_VERSION, critic_of
 from lcgym_algos.train_log import TrainLogger
 
 ALGOS = available_learners()
@@ -43,13 +43,14 @@ def tiny(name, **extra):
 def test_the_paper_learners_are_registered_with_metadata():
     for family in ("BC", "DP"):  # {BC, DP} × {none, captioner, reward, classifier}
         critics = {
-            getattr(make_learner(s.name).config.critic, "kind", None) for s in learner_specs(family)
+            getattr(critic_of(make_learner(s.name).config), "kind", None)
+            for s in learner_specs(family)
         }
         assert critics == {None, "captioner", "reward", "classifier"}
     for name in ALGOS:
         spec = learner_spec(name)
         assert spec.tiny, f"{name} registers no tiny config"
-        if make_learner(name).config.critic is not None:
+        if critic_of(make_learner(name).config) is not None:
             assert "general" in spec.data
         elif name in IL_BASELINES:  # each learns from D_G as well as D_E
             assert {"general", "dataset"} & set(spec.data) and "expert" in spec.data
@@ -246,3 +247,18 @@ def test_critic_stream_is_separate_so_runs_are_paired_and_cache_independent(tiny
     cached = trained("lc-bc-classifier", critic_from=silent.critic, lc_weight=0.5, **critic)
     assert same_policy(fresh, cached)  # a loaded critic gives the same run as a trained one
     assert not same_policy(bc, fresh)  # λ > 0 does change the policy
+
+
+def test_a_model_saved_before_the_configs_were_split_still_loads(tiny_data, tmp_path):
+    expert, general = tiny_data
+    learner = tiny("bc", steps=2)
+    learner.fit(expert, general, progress=False)
+    learner.save(tmp_path / "m")
+    meta = json.loads((tmp_path / "m" / "config.json").read_text())
+    old = {"critic": None, "lc_weight": 0.0, "recompute_expert_loss": False, "lc_group": 16}
+    meta["config"] = {**meta["config"], **old, "lc_microbatches": 0}  # the old flat layout
+    (tmp_path / "m" / "config.json").write_text(json.dumps(meta))
+    loaded = load_learner(tmp_path / "m")
+    assert loaded.run.steps == 2 and loaded.run.log_every == 5
+    obs = expert.obs[:3].numpy()
+    np.testing.assert_array_equal(loaded.predict(obs), learner.predict(obs))

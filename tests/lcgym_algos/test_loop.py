@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from lcgym_algos.base import Learner
-from lcgym_algos.config import LearnerConfig
+from lcgym_algos.config import RUN_FIELDS, LearnerConfig, RunSettings
 from lcgym_algos.init import init_weights
 from lcgym_algos.loop import Batches
 
@@ -59,8 +59,9 @@ class TwoOptimizerLearner(Learner):
 
 
 def _learner(steps: int, **fields) -> TwoOptimizerLearner:
-    config = LearnerConfig(task="boxclose", steps=steps, batch_size=16, log_every=1, **fields)
-    return TwoOptimizerLearner(config, "toy")
+    run_keys = {k: fields.pop(k) for k in list(fields) if k in RUN_FIELDS}
+    config = LearnerConfig(task="boxclose", batch_size=16, **fields)
+    return TwoOptimizerLearner(config, "toy", RunSettings(steps=steps, log_every=1, **run_keys))
 
 
 def test_dataset_batches_carry_terminals_timeouts_and_label_rewards(tiny_data):
@@ -80,7 +81,7 @@ def test_undeclared_stream_is_refused(tiny_data):
         data_needs = ("expert",)
 
     expert, general = tiny_data
-    learner = ExpertOnly(LearnerConfig(task="boxclose", steps=2, batch_size=16), "toy")
+    learner = ExpertOnly(LearnerConfig(task="boxclose", batch_size=16), "toy", RunSettings(steps=2))
     with pytest.raises(KeyError, match="declares data_needs"):
         learner.fit(expert, general, progress=False)
 
@@ -102,9 +103,8 @@ def test_resume_of_a_learner_owned_update_is_exact(tiny_data, tmp_path):
             assert torch.equal(a, b), name
     strip = [{k: v for k, v in r.items() if k != "time"} for r in full.history]
     assert [{k: v for k, v in r.items() if k != "time"} for r in resumed.history] == strip
-    assert dataclasses.asdict(resumed.config) == dataclasses.asdict(full.config) | {
-        "checkpoint_every": 3
-    }
+    assert resumed.config == full.config
+    assert dataclasses.asdict(resumed.run) == dataclasses.asdict(full.run) | {"checkpoint_every": 3}
 
 
 def test_a_checkpoint_of_another_config_is_refused_with_the_changed_field(tiny_data, tmp_path):
@@ -119,7 +119,7 @@ def test_a_checkpoint_of_another_config_is_refused_with_the_changed_field(tiny_d
     # a field added to the config after the checkpoint was written is not a change
     path = tmp_path / "checkpoint.pt"
     state = torch.load(path, weights_only=False)
-    del state["config"]["lc_group"]
+    del state["config"]["warmup_steps"]
     torch.save(state, path)
     resumed = _learner(9, checkpoint_every=3)
     resumed.fit(expert, general, checkpoint_dir=tmp_path, progress=False)
