@@ -77,7 +77,7 @@ def run(task: str, algo: str, weight: float | None, args: argparse.Namespace) ->
     stream = expert_batches(learner, expert)
     fixed = [next(stream) for _ in range(8)]
     rows = []
-    total = int(learner.config.steps)
+    total = int(learner.run.steps)
     for step in range(0, total + 1, args.every):
         if step > learner.step:
             learner.fit(expert, general, steps=step, progress=False)

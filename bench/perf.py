@@ -32,6 +32,7 @@ from lcgym.data import load_episodes
 from lcgym.data.collection import datasets_root, use_datasets_root
 from lcgym.data.relabel import relabel
 from lcgym_algos import evaluate, load_task_data, make_learner, success_rate
+from lcgym_algos.config import critic_of
 from lcgym_algos.loop import expert_batches
 
 
@@ -379,8 +380,7 @@ def budget(task: str, root: str, protocol: str, version: int | None) -> list[str
         def critic_fit(**steps) -> float:
             return _fit_seconds(make(**steps), expert, general, 1)
 
-        config = make().config
-        critic, critic_s = config.critic, 0.0
+        critic, critic_s = critic_of(make().config), 0.0
         short = {}
         if critic is not None and critic.kind == "captioner":
             n1 = epochs_to_steps(
