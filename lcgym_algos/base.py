@@ -8,8 +8,9 @@ A learner is a config dataclass (documented fields, registered by name) plus a c
     learner.save("model/"); same = load_learner("model/")
 
 It declares the data it trains on (``data_needs``: D_E batches, D_G batches, whole-dataset
-batches with terminals and label rewards) and owns its update (:meth:`Learner.train_step`: its
-optimizers, its steps); the shared loop (:mod:`lcgym_algos.loop`) owns logging, evaluation,
+batches with terminals and label rewards), its stages (:meth:`Learner.policy_plan`) and owns
+its update (:meth:`Learner.train_step`: its optimizers, its steps); the one run loop
+(:mod:`lcgym_algos.run`, stages built by :mod:`lcgym_algos.loop`) owns logging, evaluation,
 checkpoints and resume. :class:`GradientLearner` is the common case: one loss, backpropagated
 with gradient accumulation into every optimizer.
 """
@@ -27,19 +28,29 @@ import torch
 
 from lcgym.core.task import get_task
 from lcgym.utils import file_sha256
-from lcgym_algos.config import CONFIG_VERSION, LearnerConfig, resolve_device
-from lcgym_algos.critics import Critic, critic_from_state, critic_state, make_critic
+from lcgym_algos.config import CONFIG_VERSION, LearnerConfig, config_changes, resolve_device
+from lcgym_algos.critics import Critic, critic_from_state, critic_state
 from lcgym_algos.critique import CritiqueTerm
 from lcgym_algos.data import RL_FIELDS, Normalizer, TransitionData, normalized_batch
+from lcgym_algos.loop import (
+    Batches,
+    Evaluator,
+    PolicyStage,
+    check_data,
+    learner_stages,
+    plan,
+    run_settings,
+)
+from lcgym_algos.run import Run, execute
 from lcgym_algos.sampling import critic_seed, epochs_to_steps
-from lcgym_algos.schedule import lr_factor
 
 MODEL_CHECKSUM_KEY = "model_sha256"
 """Key of ``config.json`` holding the sha256 of ``model.pt`` (saves before it had none)."""
 
+CHECKPOINT = "checkpoint.pt"
+"""A run folder's one checkpoint: the last stage touched, its progress and state."""
+
 if TYPE_CHECKING:
-    from lcgym_algos.critics.base import CriticRun
-    from lcgym_algos.loop import Batches, Evaluator
     from lcgym_algos.train_log import TrainLogger
 
 
@@ -86,36 +97,6 @@ class Learner(ABC):
         """Normalized actions (B, A) for normalized observations (B, O)."""
 
     # ------------------------------------------------------------------ hooks
-    def prepare(
-        self,
-        expert: TransitionData,
-        general: TransitionData,
-        progress: bool,
-        critic_run: CriticRun | None = None,
-    ) -> None:
-        """Before the first update: train (or bind a loaded) critic on D_G, frozen; with
-        ``critic_run`` its training checkpoints, logs and resumes.
-
-        The critic draws from its own generator, so the policy's initialisation and batch order
-        are the same whether the critic is trained here or loaded (and the same as the
-        critic-free learner of the same family and seed: paired comparisons).
-        """
-        self.use_data(expert, general)
-        if self.config.critic is None:
-            return
-        assert self.normalizer is not None
-        if self.critic is None:
-            self.critic = make_critic(
-                self.config.critic, self.task.name, general.labels, self.critic_generator
-            )
-            self.critic.to(self.device)
-            self.critic.fit_run = critic_run
-            self.critic.fit(general, self.normalizer, self.critic_generator, progress)
-            self.critic.freeze()
-        self.critique = CritiqueTerm(
-            self.critic, expert, self.normalizer, self.config.recompute_expert_loss
-        )
-
     def use_data(self, expert: TransitionData, general: TransitionData) -> None:  # noqa: B027
         """Optional hook, before the first update with the normalizer fitted: what a learner
         derives from the data besides batches (initial states, a selection, expert states)."""
@@ -142,22 +123,15 @@ class Learner(ABC):
             module.to(self.device)
         return self
 
-    def total_steps(self, n: int) -> int:
-        """``config.steps``, or the optimizer updates of ``config.epochs`` over ``n`` rows."""
-        if self.config.steps > 0:
-            return self.config.steps
-        return epochs_to_steps(
-            self.config.epochs, n, self.config.batch_size * self.config.grad_accum
-        )
-
-    def last_stage_start(self, expert: TransitionData, general: TransitionData) -> int:
-        """Updates before the last training stage begins (0: the run is one stage)."""
-        return 0
-
-    def lr_factor(self, update: int, horizon: int) -> float:
-        """Schedule multiplier of the base learning rate at ``update`` of ``horizon``."""
-        c = self.config
-        return lr_factor(update, horizon, c.lr_schedule, c.warmup_steps)
+    def policy_plan(self, expert_rows: int, general_rows: int) -> list[PolicyStage]:
+        """The policy's planned stages for data of these sizes: one, ``policy``, of
+        ``config.steps`` or ``config.epochs`` over the ``epoch_data`` rows, by
+        :meth:`train_step`."""
+        c = run_settings(self.config)
+        n = expert_rows if self.epoch_data == "expert" else general_rows
+        per_update = self.config.batch_size * self.config.grad_accum
+        updates = c.steps if c.steps > 0 else epochs_to_steps(c.epochs, n, per_update)
+        return [PolicyStage("policy", updates, self.train_step)]
 
     def fit(
         self,
@@ -171,21 +145,33 @@ class Learner(ABC):
         progress: bool = True,
         announce: Callable[[str], None] | None = None,
     ) -> list[dict[str, float]]:
-        """Train (see :func:`lcgym_algos.loop.fit`); returns the log rows."""
-        from lcgym_algos.loop import fit
+        """Train on D_E (and D_G); resumes from ``checkpoint_dir`` if it holds a checkpoint.
 
-        return fit(
-            self,
-            expert,
-            general,
-            steps,
-            epochs,
-            evaluator,
-            logger,
-            checkpoint_dir,
-            progress,
-            announce,
-        )
+        The run (:func:`lcgym_algos.loop.learner_stages`): the critic's stages when the config
+        has a critic not yet trained (on D_G less its held-out episodes), then the policy's
+        (:meth:`policy_plan`). Its length is ``steps`` policy updates, else ``epochs`` over the
+        ``epoch_data``, else the config's. The normalizer is fit on D_G. ``checkpoint_dir``
+        holds one resumable ``checkpoint.pt``; with ``logger`` the critic's rows go to
+        ``<logger dir>/critic``. ``announce`` gets the plan, ETAs and resume points as lines
+        of text. Returns the log rows (step, losses, metrics).
+        """
+        general = general if general is not None else expert
+        check_data(self, expert, general)
+        total = steps
+        if total is None and epochs is not None:
+            n = len(expert if self.epoch_data == "expert" else general)
+            total = epochs_to_steps(epochs, n, self.config.batch_size * self.config.grad_accum)
+        if self.normalizer is None:
+            self.normalizer = Normalizer.fit(general).to(self.device)
+            self.create()
+        stages = learner_stages(self, expert, general, total, evaluator, logger)
+        checkpoint = Path(checkpoint_dir) / CHECKPOINT if checkpoint_dir else None
+        if announce is not None and (checkpoint is None or not checkpoint.exists()):
+            planned = sum(s.updates for s in stages if s.trainable.label == self.name)
+            announce(plan(self, planned, expert, general, evaluator is not None))
+        run = Run(checkpoint, self.config.to_dict(), config_changes, progress, announce)
+        execute(stages, run)
+        return self.history
 
     @torch.no_grad()
     def predict(self, obs: Any) -> np.ndarray:

@@ -10,7 +10,7 @@ lcgym's DP (UNet, DDPM schedule, one-step reconstruction) plus twin Q-networks. 
   back-propagating through the sampler.
 
 Two stages as in the paper's table (Pretrain / Policy, each with its α, learning rate and
-epochs): pretraining on D_G, then training on D_E (:mod:`lcgym_algos.stages`). Not taken from
+epochs): pretraining on D_G, then training on D_E (:func:`lcgym_algos.loop.two_stage_plan`). Not taken from
 EDP: DPM-Solver (lcgym's DDIM instead), its energy-based variants, TD3's target smoothing
 noise (the diffusion policy's target action is already a sample).
 
@@ -30,7 +30,7 @@ from lcgym_algos.data import RL_FIELDS, TransitionData
 from lcgym_algos.dp import DPConfig, DPLearner
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
-from lcgym_algos.stages import PretrainThenFinetune
+from lcgym_algos.loop import PolicyStage, two_stage_plan
 
 if TYPE_CHECKING:
     from lcgym_algos.loop import Batches
@@ -80,7 +80,7 @@ class TwinQ(nn.Module):
         return torch.stack([head(x).squeeze(-1) for head in self.heads])
 
 
-class EDPLearner(PretrainThenFinetune, DPLearner):
+class EDPLearner(DPLearner):
     """Diffusion policy with TD3-style Q-guidance on the one-step reconstruction."""
 
     config: EDPConfig
@@ -107,10 +107,17 @@ class EDPLearner(PretrainThenFinetune, DPLearner):
         batch = self.sequences(data, index, RL_FIELDS)
         return {**batch, **{k: batch[k][:, -1] for k in RL_FIELDS}}
 
+    def policy_plan(self, expert_rows: int, general_rows: int) -> list[PolicyStage]:
+        rows = expert_rows if self.epoch_data == "expert" else general_rows
+        return two_stage_plan(self, rows, expert_rows, self.stage_step, ("model",))
+
     def train_step(self, batches: Batches) -> dict[str, float]:
+        """A pretraining update (see :meth:`stage_step`)."""
+        return self.stage_step(batches, False)
+
+    def stage_step(self, batches: Batches, finetune: bool) -> dict[str, float]:
+        """One update at the stage's α: on D_G batches, or on D_E batches when fine-tuning."""
         config = self.config
-        finetune = self.finetuning(len(batches.data["dataset"]))
-        self.set_stage_rates([self.optimizer], finetune)
         batch = batches.expert() if finetune else batches.dataset()
         obs, state, action = batch["obs"], batch["obs"][:, -1], batch["action"][:, 0]
         critic_loss = self.update_critic(batch, obs, state, action)

@@ -1,30 +1,31 @@
-"""The shared training loop: batches a learner asks for, logging, evaluation, checkpoints, resume.
+"""A learner's run as stages of :mod:`lcgym_algos.run`: its critic's, then its policy's.
 
-The loop calls :meth:`Learner.train_step` once per update with a :class:`Batches` that serves
-the streams the learner declared (``data_needs``); everything around the update (the step
-counter, log rows, evaluation, resumable checkpoints) is the same for every learner.
+A policy stage calls the learner's update (:meth:`Learner.train_step`, or a stage's own of
+:meth:`Learner.policy_plan`) once per update with a :class:`Batches` that serves the streams
+the learner declared (``data_needs``); the runner owns the step counter, log rows, evaluation
+and resumable checkpoints, the same for every learner and critic.
 """
 
 from __future__ import annotations
 
-import time
+import dataclasses
 from collections.abc import Callable, Iterator, Mapping
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import torch
-from tqdm.auto import tqdm
 
-from lcgym_algos.config import config_changes
-from lcgym_algos.data import Normalizer, TransitionData
+from lcgym_algos.critics import Critic, make_critic
+from lcgym_algos.critics.base import CriticFit
+from lcgym_algos.critique import CritiqueTerm
+from lcgym_algos.data import TransitionData
+from lcgym_algos.run import Evaluation, Sink, Stage
 from lcgym_algos.sampling import BatchSampler, epochs_to_steps
-from lcgym_algos.schedule import set_learning_rates
-from lcgym_algos.train_log import format_duration
+from lcgym_algos.schedule import Schedule
+from lcgym_algos.train_log import TrainLogger
 
 if TYPE_CHECKING:
     from lcgym_algos.base import Learner
-    from lcgym_algos.critics.base import CriticRun
-    from lcgym_algos.train_log import TrainLogger
+    from lcgym_algos.config import LearnerConfig
 
 Evaluator = Callable[["Learner"], dict[str, float]]
 
@@ -70,13 +71,13 @@ class Batches:
 
 
 def expert_batches(learner: Learner, expert: TransitionData) -> Iterator[dict[str, torch.Tensor]]:
-    """D_E batches in the order :func:`fit` would draw them (for diagnostics outside the loop)."""
+    """D_E batches in the order a policy stage would draw them (diagnostics outside a run)."""
     batches = Batches(learner, {"expert": expert})
     while True:
         yield batches.expert()
 
 
-def _check_data(learner: Learner, expert: TransitionData, general: TransitionData) -> None:
+def check_data(learner: Learner, expert: TransitionData, general: TransitionData) -> None:
     task = learner.task
     if expert.task != task.name or general.task != task.name:
         raise ValueError(
@@ -91,114 +92,222 @@ def _check_data(learner: Learner, expert: TransitionData, general: TransitionDat
             )
 
 
-def fit(
+@dataclasses.dataclass(frozen=True)
+class RunSettings:
+    """A policy run's settings: its length and how often it logs, evaluates, checkpoints."""
+
+    steps: int
+    epochs: float
+    log_every: int
+    eval_every: int
+    checkpoint_every: int
+
+
+def run_settings(config: LearnerConfig) -> RunSettings:
+    """The run settings of a learner (the one place they are read from its config)."""
+    return RunSettings(
+        config.steps, config.epochs, config.log_every, config.eval_every, config.checkpoint_every
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyStage:
+    """One planned stage of a policy's training (:meth:`Learner.policy_plan`).
+
+    Attributes:
+        name: ``"policy"`` (a one-stage learner), ``"pretrain"``, ``"finetune"``.
+        updates: planned updates (the last stage runs on to the run's end).
+        update: one update from the run's batch streams; returns its logged values.
+        lr: the stage's base learning rate of ``lr_optimizers`` (None: the optimizers').
+        lr_optimizers: the names (``Learner.optimizers``) ``lr`` is for (None: all).
+    """
+
+    name: str
+    updates: int
+    update: Callable[[Batches], dict[str, float]]
+    lr: float | None = None
+    lr_optimizers: tuple[str, ...] | None = None
+
+
+def two_stage_plan(
+    learner: Learner,
+    n: int,
+    expert_rows: int,
+    update: Callable[[Batches, bool], dict[str, float]],
+    lr_optimizers: tuple[str, ...] | None = None,
+) -> list[PolicyStage]:
+    """Pretrain on D_G, then fine-tune on D_E (the offline-RL recipes of the paper's table).
+
+    The config's ``steps`` > 0 counts all updates, the last ``finetune_steps`` of which
+    fine-tune; else ``epochs`` over the ``n`` D_G rows plus ``finetune_epochs`` over the
+    ``expert_rows`` of D_E (``finetune_steps`` > 0 overrides the latter). Each stage has its
+    base rate (``lr``, ``finetune_lr``) for ``lr_optimizers`` (None: all), and its schedule;
+    ``update(batches, finetune)`` is one update of either stage.
+    """
+    c = learner.config
+    per_update = c.batch_size * c.grad_accum
+    finetune = c.finetune_steps or epochs_to_steps(c.finetune_epochs, expert_rows, per_update)
+    total = c.steps if c.steps > 0 else epochs_to_steps(c.epochs, n, per_update) + finetune
+    pretrain = max(0, total - finetune)
+    names = lr_optimizers
+    return [
+        PolicyStage("pretrain", pretrain, lambda b: update(b, False), c.lr, names),
+        PolicyStage("finetune", total - pretrain, lambda b: update(b, True), c.finetune_lr, names),
+    ]
+
+
+class PolicyFit:
+    """A learner's policy training as a run :class:`~lcgym_algos.run.Trainable`.
+
+    ``prepare`` derives what the learner needs from the data (``use_data``) and binds the
+    critic (trained by the run's earlier stages, or loaded) as the critique term.
+    """
+
+    def __init__(
+        self,
+        learner: Learner,
+        expert: TransitionData,
+        general: TransitionData,
+        critic: CriticFit | None,
+    ) -> None:
+        self.learner, self.expert, self.general, self.critic = learner, expert, general, critic
+        self.label = learner.name
+
+    def prepare(self) -> None:
+        learner = self.learner
+        learner.use_data(self.expert, self.general)
+        if learner.config.critic is None:
+            return
+        if learner.critic is None:
+            assert self.critic is not None
+            learner.critic = self.critic.critic
+        assert learner.normalizer is not None
+        learner.critique = CritiqueTerm(
+            learner.critic, self.expert, learner.normalizer, learner.config.recompute_expert_loss
+        )
+
+    def state(self) -> dict[str, Any]:
+        learner = self.learner
+        return {**learner.state(), "step": learner.step, "history": list(learner.history)}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        learner = self.learner
+        learner.load_state(state)
+        learner.step = int(state["step"])
+        learner.history[:] = state["history"]
+
+    def finish(self) -> None:
+        for module in self.learner.modules().values():
+            module.eval()
+
+
+def learner_stages(
     learner: Learner,
     expert: TransitionData,
-    general: TransitionData | None = None,
-    steps: int | None = None,
-    epochs: float | None = None,
-    evaluator: Evaluator | None = None,
-    logger: TrainLogger | None = None,
-    checkpoint_dir: str | Path | None = None,
-    progress: bool = True,
-    announce: Callable[[str], None] | None = None,
-) -> list[dict[str, float]]:
-    """Train ``learner`` on D_E (and D_G); resumes from ``checkpoint_dir`` if it holds one.
+    general: TransitionData,
+    total: int | None,
+    evaluator: Evaluator | None,
+    logger: TrainLogger | None,
+) -> list[Stage]:
+    """The run of ``learner``: its critic's stages (when it trains one), then its policy's.
 
-    The length is ``steps`` updates, else ``epochs`` over the learner's ``epoch_data``, else
-    the config's. The normalizer is fit on D_G. With ``checkpoint_dir`` every stage is
-    resumable: the critic's training (``critic_checkpoint.pt``, every ``checkpoint_every``
-    critic updates) and the policy's (``checkpoint.pt``). With ``logger`` the critic's rows go
-    to a second logger in ``<logger dir>/critic``. ``announce`` gets the plan, ETAs and resume
-    points as lines of text. Returns the log rows (step, losses, metrics).
+    ``total`` ends the run after that many policy updates (None: the planned ones); each
+    policy stage's schedule spans its planned updates, so a run stopped early resumes exactly.
     """
-    general = general if general is not None else expert
-    _check_data(learner, expert, general)
-    data = {"expert": expert, "general": general, "dataset": general}
-    config = learner.config
-    n = len(data[learner.epoch_data])
-    if steps is None and epochs is not None:
-        steps = epochs_to_steps(epochs, n, config.batch_size * config.grad_accum)
-    total = steps if steps is not None else learner.total_steps(n)
-    checkpoint = Path(checkpoint_dir) / "checkpoint.pt" if checkpoint_dir else None
-    if learner.normalizer is None:
-        learner.normalizer = Normalizer.fit(general).to(learner.device)
-        learner.create()
-    resumed: dict[str, Any] = {}
-    if checkpoint is not None and checkpoint.exists():
-        resumed = restore(learner, checkpoint)
-        if announce is not None:
-            announce(f"{learner.name}: resumed from {checkpoint} at update {learner.step}")
+    settings = run_settings(learner.config)
+    assert learner.normalizer is not None
+    stages: list[Stage] = []
+    critic = None
+    if learner.config.critic is not None and learner.critic is None:
+        critic = critic_fit(learner, general)
+        critic_logger = None
+        if logger is not None:
+            critic_logger = TrainLogger(logger.directory / "critic", tensorboard=logger.tensorboard)
+        stages += critic.stages(settings.checkpoint_every, critic_logger)
+    fit = PolicyFit(learner, expert, general, critic)
+    plans = learner.policy_plan(len(expert), len(general))
+    end = total if total is not None else sum(plan.updates for plan in plans)
+    batches = Batches(learner, {"expert": expert, "general": general, "dataset": general})
+    config, start = learner.config, 0
     scheduled = config.lr_schedule != "constant" or config.warmup_steps > 0
-    # the schedule spans the configured run, so a run stopped early (``steps``) resumes exactly
-    horizon = learner.total_steps(n)
-    learner.lr_factor(0, horizon)  # bad names fail before training
-    trains_critic = config.critic is not None and learner.critic is None
-    if announce is not None and not resumed:
-        announce(plan(learner, total, expert, general, evaluator is not None))
-    if logger is not None:
-        logger.resume_at(learner.step)
-    critic_run = None
-    if trains_critic:
-        critic_run = _critic_run(learner, checkpoint, logger, announce)
-    learner.prepare(expert, general, progress, critic_run)
-    if critic_run is not None and checkpoint is not None:
-        save_checkpoint(learner, checkpoint)
-        checkpoint.with_name(CRITIC_CHECKPOINT).unlink(missing_ok=True)  # held by the above
-    batches = Batches(learner, data)
-    batches.load_state_dict(resumed.get("samplers", {}))
+    for index, plan in enumerate(plans):
+        last = index + 1 == len(plans)
+        updates = end - start if last else min(plan.updates, end - start)
+        if updates <= 0:
+            break
+        schedule = Schedule(config.lr_schedule, config.warmup_steps, plan.updates)
+        base_lr = None
+        if plan.lr is not None:
+            names = plan.lr_optimizers
+            base_lr = (plan.lr, lambda names=names: _optimizers(learner, names))
+        stages.append(
+            Stage(
+                name=plan.name,
+                trainable=fit,
+                update=lambda plan=plan: _policy_update(learner, plan, batches),
+                updates=updates,
+                optimizers=lambda: list(learner.optimizers().values()),
+                generator=learner.generator,
+                stream=batches,
+                sink=Sink(settings.log_every, logger, learner.history),
+                schedule=schedule if scheduled else None,
+                base_lr=base_lr,
+                evaluation=_policy_evaluation(learner, evaluator, settings.eval_every),
+                checkpoint_every=settings.checkpoint_every,
+                shared_count=True,
+                closes=last or start + updates == end,
+                enter=lambda: _train_mode(learner),
+                eta=lambda ms, left: (
+                    f"{learner.name}: {ms:.0f} ms/update, about {left} of updates left "
+                    "(+ evaluations)"
+                ),
+            )
+        )
+        start += updates
+    return stages
+
+
+def critic_fit(learner: Learner, general: TransitionData) -> CriticFit:
+    """The training of ``learner``'s critic on D_G, on its own generator (so the policy's
+    initialisation and batch order are the same whether the critic is trained or loaded)."""
+    config = learner.config.critic
+    assert learner.normalizer is not None
+
+    def make() -> Critic:
+        made = make_critic(config, learner.task.name, general.labels, learner.critic_generator)
+        return made.to(learner.device)
+
+    return CriticFit(make, general, learner.normalizer, learner.critic_generator, config)
+
+
+def _policy_update(learner: Learner, plan: PolicyStage, batches: Batches) -> dict[str, float]:
+    values = plan.update(batches)
+    learner.step += 1
+    return values
+
+
+def _optimizers(learner: Learner, names: tuple[str, ...] | None) -> list[torch.optim.Optimizer]:
+    optimizers = learner.optimizers()
+    return list(optimizers.values()) if names is None else [optimizers[k] for k in names]
+
+
+def _train_mode(learner: Learner) -> None:
     for module in learner.modules().values():
         module.train()
-    bar = tqdm(
-        total=total, initial=learner.step, desc=learner.name, disable=None if progress else True
-    )
-    started, before = time.perf_counter(), float(resumed.get("elapsed", 0.0))
-    first = learner.step
-    optimizers = list(learner.optimizers().values())
-    while learner.step < total:
-        if scheduled:
-            set_learning_rates(optimizers, learner.lr_factor(learner.step, horizon))
-        sums = learner.train_step(batches)
-        learner.step += 1
-        bar.update(1)
-        step = learner.step
-        elapsed = before + time.perf_counter() - started
-        if announce is not None and step - first == ETA_AFTER:
-            per = (time.perf_counter() - started) / ETA_AFTER
-            announce(
-                f"{learner.name}: {per * 1000:.0f} ms/update, about "
-                f"{format_duration(per * (total - step))} of updates left (+ evaluations)"
-            )
-        row: dict[str, float] | None = None
-        if step % config.log_every == 0 or step == total:
-            row = {"step": step, **sums, "time": elapsed}
-        evaluate = evaluator is not None and (
-            step == total or (config.eval_every and step % config.eval_every == 0)
-        )
-        if evaluate:
-            assert evaluator is not None
-            row = row or {"step": step, **sums, "time": elapsed}
-            row.update(evaluator(learner))
-            for module in learner.modules().values():
-                module.train()
-        if row is not None:
-            learner.history.append(row)
-            if logger is not None:
-                logger.log(row)
-            if "loss" in sums:
-                bar.set_postfix(loss=f"{sums['loss']:.4f}")
-        if checkpoint is not None and (
-            step == total or (config.checkpoint_every and step % config.checkpoint_every == 0)
-        ):
-            save_checkpoint(learner, checkpoint, batches, elapsed)
-    bar.close()
-    for module in learner.modules().values():
-        module.eval()
-    return learner.history
 
 
-ETA_AFTER = 20
-"""Policy updates timed before :func:`fit` announces its estimate."""
+def _policy_evaluation(
+    learner: Learner, evaluator: Evaluator | None, every: int
+) -> Evaluation | None:
+    if evaluator is None:
+        return None
+
+    def score() -> dict[str, float]:
+        scores = evaluator(learner)
+        _train_mode(learner)
+        return scores
+
+    return Evaluation(every, score)
 
 
 def plan(
@@ -208,7 +317,7 @@ def plan(
     general: TransitionData,
     evaluates: bool,
 ) -> str:
-    """What :func:`fit` is about to train, as text: the critic's stages and the policy's run."""
+    """What a fit is about to train, as text: the critic's stages and the policy's run."""
     config = learner.config
     lines = [f"{learner.name} on {learner.task.name}: D_E {len(expert)} / D_G {len(general)} steps"]
     if config.critic is not None and learner.critic is None:
@@ -227,72 +336,3 @@ def plan(
     return "\n".join(lines)
 
 
-CRITIC_CHECKPOINT = "critic_checkpoint.pt"
-"""The critic's checkpoint beside ``checkpoint.pt`` while the critic trains."""
-
-
-def _critic_run(
-    learner: Learner,
-    checkpoint: Path | None,
-    logger: TrainLogger | None,
-    announce: Callable[[str], None] | None,
-) -> CriticRun:
-    from lcgym_algos.critics.base import CriticRun
-
-    critic_logger = None
-    if logger is not None:
-        from lcgym_algos.train_log import TrainLogger
-
-        critic_logger = TrainLogger(logger.directory / "critic", tensorboard=logger.tensorboard)
-    return CriticRun(
-        checkpoint=checkpoint.with_name(CRITIC_CHECKPOINT) if checkpoint else None,
-        every=learner.config.checkpoint_every,
-        logger=critic_logger,
-        announce=announce,
-    )
-
-
-def save_checkpoint(
-    learner: Learner, path: Path, batches: Batches | None = None, elapsed: float = 0.0
-) -> None:
-    """Write a resumable checkpoint: weights, optimizers, step, history, random state and the
-    training seconds so far (the log's clock continues across resumes)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    state = {
-        **learner.state(),
-        "optimizers": {k: o.state_dict() for k, o in learner.optimizers().items()},
-        "step": learner.step,
-        "history": learner.history,
-        "generator": learner.generator.get_state(),
-        "samplers": batches.state_dict() if batches is not None else {},
-        "config": learner.config.to_dict(),
-        "elapsed": elapsed,
-    }
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    tmp.replace(path)
-
-
-def restore(learner: Learner, path: Path) -> dict[str, Any]:
-    """Load a checkpoint of the same config into ``learner``; returns the samplers' state and
-    the training seconds before it. A different config or an unreadable file: ValueError."""
-    try:
-        state = torch.load(path, map_location=learner.device, weights_only=False)
-    except Exception as err:
-        raise ValueError(
-            f"checkpoint {path} is unreadable ({err.__class__.__name__}); "
-            "delete it to train from the start"
-        ) from err
-    changes = config_changes(state["config"], learner.config.to_dict())
-    if changes:  # a field added to the config since the checkpoint is not a change
-        raise ValueError(
-            f"checkpoint {path} was written with a different config ({'; '.join(changes)}); "
-            "use another --out or delete the checkpoint"
-        )
-    learner.load_state(state)
-    for key, optimizer in learner.optimizers().items():
-        optimizer.load_state_dict(state["optimizers"][key])
-    learner.step = int(state["step"])
-    learner.history = list(state["history"])
-    learner.generator.set_state(state["generator"])
-    return {"samplers": dict(state.get("samplers", {})), "elapsed": state.get("elapsed", 0.0)}

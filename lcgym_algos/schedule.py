@@ -2,13 +2,16 @@
 
 * ``lr_factor``: constant, or a linear warm-up followed by a cosine decay to 0 at the last
   update (diffusers' ``get_cosine_schedule_with_warmup``, which Chi et al. use). The factor is
-  a pure function of (update, total), so a resumed run needs no scheduler state.
+  a pure function of (update, total), so a resumed run needs no scheduler state. Policies and
+  critics share it (:class:`Schedule`, one per run stage); a critic's ``"constant"`` schedule
+  has no warm-up (its ``warmup_steps`` belong to ``"cosine"``).
 * :class:`EMA`: θ̄ ← d θ̄ + (1 − d) θ with the warm-up decay d_k = 1 − (1 + k)^(−power), clipped
   to ``max_decay`` (Chi et al.'s ``EMAModel``: power 0.75, max 0.9999); buffers are copied.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import torch
@@ -30,12 +33,43 @@ def lr_factor(update: int, total: int, schedule: str, warmup: int = 0) -> float:
     return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+    """The learning-rate schedule of one run stage: it restarts at the stage.
+
+    Attributes:
+        kind: ``"constant"`` or ``"cosine"`` (see :func:`lr_factor`).
+        warmup: linear warm-up updates.
+        horizon: the stage's planned updates (the cosine reaches 0 at the last).
+    """
+
+    kind: str
+    warmup: int
+    horizon: int
+
+    def __post_init__(self) -> None:
+        lr_factor(0, self.horizon, self.kind, self.warmup)  # a bad name fails before training
+
+    def factor(self, update: int) -> float:
+        """Multiplier of the base rate for the stage's update ``update`` (0-based)."""
+        return lr_factor(update, self.horizon, self.kind, self.warmup)
+
+
 def set_learning_rates(optimizers: list[torch.optim.Optimizer], factor: float) -> None:
     """Scale every param group's base learning rate (remembered as ``initial_lr``)."""
     for optimizer in optimizers:
         for group in optimizer.param_groups:
             group.setdefault("initial_lr", group["lr"])
             group["lr"] = group["initial_lr"] * factor
+
+
+def set_base_rates(optimizers: list[torch.optim.Optimizer], base: float) -> None:
+    """A stage's base learning rate for every param group, keeping the schedule's factor."""
+    for optimizer in optimizers:
+        for group in optimizer.param_groups:
+            factor = group["lr"] / group.get("initial_lr", group["lr"])
+            group["initial_lr"] = base
+            group["lr"] = base * factor
 
 
 class EMA:

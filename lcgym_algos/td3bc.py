@@ -3,7 +3,7 @@
 The actor minimises λ · (−Q(s, π(s))) + (π(s) − a)², λ = α / mean|Q| (d3rlpy's TD3+BC: twin
 critics, target policy smoothing, delayed actor updates). The paper's table gives two stages,
 "Pretrain" and "FT", each with its own batch, α, learning rate and epochs: pretraining on D_G,
-fine-tuning on D_E (:mod:`lcgym_algos.stages`; the stage sets α and the learning rates).
+fine-tuning on D_E (:func:`lcgym_algos.loop.two_stage_plan`; the stage sets α and the rates).
 
 Shapes: obs (B, O) normalised, actions (B, A) in [−1, 1], rewards and terminals (B, 1).
 """
@@ -22,7 +22,7 @@ from lcgym_algos.d3rlpy_adapter import (
     make_d3rlpy_config,
 )
 from lcgym_algos.data import TransitionData
-from lcgym_algos.stages import PretrainThenFinetune
+from lcgym_algos.loop import PolicyStage, two_stage_plan
 
 if TYPE_CHECKING:
     from lcgym_algos.loop import Batches
@@ -60,7 +60,7 @@ class TD3PlusBCConfig(D3rlpyConfig):
     tau: float = 0.005
 
 
-class TD3PlusBCLearner(PretrainThenFinetune, D3rlpyLearner):
+class TD3PlusBCLearner(D3rlpyLearner):
     """d3rlpy TD3+BC, pretrained on D_G, then fine-tuned on D_E."""
 
     config: TD3PlusBCConfig
@@ -84,9 +84,16 @@ class TD3PlusBCLearner(PretrainThenFinetune, D3rlpyLearner):
         """D_E batches carry the RL fields too (fine-tuning is TD learning on D_E)."""
         return super().batch_tensors(data, index, "dataset")
 
+    def policy_plan(self, expert_rows: int, general_rows: int) -> list[PolicyStage]:
+        rows = expert_rows if self.epoch_data == "expert" else general_rows
+        return two_stage_plan(self, rows, expert_rows, self.stage_step)
+
     def train_step(self, batches: Batches) -> dict[str, float]:
-        finetune = self.finetuning(len(batches.data["dataset"]))
+        """A pretraining update (see :meth:`stage_step`)."""
+        return self.stage_step(batches, False)
+
+    def stage_step(self, batches: Batches, finetune: bool) -> dict[str, float]:
+        """One update at the stage's α: on D_G batches, or on D_E batches when fine-tuning."""
         self.impl._alpha = self.config.finetune_alpha if finetune else self.config.alpha
-        self.set_stage_rates(list(self.optimizers().values()), finetune)
         losses = self.update(batches.expert() if finetune else batches.dataset())
         return {"loss": losses["critic_loss"], "finetune": float(finetune), **losses}

@@ -25,10 +25,7 @@ torch from the action, so ∇ₐ of the critic loss flows through them.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
-import math
-import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from pathlib import Path
@@ -37,60 +34,16 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
-from tqdm.auto import tqdm
 
 from lcgym_algos.data import Normalizer, TransitionData, normalized_batch
+from lcgym_algos.run import Evaluation, Progress, Run, Sink, Stage, execute
 from lcgym_algos.sampling import BatchSampler, epochs_to_steps
-from lcgym_algos.train_log import format_duration
+from lcgym_algos.schedule import Schedule
+from lcgym_algos.train_log import TrainLogger
 
 Targets = dict[str, torch.Tensor]
 FeatureFn = Callable[[Any, Any], Any]
 """``Task.critic_features``: (obs (B, O), action (B, A)) → (B, F), array-generic."""
-
-
-@dataclasses.dataclass
-class CriticRun:
-    """Bookkeeping of one :meth:`Critic.fit`, all optional: a resumable checkpoint, a log, ETAs.
-
-    Attributes:
-        checkpoint: file rewritten every ``every`` updates and at the end of each stage; a
-            fit that finds it continues from it (bit-identical to an uninterrupted fit).
-        every: updates between checkpoints (0: only at the end of each stage).
-        logger: gets ``{step, <stage>_loss, lr, time}`` every ``log_every`` updates and
-            ``held_out_loss`` at each held-out evaluation (``step`` counts over all stages).
-        log_every: updates per logged row.
-        announce: prints one line per stage: its length, then the measured time per update
-            and the stage's estimated duration after ``eta_after`` updates.
-        eta_after: updates timed before the estimate.
-    """
-
-    checkpoint: Path | None = None
-    every: int = 0
-    logger: Any = None
-    log_every: int = 50
-    announce: Callable[[str], None] | None = None
-    eta_after: int = 20
-
-    def load(self) -> dict[str, Any] | None:
-        """The saved state, or None."""
-        if self.checkpoint is None or not self.checkpoint.exists():
-            return None
-        try:
-            return torch.load(self.checkpoint, map_location="cpu", weights_only=False)
-        except Exception as err:  # a truncated file: say which, do not start over silently
-            raise ValueError(
-                f"critic checkpoint {self.checkpoint} is unreadable ({err.__class__.__name__}); "
-                "delete it to retrain the critic from the start"
-            ) from err
-
-    def save(self, state: dict[str, Any]) -> None:
-        """Write ``state`` atomically."""
-        if self.checkpoint is None:
-            return
-        self.checkpoint.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.checkpoint.with_suffix(".tmp")
-        torch.save(state, tmp)
-        tmp.replace(self.checkpoint)
 
 
 @dataclasses.dataclass
@@ -154,11 +107,31 @@ class CriticConfig:
         held-out episodes); early stopping may end a stage sooner."""
         return [("critic", self.total_steps(n))]
 
+    def stage_recipe(self, name: str) -> StageRecipe:
+        """The batch of stage ``name``, and whether it is the final one (scheduled, scored on
+        the held-out episodes, early-stopped)."""
+        return StageRecipe(self.batch_size, 1, True)
+
     def training_rows(self, data: TransitionData) -> int:
         """Rows of ``data`` (D_G) the critic trains on: all but the held-out episodes."""
         if self.holdout <= 0.0:
             return len(data)
         return len(holdout_split(data, self.holdout, self.split_seed)[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class StageRecipe:
+    """How a critic's training stage draws (:meth:`CriticConfig.stage_recipe`).
+
+    Attributes:
+        batch_size / grad_accum: samples per batch, batches per update.
+        final: the stage follows ``schedule`` and, with ``holdout``, ``eval_every`` and
+            ``patience`` (the whole model's stage; the captioner's projector stage is not).
+    """
+
+    batch_size: int
+    grad_accum: int
+    final: bool
 
 
 def critic_kinds() -> list[str]:
@@ -169,18 +142,6 @@ def critic_kinds() -> list[str]:
         kinds.add(cls.kind)
         classes.extend(cls.__subclasses__())
     return sorted(kind for kind in kinds if kind)
-
-
-@dataclasses.dataclass
-class _StageState:
-    """Progress of one training stage (losses so far, held-out evaluations, best weights)."""
-
-    losses: list[float] = dataclasses.field(default_factory=list)
-    evaluations: list[tuple[int, float]] = dataclasses.field(default_factory=list)
-    best: float = math.inf
-    best_state: dict[str, Any] | None = None
-    best_step: int = 0
-    stale: int = 0
 
 
 def take(targets: Targets, index: torch.Tensor, device: torch.device) -> Targets:
@@ -208,22 +169,6 @@ def holdout_split(
     return ~held, held
 
 
-def lr_lambda(schedule: str, warmup: int, total: int) -> Callable[[int], float]:
-    """Multiplier of the base learning rate after ``step`` updates (``LambdaLR``)."""
-    if schedule == "constant":
-        return lambda step: 1.0
-    if schedule != "cosine":
-        raise ValueError(f"unknown critic lr schedule {schedule!r}; use constant or cosine")
-
-    def factor(step: int) -> float:
-        if step < warmup:
-            return (step + 1) / warmup
-        progress = (step - warmup) / max(1, total - warmup)
-        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
-
-    return factor
-
-
 class Critic(nn.Module, ABC):
     """A frozen scorer of (s, a) against the label of the expert transition.
 
@@ -245,10 +190,6 @@ class Critic(nn.Module, ABC):
         self.feature_dim = 0
         self.history: dict[str, Any] = {}
         """What the last :meth:`fit` did: held-out evaluations, best step, stop step."""
-        self.fit_run: CriticRun | None = None
-        """Checkpoint, log and ETAs of :meth:`fit` (set by the learner; None: none)."""
-        self._done: dict[str, list[float]] = {}  # finished stages of this fit: their losses
-        self._elapsed = 0.0  # training seconds of this fit so far, across resumes
         if features is not None:
             sample = np.asarray(features(np.zeros((1, obs_dim)), np.zeros((1, act_dim))))
             self.feature_dim = int(sample.shape[-1])
@@ -298,10 +239,7 @@ class Critic(nn.Module, ABC):
 
     def split(self, data: TransitionData) -> tuple[TransitionData, TransitionData | None]:
         """(training rows, held-out rows or None) of D_G under ``config.holdout``."""
-        if self.config.holdout <= 0.0:
-            return data, None
-        train, held = holdout_split(data, self.config.holdout, self.config.split_seed)
-        return data.subset(train), data.subset(held)
+        return split_data(data, self.config)
 
     @abstractmethod
     def targets(self, data: TransitionData) -> Targets:
@@ -317,37 +255,29 @@ class Critic(nn.Module, ABC):
         normalizer: Normalizer,
         generator: torch.Generator,
         progress: bool = True,
+        checkpoint: Path | None = None,
+        checkpoint_every: int = 0,
+        logger: TrainLogger | None = None,
+        announce: Callable[[str], None] | None = None,
     ) -> list[float]:
-        """Minimise the mean loss on ``data`` (D_G) less its held-out episodes; returns the
-        loss per update (up to the update training stopped at)."""
-        device = next(self.parameters()).device
-        self.start_fit()
-        train, held = self.split(data)
-        self.bind_features(train, normalizer)
-        targets = self.targets(train)
-        optimizer = torch.optim.Adam(
-            [p for p in self.parameters() if p.requires_grad], self.config.lr
-        )
-        steps = self.config.total_steps(len(train))
-        scheduler = None
-        if self.config.schedule != "constant":
-            scheduler = torch.optim.lr_scheduler.LambdaLR(
-                optimizer, lr_lambda(self.config.schedule, self.config.warmup_steps, steps)
-            )
-        return self._train(
-            train,
-            normalizer,
-            targets,
-            optimizer,
-            steps,
-            self.config.batch_size,
-            generator,
-            device,
-            progress,
-            "critic",
-            scheduler=scheduler,
-            held=held,
-        )
+        """Minimise the mean loss on ``data`` (D_G) less its held-out episodes, stage by stage
+        (:meth:`stage_setup`); returns the loss per update (up to where training stopped).
+
+        With ``checkpoint`` the fit resumes bit-identically from it (rewritten every
+        ``checkpoint_every`` updates and at the end of each stage)."""
+        fitting = CriticFit(lambda: self, data, normalizer, generator)
+        stages = fitting.stages(checkpoint_every, logger)
+        execute(stages, Run(checkpoint=checkpoint, progress=progress, announce=announce))
+        return fitting.all_losses()
+
+    def stage_optimizer(self, name: str) -> torch.optim.Optimizer:
+        """The optimizer of training stage ``name`` (the MLP critics' one: all trainable
+        parameters at ``lr``)."""
+        return torch.optim.Adam([p for p in self.parameters() if p.requires_grad], self.config.lr)
+
+    def enter_stage(self, name: str) -> None:
+        """Before stage ``name``'s first update: which parameters train (all by default)."""
+        self.train()
 
     @torch.no_grad()
     def mean_loss(self, data: TransitionData, normalizer: Normalizer, chunk: int = 1024) -> float:
@@ -361,172 +291,6 @@ class Critic(nn.Module, ABC):
             total += float(loss.sum())
         return total / max(1, len(data))
 
-    def _train(
-        self,
-        data: TransitionData,
-        normalizer: Normalizer,
-        targets: Targets,
-        optimizer: torch.optim.Optimizer,
-        steps: int,
-        batch_size: int,
-        generator: torch.Generator,
-        device: torch.device,
-        progress: bool,
-        desc: str,
-        grad_accum: int = 1,
-        scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
-        held: TransitionData | None = None,
-    ) -> list[float]:
-        """``steps`` updates on ``data``; with ``held`` and ``config.eval_every``, the held-out
-        mean loss every ``eval_every`` updates, the best weights restored at the end, and an
-        early stop after ``config.patience`` evaluations without improvement.
-
-        With :attr:`fit_run` the stage (named ``desc``) checkpoints, logs and resumes: a
-        finished stage is skipped, an interrupted one continues at its last checkpoint.
-        """
-        run = self.fit_run or CriticRun()
-        saved = run.load()
-        if saved is not None:
-            self._done, self._elapsed = dict(saved["done"]), float(saved["elapsed"])
-        if desc in self._done:  # finished before an interruption
-            if saved is not None and saved["stage"] == desc:
-                self._restore(saved, generator)
-            self.freeze()
-            return list(self._done[desc])
-        self.train()
-        offset = sum(len(v) for v in self._done.values())
-        sampler = BatchSampler(len(data), batch_size, generator)
-        every = self.config.eval_every if held is not None and len(held) else 0
-        loop = _StageState()
-        if saved is not None and saved["stage"] == desc:
-            self._restore(saved, generator)
-            optimizer.load_state_dict(saved["optimizer"])
-            if scheduler is not None:
-                scheduler.load_state_dict(saved["scheduler"])
-            sampler.load_state_dict(saved["sampler"])
-            loop = saved["loop"]
-            if run.announce is not None:
-                run.announce(f"{self.config.kind} {desc}: resumed at update {len(loop.losses)}")
-        elif run.announce is not None:
-            run.announce(f"{self.config.kind} {desc}: {steps} updates (batch {batch_size})")
-        if run.logger is not None:  # a killed run's rows after this point are dropped
-            run.logger.resume_at(offset + len(loop.losses))
-        bar = tqdm(
-            total=steps,
-            initial=len(loop.losses),
-            desc=f"{self.config.kind} {desc}",
-            disable=None if progress else True,
-        )
-        started, start_step = time.perf_counter(), len(loop.losses)
-        since = self._elapsed
-        for step in range(len(loop.losses), steps):
-            optimizer.zero_grad(set_to_none=True)
-            total = 0.0
-            for _ in range(grad_accum):
-                index = sampler.next()
-                batch = normalized_batch(data, normalizer, device, index)
-                targets_b = take(targets, index, device)
-                loss = self.loss(batch["obs"], batch["action"], targets_b).mean() / grad_accum
-                loss.backward()
-                total += float(loss.detach())
-            optimizer.step()
-            if scheduler is not None:
-                scheduler.step()
-            loop.losses.append(total)
-            bar.update(1)
-            self._elapsed = since + time.perf_counter() - started
-            done = step + 1
-            if run.announce is not None and done - start_step == run.eta_after:
-                per = (time.perf_counter() - started) / run.eta_after
-                run.announce(
-                    f"{self.config.kind} {desc}: {per * 1000:.0f} ms/update, about "
-                    f"{format_duration(per * (steps - done))} left for this stage"
-                )
-            row: dict[str, float] = {}  # one log row per step (loss, held-out loss)
-            if done % run.log_every == 0 or done == steps:
-                recent = loop.losses[-run.log_every :]
-                row.update(
-                    {
-                        f"{desc}_loss": sum(recent) / len(recent),
-                        "lr": optimizer.param_groups[0]["lr"],
-                        "time": self._elapsed,
-                    }
-                )
-            stop = False
-            if every and (done % every == 0 or done == steps):
-                assert held is not None
-                self.eval()
-                value = self.mean_loss(held, normalizer)
-                self.train()
-                loop.evaluations.append((done, value))
-                row["held_out_loss"] = value
-                if value < loop.best:
-                    loop.best, loop.best_step, loop.stale = value, done, 0
-                    loop.best_state = copy.deepcopy(self.state_dict())
-                else:
-                    loop.stale += 1
-                    stop = bool(self.config.patience and loop.stale >= self.config.patience)
-            if run.logger is not None and row:
-                run.logger.log({"step": offset + done, **row})
-            if stop:
-                break
-            if run.every and done % run.every == 0 and done < steps:
-                run.save(self._state(desc, False, generator, optimizer, scheduler, sampler, loop))
-        bar.close()
-        if loop.best_state is not None:
-            self.load_state_dict(loop.best_state)
-        if every:
-            self.history = {
-                "evaluations": loop.evaluations,
-                "best_step": loop.best_step,
-                "best_held_out_loss": loop.best,
-                "stopped_at": len(loop.losses),
-                "planned_steps": steps,
-            }
-        self.freeze()
-        self._done[desc] = loop.losses
-        run.save(self._state(desc, True, generator))
-        return list(loop.losses)
-
-    def start_fit(self) -> None:
-        """Forget the stages of an earlier :meth:`fit` (a resumed one reloads its own)."""
-        self._done, self._elapsed = {}, 0.0
-
-    def _state(
-        self,
-        stage: str,
-        finished: bool,
-        generator: torch.Generator,
-        optimizer: torch.optim.Optimizer | None = None,
-        scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
-        sampler: BatchSampler | None = None,
-        loop: _StageState | None = None,
-    ) -> dict[str, Any]:
-        """What :class:`CriticRun` saves: weights, random state, stage progress."""
-        state: dict[str, Any] = {
-            "stage": stage,
-            "finished": finished,
-            "weights": self.state_dict(),
-            "generator": generator.get_state(),
-            "history": self.history,
-            "done": self._done,
-            "elapsed": self._elapsed,
-        }
-        if not finished:
-            assert optimizer is not None and sampler is not None and loop is not None
-            state.update(
-                optimizer=optimizer.state_dict(),
-                scheduler=scheduler.state_dict() if scheduler is not None else None,
-                sampler=sampler.state_dict(),
-                loop=loop,
-            )
-        return state
-
-    def _restore(self, saved: dict[str, Any], generator: torch.Generator) -> None:
-        self.load_state_dict(saved["weights"])
-        generator.set_state(saved["generator"])
-        self.history = saved["history"]
-
     def freeze(self) -> None:
         """Eval mode and no gradients into the critic's parameters."""
         self.eval()
@@ -537,3 +301,185 @@ class Critic(nn.Module, ABC):
     def extra_state(self) -> dict[str, Any]:
         """Non-tensor state to save beside the weights (e.g. a tokenizer)."""
         return {}
+
+
+CRITIC_LOG_EVERY = 50
+"""Critic updates per logged row (each the mean loss of those updates)."""
+
+
+def critic_schedule(config: CriticConfig, updates: int) -> Schedule | None:
+    """``config.schedule`` over a stage of ``updates`` (None when ``"constant"``: a critic's
+    ``warmup_steps`` belong to its cosine schedule)."""
+    if config.schedule == "constant":
+        return None
+    return Schedule(config.schedule, config.warmup_steps, updates)
+
+
+class CriticFit:
+    """A critic's training as a run :class:`~lcgym_algos.run.Trainable`: the stages of
+    ``config.stages`` on D_G less its held-out episodes, scored on those episodes.
+
+    The critic is made on first use (``make``), so a run resumed past its training makes none.
+    """
+
+    def __init__(
+        self,
+        make: Callable[[], Critic],
+        data: TransitionData,
+        normalizer: Normalizer,
+        generator: torch.Generator,
+        config: CriticConfig | None = None,
+    ) -> None:
+        self.make, self.normalizer, self.generator = make, normalizer, generator
+        self.config = config if config is not None else make().config
+        self.label = self.config.kind
+        self.data, self.held = split_data(data, self.config)
+        self.losses: dict[str, list[float]] = {}
+        self._critic: Critic | None = None
+        self._targets: Targets = {}
+        self._optimizers: dict[str, torch.optim.Optimizer] = {}
+
+    @property
+    def critic(self) -> Critic:
+        """The critic, made, its features bound and its targets computed on first use."""
+        if self._critic is None:
+            self._critic = self.make()
+            self._critic.bind_features(self.data, self.normalizer)
+            self._targets = self._critic.targets(self.data)
+        return self._critic
+
+    def optimizer(self, name: str) -> torch.optim.Optimizer:
+        """Stage ``name``'s optimizer (made once, when first needed: fresh moments)."""
+        if name not in self._optimizers:
+            self._optimizers[name] = self.critic.stage_optimizer(name)
+        return self._optimizers[name]
+
+    def stages(
+        self,
+        checkpoint_every: int = 0,
+        logger: TrainLogger | None = None,
+    ) -> list[Stage]:
+        """The run stages of this fit (``config.stages`` over the training rows)."""
+        return [
+            self.stage(name, updates, checkpoint_every, logger)
+            for name, updates in self.config.stages(len(self.data))
+            if updates > 0
+        ]
+
+    def stage(
+        self,
+        name: str,
+        updates: int,
+        checkpoint_every: int,
+        logger: TrainLogger | None,
+    ) -> Stage:
+        """Run stage ``name`` of ``updates``: a sampler of its own on the critic generator."""
+        kind, config = self.label, self.config
+        recipe = config.stage_recipe(name)
+        sampler = BatchSampler(len(self.data), recipe.batch_size, self.generator)
+        evaluates = recipe.final and self.held is not None and len(self.held) > 0
+        evaluation = None
+        if evaluates and config.eval_every:
+            evaluation = Evaluation(
+                config.eval_every,
+                self.held_out_loss,
+                monitor="held_out_loss",
+                keep=lambda: self.critic,
+                patience=config.patience,
+            )
+        self.losses.setdefault(name, [])
+
+        def update() -> dict[str, float]:
+            return {"loss": self.update(name, recipe.grad_accum, sampler)}
+
+        return Stage(
+            name=name,
+            trainable=self,
+            update=update,
+            updates=updates,
+            optimizers=lambda: [self.optimizer(name)],
+            generator=self.generator,
+            stream=sampler,
+            sink=Sink(
+                CRITIC_LOG_EVERY, logger, window=CRITIC_LOG_EVERY, key=f"{name}_loss"
+            ),
+            schedule=critic_schedule(config, updates) if recipe.final else None,
+            evaluation=evaluation,
+            checkpoint_every=checkpoint_every,
+            enter=lambda: self.critic.enter_stage(name),
+            end=lambda progress: self.end(name, updates, progress, evaluation is not None),
+            opening=f"{kind} {name}: {updates} updates (batch {recipe.batch_size})",
+            eta=lambda ms, left: (
+                f"{kind} {name}: {ms:.0f} ms/update, about {left} left for this stage"
+            ),
+        )
+
+    def update(self, name: str, accum: int, sampler: BatchSampler) -> float:
+        """One update of stage ``name``: the mean loss of ``accum`` batches."""
+        critic, optimizer = self.critic, self.optimizer(name)
+        device = next(critic.parameters()).device
+        optimizer.zero_grad(set_to_none=True)
+        total = 0.0
+        for _ in range(accum):
+            index = sampler.next()
+            batch = normalized_batch(self.data, self.normalizer, device, index)
+            targets = take(self._targets, index, device)
+            loss = critic.loss(batch["obs"], batch["action"], targets).mean() / accum
+            loss.backward()
+            total += float(loss.detach())
+        optimizer.step()
+        self.losses[name].append(total)
+        return total
+
+    @torch.no_grad()
+    def held_out_loss(self) -> dict[str, float]:
+        """The mean loss on the held-out episodes (train mode restored)."""
+        assert self.held is not None
+        self.critic.eval()
+        value = self.critic.mean_loss(self.held, self.normalizer)
+        self.critic.train()
+        return {"held_out_loss": value}
+
+    def end(self, name: str, updates: int, progress: Progress, evaluated: bool) -> None:
+        """After stage ``name``: its held-out history (when scored); frozen."""
+        if evaluated:
+            self.critic.history = {
+                "evaluations": progress.evaluations,
+                "best_step": progress.best_step,
+                "best_held_out_loss": progress.best,
+                "stopped_at": progress.done,
+                "planned_steps": updates,
+            }
+        self.critic.freeze()
+
+    def all_losses(self) -> list[float]:
+        """The loss of every update of every stage, in order."""
+        return [loss for losses in self.losses.values() for loss in losses]
+
+    def prepare(self) -> None:
+        self.critic.train()
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "weights": self.critic.state_dict(),
+            "history": self.critic.history,
+            "losses": self.losses,
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.critic.load_state_dict(state["weights"])
+        self.critic.history = state["history"]
+        self.losses.update({k: list(v) for k, v in state["losses"].items()})
+
+    def finish(self) -> None:
+        self.critic.freeze()
+
+
+def split_data(
+    data: TransitionData, config: CriticConfig
+) -> tuple[TransitionData, TransitionData | None]:
+    """(training rows, held-out rows or None) of D_G under ``config.holdout``."""
+    if config.holdout <= 0.0:
+        return data, None
+    train, held = holdout_split(data, config.holdout, config.split_seed)
+    return data.subset(train), data.subset(held)

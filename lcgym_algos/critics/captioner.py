@@ -51,8 +51,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from lcgym.utils import MissingDependencyError, require
-from lcgym_algos.critics.base import Critic, CriticConfig, FeatureFn, Targets, lr_lambda
-from lcgym_algos.data import Normalizer, TransitionData
+from lcgym_algos.critics.base import Critic, CriticConfig, FeatureFn, StageRecipe, Targets
+from lcgym_algos.data import TransitionData
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
 from lcgym_algos.sampling import epochs_to_steps
@@ -123,6 +123,11 @@ class CaptionerConfig(CriticConfig):
         """Planned (stage, updates): ``projector`` (if any), then ``finetune``."""
         steps1, steps2 = self.stage_steps(n)
         return [("projector", steps1)] * (steps1 > 0) + [("finetune", steps2)]
+
+    def stage_recipe(self, name: str) -> StageRecipe:
+        if name == "projector":
+            return StageRecipe(self.projector_batch_size, self.projector_grad_accum, False)
+        return StageRecipe(self.batch_size, self.grad_accum, True)
 
 
 def cache_dir() -> Path:
@@ -575,76 +580,29 @@ class Captioner(Critic):
         return texts
 
     # ------------------------------------------------------------------ training
-    def fit(
-        self,
-        data: TransitionData,
-        normalizer: Normalizer,
-        generator: torch.Generator,
-        progress: bool = True,
-    ) -> list[float]:
-        """Stage 1: the projector with the backbone frozen; stage 2: the whole model.
+    def stage_optimizer(self, name: str) -> torch.optim.Optimizer:
+        """Stage 1 (``projector``, constant ``projector_lr``): the projector alone; stage 2
+        (``finetune``): the LM at ``lr`` and the projector at ``finetune_projector_lr``.
 
-        Trained on ``data`` (D_G) less its ``holdout`` episodes; the task features' statistics
-        are fitted on the same training rows. Stage 1 (constant ``projector_lr``) has no
-        updates when ``projector_epochs`` and ``projector_steps`` are 0 — the recipe of a
-        randomly initialised backbone, where a projector into a random LM learns nothing
-        worth a stage. Stage 2 follows ``schedule``/``warmup_steps`` and, with ``holdout``,
-        scores the held-out episodes every ``eval_every`` updates, keeps the best weights and
-        stops after ``patience`` evaluations without improvement (:meth:`Critic._train`).
+        Stage 1 has no updates when ``projector_epochs`` and ``projector_steps`` are 0, the
+        recipe of a randomly initialised backbone (a projector into a random LM learns nothing
+        worth a stage). Stage 2 follows ``schedule``/``warmup_steps`` and, with ``holdout``,
+        scores the held-out episodes (:meth:`CriticConfig.stage_recipe`).
         """
-        self.start_fit()
-        data, held = self.split(data)
-        steps1, steps2 = self.config.stage_steps(len(data))
-        self.bind_features(data, normalizer)
         config = self.config
-        device = next(self.parameters()).device
-        targets = self.targets(data)
-        for parameter in self.backbone.parameters():
-            parameter.requires_grad_(False)
-        for parameter in self.projector.parameters():
-            parameter.requires_grad_(True)
-        stage1 = torch.optim.Adam(self.projector.parameters(), lr=config.projector_lr)
-        losses: list[float] = []
-        if steps1 > 0:
-            losses += self._train(
-                data,
-                normalizer,
-                targets,
-                stage1,
-                steps1,
-                config.projector_batch_size,
-                generator,
-                device,
-                progress,
-                "projector",
-                config.projector_grad_accum,
-            )
-        for parameter in self.parameters():
-            parameter.requires_grad_(True)
-        stage2 = torch.optim.Adam(
+        if name == "projector":
+            return torch.optim.Adam(self.projector.parameters(), lr=config.projector_lr)
+        return torch.optim.Adam(
             [
                 {"params": self.backbone.parameters(), "lr": config.lr},
                 {"params": self.projector.parameters(), "lr": config.finetune_projector_lr},
             ]
         )
-        scheduler = None
-        if config.schedule != "constant":
-            scheduler = torch.optim.lr_scheduler.LambdaLR(
-                stage2, lr_lambda(config.schedule, config.warmup_steps, steps2)
-            )
-        losses += self._train(
-            data,
-            normalizer,
-            targets,
-            stage2,
-            steps2,
-            config.batch_size,
-            generator,
-            device,
-            progress,
-            "finetune",
-            config.grad_accum,
-            scheduler=scheduler,
-            held=held,
-        )
-        return losses
+
+    def enter_stage(self, name: str) -> None:
+        """Stage 1 trains the projector with the backbone frozen; stage 2 the whole model."""
+        self.train()
+        for parameter in self.parameters():
+            parameter.requires_grad_(name != "projector")
+        for parameter in self.projector.parameters():
+            parameter.requires_grad_(True)
