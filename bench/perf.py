@@ -32,7 +32,7 @@ from lcgym.data import load_episodes
 from lcgym.data.collection import datasets_root, use_datasets_root
 from lcgym.data.relabel import relabel
 from lcgym_algos import evaluate, load_task_data, make_learner, success_rate
-from lcgym_algos.loop import expert_batches
+from lcgym_algos.loop import expert_batches, policy_bounds
 
 
 def timed(fn, *args) -> float:
@@ -403,7 +403,7 @@ def budget(task: str, root: str, protocol: str, version: int | None) -> list[str
         learner.fit(expert, general, steps=1, progress=False)
         k = 20 if getattr(critic, "kind", "") == "captioner" else 30 if "dp" in name else 300
         per_update = _update_seconds(learner, expert, general, k)
-        updates = learner.total_steps(len(expert))
+        updates = policy_bounds(learner, len(expert), len(general))[0]
         start = time.process_time()
         evaluate(learner, episodes=10)
         evaluations = (updates // spec.eval_every if spec.eval_every else 0) + 1

@@ -10,7 +10,8 @@ lcgym's DP (UNet, DDPM schedule, one-step reconstruction) plus twin Q-networks. 
   back-propagating through the sampler.
 
 Two stages as in the paper's table (Pretrain / Policy, each with its α, learning rate and
-epochs): pretraining on D_G, then training on D_E (:func:`lcgym_algos.loop.two_stage_plan`). Not taken from
+epochs): pretraining on D_G, then training on D_E
+(:func:`lcgym_algos.loop.two_stage_plan`). Not taken from
 EDP: DPM-Solver (lcgym's DDIM instead), its energy-based variants, TD3's target smoothing
 noise (the diffusion policy's target action is already a sample).
 
@@ -29,8 +30,8 @@ from torch import nn
 from lcgym_algos.data import RL_FIELDS, TransitionData
 from lcgym_algos.dp import DPConfig, DPLearner
 from lcgym_algos.init import init_weights
-from lcgym_algos.nets import mlp
 from lcgym_algos.loop import PolicyStage, two_stage_plan
+from lcgym_algos.nets import mlp
 
 if TYPE_CHECKING:
     from lcgym_algos.loop import Batches

@@ -156,6 +156,13 @@ def two_stage_plan(
     ]
 
 
+def policy_bounds(learner: Learner, expert_rows: int, general_rows: int) -> tuple[int, int]:
+    """(planned policy updates, updates before the last policy stage begins)."""
+    plans = learner.policy_plan(expert_rows, general_rows)
+    total = sum(plan.updates for plan in plans)
+    return total, total - plans[-1].updates
+
+
 class PolicyFit:
     """A learner's policy training as a run :class:`~lcgym_algos.run.Trainable`.
 
@@ -334,5 +341,3 @@ def plan(
         f"  policy: {total} updates of batch {config.batch_size} x {config.grad_accum}{evaluation}"
     )
     return "\n".join(lines)
-
-

@@ -272,7 +272,6 @@ def _run_stage(
             run.announce(stage.opening)
     if stage.enter is not None:
         stage.enter()
-    _set_rates(stage, progress.done)
     bar = tqdm(
         total=base + stage.updates,
         initial=base + progress.done,
@@ -282,9 +281,9 @@ def _run_stage(
     started, start, since = time.perf_counter(), progress.done, clock.get(label, 0.0)
     sink, evaluation = stage.sink, stage.evaluation
     while progress.done < stage.updates:
+        _set_rates(stage, progress.done)
         values = stage.update()
         progress.done += 1
-        _set_rates(stage, progress.done)  # the next update's
         bar.update(1)
         count, closing = base + progress.done, stage.closes and progress.done == stage.updates
         clock[label] = elapsed = since + time.perf_counter() - started
@@ -298,9 +297,7 @@ def _run_stage(
         if evaluation is not None and (
             closing or (evaluation.every and count % evaluation.every == 0)
         ):
-            row = row or (
-                {"step": step} if sink.key else {"step": step, **values, "time": elapsed}
-            )
+            row = row or ({"step": step} if sink.key else {"step": step, **values, "time": elapsed})
             scores = evaluation.score()
             row.update(scores)
             if evaluation.monitor is not None:
@@ -354,7 +351,10 @@ def _row(
     if sink.key is None:
         return {"step": step, **values, "time": elapsed}
     mean = sum(r["loss"] for r in recent) / len(recent)
-    lr = stage.optimizers()[0].param_groups[0]["lr"]
+    group = stage.optimizers()[0].param_groups[0]
+    lr = group["lr"]  # the next update's:
+    if stage.schedule is not None:
+        lr = group["initial_lr"] * stage.schedule.factor(progress.done)
     return {"step": step, sink.key: mean, "lr": lr, "time": elapsed}
 
 

@@ -381,7 +381,6 @@ def shared_critic(
     Returns (frozen critic, its file, whether it was reused, its report).
     """
     from lcgym_algos.critics import load_critic, make_critic, save_critic
-    from lcgym_algos.critics.base import CriticRun
     from lcgym_algos.critics.report import critic_report
     from lcgym_algos.data import Normalizer
     from lcgym_algos.sampling import critic_seed, stream_seed
@@ -397,8 +396,7 @@ def shared_critic(
         critic.to(device)
         # a killed bench resumes the critic's training too (checkpoint beside the cache file)
         checkpoint = path.with_name(path.name + ".ckpt")
-        critic.fit_run = CriticRun(checkpoint=checkpoint, every=CRITIC_CHECKPOINT_EVERY)
-        critic.fit(general, normalizer, generator, progress)
+        critic.fit(general, normalizer, generator, progress, checkpoint, CRITIC_CHECKPOINT_EVERY)
         critic.freeze()
         save_critic(critic, path)
         checkpoint.unlink(missing_ok=True)
@@ -474,6 +472,7 @@ def run_job(job: Job) -> dict[str, Any]:
     from lcgym.data.verify import dataset_checksum
     from lcgym_algos import evaluate, load_task_data, make_evaluator, make_learner, success_rate
     from lcgym_algos.data import episode_fraction
+    from lcgym_algos.loop import policy_bounds
     from lcgym_algos.sampling import EXPERT_SUBSET_STREAM, stream_seed
 
     torch.set_num_threads(1)
@@ -493,11 +492,8 @@ def run_job(job: Job) -> dict[str, Any]:
     # the evaluator first: a protocol it refuses fails before any critic trains
     evaluator: Any = None
     if protocol.uses_endpoint:
-        n = len(policy_expert if learner.epoch_data == "expert" else general)
-        start = learner.last_stage_start(policy_expert, general)
-        evaluator = EndpointEvaluator(
-            protocol, learner.total_steps(n), every, last_stage_start=start
-        )
+        total, start = policy_bounds(learner, len(policy_expert), len(general))
+        evaluator = EndpointEvaluator(protocol, total, every, last_stage_start=start)
     elif every:
         evaluator = make_evaluator(protocol.episodes)
     critic_info = None

@@ -400,9 +400,7 @@ class CriticFit:
             optimizers=lambda: [self.optimizer(name)],
             generator=self.generator,
             stream=sampler,
-            sink=Sink(
-                CRITIC_LOG_EVERY, logger, window=CRITIC_LOG_EVERY, key=f"{name}_loss"
-            ),
+            sink=Sink(CRITIC_LOG_EVERY, logger, window=CRITIC_LOG_EVERY, key=f"{name}_loss"),
             schedule=critic_schedule(config, updates) if recipe.final else None,
             evaluation=evaluation,
             checkpoint_every=checkpoint_every,

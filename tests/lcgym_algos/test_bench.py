@@ -9,6 +9,7 @@ import torch
 from lcgym_algos.bench import load_protocol, load_records, make_jobs, plot, render, run_local
 from lcgym_algos.bench.cli import main as bench_main
 from lcgym_algos.bench.runner import run_ray
+from lcgym_algos.loop import policy_bounds
 
 PROTOCOL = """
 name = "test"
@@ -115,8 +116,7 @@ def test_staged_learners_are_reported_on_their_last_stage(tiny_data):
         checked += 1
         overrides, every = job_overrides(Job("boxclose", algo, 0, protocol, "-"), spec)
         learner = make_learner(algo, task="boxclose", seed=0, **overrides)
-        start = learner.last_stage_start(expert, general)
-        total = learner.total_steps(len(general))
+        total, start = policy_bounds(learner, len(expert), len(general))
         assert 0 < start < total, (protocol, algo)
         evaluator = EndpointEvaluator(spec, total, every, last_stage_start=start)
         assert evaluator.endpoint_steps[0] > start, (protocol, algo)

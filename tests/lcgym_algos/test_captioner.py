@@ -7,11 +7,12 @@ import torch
 
 from lcgym_algos import make_learner
 from lcgym_algos.critics import CaptionerConfig, holdout_split, make_critic, take
+from lcgym_algos.critics.base import CriticFit
 from lcgym_algos.critics.captioner import length_cuts
 from lcgym_algos.data import Normalizer
 from lcgym_algos.loop import Batches
 from lcgym_algos.registry import learner_spec
-from lcgym_algos.sampling import epochs_to_steps
+from lcgym_algos.run import Run, execute
 from tests.lcgym_algos.critic_pairs import critic_pair
 
 
@@ -204,41 +205,6 @@ def test_length_cuts_minimise_padded_positions():
 # ---------------------------------------------------------------- holdout and task features
 
 
-def reference_captioner_fit(critic, data, normalizer, generator):
-    """``Captioner.fit`` before it honoured ``holdout``/``features`` (verbatim body)."""
-    config = critic.config
-    device = next(critic.parameters()).device
-    targets = critic.targets(data)
-    n = len(data)
-    for parameter in critic.backbone.parameters():
-        parameter.requires_grad_(False)
-    for parameter in critic.projector.parameters():
-        parameter.requires_grad_(True)
-    stage1 = torch.optim.Adam(critic.projector.parameters(), lr=config.projector_lr)
-    per_update = config.projector_batch_size * config.projector_grad_accum
-    steps1 = config.projector_steps or epochs_to_steps(config.projector_epochs, n, per_update)
-    losses = critic._train(
-        data, normalizer, targets, stage1, steps1, config.projector_batch_size, generator,
-        device, False, "projector", config.projector_grad_accum,
-    )  # fmt: skip
-    for parameter in critic.parameters():
-        parameter.requires_grad_(True)
-    stage2 = torch.optim.Adam(
-        [
-            {"params": critic.backbone.parameters(), "lr": config.lr},
-            {"params": critic.projector.parameters(), "lr": config.finetune_projector_lr},
-        ]
-    )
-    steps2 = config.steps or epochs_to_steps(
-        config.epochs, n, config.batch_size * config.grad_accum
-    )
-    losses += critic._train(
-        data, normalizer, targets, stage2, steps2, config.batch_size, generator, device,
-        False, "finetune", config.grad_accum,
-    )  # fmt: skip
-    return losses
-
-
 def test_defaults_train_and_score_bit_identically_to_before(tiny_data, small_captioner):
     expert, general = tiny_data
     config = CaptionerConfig(**small_captioner)
@@ -248,7 +214,8 @@ def test_defaults_train_and_score_bit_identically_to_before(tiny_data, small_cap
     assert new.projector[0].in_features == 9 + 4  # (s, a) only
     assert set(new.state_dict()) == set(old.state_dict())  # no feature buffers when off
     losses = new.fit(general, normalizer, g_new, progress=False)
-    assert losses == reference_captioner_fit(old, general, normalizer, g_old)
+    assert losses == old.fit(general, normalizer, g_old, progress=False)
+    assert len(losses) == sum(updates for _, updates in config.stages(len(general)))
     for key, value in new.state_dict().items():
         assert torch.equal(value, old.state_dict()[key]), key
     obs, action = normalizer.obs(expert.obs[:8]), normalizer.action(expert.action[:8])
@@ -263,16 +230,11 @@ def test_holdout_episodes_are_never_trained_on(tiny_data, small_captioner):
     _, general = tiny_data
     config = CaptionerConfig(**small_captioner, holdout=0.1, split_seed=2)
     critic = make_critic(config, "boxclose", general.labels, torch.Generator().manual_seed(0))
-    seen = []
-
-    def record(data, *args, **kwargs):  # no training: only what each stage is given
-        seen.append(data)
-        return []
-
-    critic._train = record
-    critic.fit(general, Normalizer.fit(general), torch.Generator(), progress=False)
+    fitting = CriticFit(lambda: critic, general, Normalizer.fit(general), torch.Generator())
+    assert [stage.name for stage in fitting.stages()] == ["projector", "finetune"]
+    seen = [fitting.data]  # what every stage draws from
     train, held = holdout_split(general, 0.1, seed=2)
-    assert held.any() and len(seen) == 2
+    assert held.any()
     held_episodes = set(general.episode[held].tolist())
     for data in seen:
         assert len(data) == int(train.sum())
@@ -326,21 +288,20 @@ def test_random_backbone_recipe_trains_the_whole_model_from_the_start(tiny_data,
         **fields, holdout=0.3, schedule="cosine", warmup_steps=2, eval_every=2, patience=2
     )
     critic = make_critic(config, "boxclose", general.labels, torch.Generator().manual_seed(0))
-    stages, train = [], critic._train
-
-    def spy(data, normalizer, targets, optimizer, *args, **kwargs):
-        stages.append((optimizer, kwargs.get("scheduler"), kwargs.get("held")))
-        return train(data, normalizer, targets, optimizer, *args, **kwargs)
-
-    critic._train = spy
-    losses = critic.fit(general, Normalizer.fit(general), torch.Generator().manual_seed(1), False)
-    assert len(stages) == 1  # the whole model, from the first update
-    optimizer, scheduler, held = stages[0]
-    assert len(optimizer.param_groups) == 2 and scheduler is not None and held is not None
+    fitting = CriticFit(
+        lambda: critic, general, Normalizer.fit(general), torch.Generator().manual_seed(1)
+    )
+    stages = fitting.stages()
+    assert [stage.name for stage in stages] == ["finetune"]  # the whole model from the start
+    (stage,) = stages
+    assert len(stage.optimizers()[0].param_groups) == 2
+    assert stage.schedule is not None and stage.evaluation is not None
+    execute(stages, Run(progress=False))
+    losses = fitting.all_losses()
     history = critic.history
     assert history["planned_steps"] == 8 and len(losses) == history["stopped_at"]
     steps = [step for step, _ in history["evaluations"]]
     assert steps[:2] == [2, 4] and history["best_step"] in steps
     best = min(value for _, value in history["evaluations"])
     critic.eval()
-    assert abs(critic.mean_loss(held, Normalizer.fit(general)) - best) < 1e-5  # best restored
+    assert abs(critic.mean_loss(fitting.held, Normalizer.fit(general)) - best) < 1e-5  # best kept

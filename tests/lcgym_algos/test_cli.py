@@ -310,8 +310,7 @@ def test_a_killed_train_resumes_bit_identically_in_every_stage(
     monkeypatch.setattr(module, "BatchSampler", _KilledAt(module.BatchSampler, 8))
     with pytest.raises(KeyboardInterrupt):
         lcgym_main(["train", *settings, "--out", str(killed)])
-    stage_file = "critic_checkpoint.pt" if where == "critic" else "checkpoint.pt"
-    assert (killed / stage_file).exists()
+    assert (killed / "checkpoint.pt").exists()  # one checkpoint for every stage
     monkeypatch.undo()
     capsys.readouterr()
     assert lcgym_main(["train", *settings, "--out", str(killed)]) == 0
@@ -323,7 +322,6 @@ def test_a_killed_train_resumes_bit_identically_in_every_stage(
         assert _rows(whole / log) == _rows(killed / log)  # no step twice, none missing
     times = [float(r["time"]) for r in __import__("csv").DictReader(open(killed / "log.csv"))]
     assert times == sorted(times)  # one clock across the resume
-    assert not (killed / "critic_checkpoint.pt").exists()
 
 
 def test_a_changed_config_on_resume_names_the_field(tiny_root, tmp_path, capsys):

@@ -11,14 +11,13 @@ import pytest
 import torch
 
 from lcgym_algos.critics import (
-    CaptionerConfig,
     ClassifierConfig,
     RewardConfig,
     holdout_split,
     make_critic,
     take,
 )
-from lcgym_algos.critics.base import lr_lambda
+from lcgym_algos.critics.base import critic_schedule
 from lcgym_algos.data import Normalizer, normalized_batch
 from lcgym_algos.sampling import BatchSampler
 from tests.lcgym_algos.critic_pairs import critic_pair
@@ -99,22 +98,6 @@ def test_defaults_and_features_off_train_bit_identically_to_before(tiny_data, co
         assert torch.equal(value, old.state_dict()[key]), key
 
 
-def test_captioner_trains_as_before(tiny_data, small_captioner):
-    _, general = tiny_data
-    config = CaptionerConfig(**small_captioner)
-    normalizer = Normalizer.fit(general)
-    (new, g_new), (old, g_old) = critic_pair(config, general)
-
-    def reference(*args, scheduler=None, held=None, **kwargs):
-        assert scheduler is None and held is None  # the defaults: constant lr, no held-out
-        return reference_train(old, *args, **kwargs)
-
-    old._train = reference
-    assert new.fit(general, normalizer, g_new, progress=False) == old.fit(
-        general, normalizer, g_old, progress=False
-    )
-
-
 def test_holdout_split_is_by_episode_and_seeded(tiny_data):
     _, general = tiny_data
     train, held = holdout_split(general, 0.25, seed=1)
@@ -127,12 +110,13 @@ def test_holdout_split_is_by_episode_and_seeded(tiny_data):
 
 
 def test_cosine_schedule_warms_up_and_decays():
-    factor = lr_lambda("cosine", 10, 110)
+    schedule = critic_schedule(RewardConfig(schedule="cosine", warmup_steps=10), 110)
+    factor = schedule.factor
     assert factor(0) == pytest.approx(0.1) and factor(9) == pytest.approx(1.0)
     assert factor(60) == pytest.approx(0.5) and factor(110) == pytest.approx(0.0, abs=1e-12)
-    assert lr_lambda("constant", 0, 5)(3) == 1.0
-    with pytest.raises(ValueError, match="unknown critic lr schedule"):
-        lr_lambda("step", 0, 5)
+    assert critic_schedule(RewardConfig(warmup_steps=4), 5) is None  # constant: no warm-up
+    with pytest.raises(ValueError, match="lr_schedule must be one of"):
+        critic_schedule(RewardConfig(schedule="step"), 5)
 
 
 def test_early_stopping_restores_the_best_held_out_weights(tiny_data, outcome):

@@ -15,6 +15,7 @@ from lcgym_algos.data import Normalizer, TransitionData
 from lcgym_algos.dp import DDPMSchedule
 from lcgym_algos.loop import Batches
 from lcgym_algos.registry import UnknownLearnerError
+from lcgym_algos.schedule import Schedule
 
 if importlib.util.find_spec("d3rlpy") is None:  # importorskip would print gym's notice
     pytest.skip("needs lcgym[d3rlpy]", allow_module_level=True)
@@ -122,7 +123,9 @@ def test_a_schedule_restarts_at_the_fine_tuning_stage(tiny_data):
     learner = make_learner(
         "edp", device="cpu", lr_schedule="cosine", warmup_steps=2, steps=8, **tiny
     )
-    assert [learner.lr_factor(k, 8) for k in range(8)] == [0.5, 1.0, 1.0, 0.5] * 2
+    plans = learner.policy_plan(len(expert), len(general))
+    assert [(plan.name, plan.updates) for plan in plans] == [("pretrain", 4), ("finetune", 4)]
+    assert [Schedule("cosine", 2, 4).factor(k) for k in range(4)] == [0.5, 1.0, 1.0, 0.5]
     learner.fit(expert, general, progress=False)
     # the last update (the stage's 4th) ran at finetune_lr x 0.5, not near the decay's end
     assert learner.optimizer.param_groups[0]["lr"] == pytest.approx(1e-3)
@@ -248,7 +251,6 @@ def edp_update_gradient(alpha, seed, weights):
 
     learner.denoise = recorded
     learner.train_step(Batches(learner, {"expert": data, "general": data, "dataset": data}))
-    assert not learner.finetuning(len(data))  # the update ran at the pretraining α
     gradient = torch.cat([p.grad.flatten() for p in learner.model.parameters()])
     return gradient, seen[0], before
 
