@@ -265,8 +265,8 @@ def _run_stage(
     if run.announce is not None:
         if progress.done:
             run.announce(
-                f"{label} {stage.name}: resumed from {run.checkpoint} at update "
-                f"{before + progress.done}"
+                f"{label} {stage.name}: resumed at update {base + progress.done} "
+                f"(resumed from {run.checkpoint})"
             )
         elif stage.opening is not None:
             run.announce(stage.opening)
