@@ -44,7 +44,7 @@ class CQLConfig(D3rlpyConfig):
     Attributes:
         lr: actor learning rate ("Policy Learning Rate").
         critic_lr: Q-function learning rate ("Critic Learning Rate").
-        temp_lr: SAC temperature learning rate (d3rlpy's default).
+        temp_lr: SAC temperature learning rate (d3rlpy's default; 0 keeps the temperature fixed).
         conservative_weight: α', the fixed weight of the CQL regulariser ("CQL α'").
         n_action_samples: actions sampled per state for the log-sum-exp ("CQL action samples").
         bc_epochs: passes over D_G of the BC warm-up of the actor ("BC Training Epochs");
@@ -61,7 +61,7 @@ class CQLConfig(D3rlpyConfig):
     batch_size: int = positive(128)
     lr: float = positive(1e-4)
     critic_lr: float = positive(1e-4)
-    temp_lr: float = positive(1e-4)
+    temp_lr: float = 1e-4
     conservative_weight: float = 5.0
     n_action_samples: int = positive(64)
     bc_epochs: float = 200

@@ -41,6 +41,9 @@ EXTRA_CASES: dict[str, tuple[str, dict[str, Any]]] = {
         },
     ),
     "lc-bc+holdout": ("lc-bc", {"critic.holdout": 0.25, "critic.eval_every": 2}),
+    "td3+bc+cosine": ("td3+bc", {"lr_schedule": "cosine", "warmup_steps": 4}),
+    "edp+cosine": ("edp", {"lr_schedule": "cosine", "warmup_steps": 4, "eval_every": 6}),
+    "lc-dp+cosine": ("lc-dp", {"lr_schedule": "cosine", "warmup_steps": 4}),
 }
 
 

@@ -127,5 +127,5 @@ def learners_using(kind: str) -> list[str]:
     return [
         s.name
         for s in learner_specs()
-        if (critic := s.make_config().critic) is not None and critic.kind == kind
+        if (critic := getattr(s.make_config(), "critic", None)) is not None and critic.kind == kind
     ]

@@ -15,7 +15,7 @@ import lcgym_algos.critics.registry as critic_registry
 import lcgym_algos.registry as learner_registry
 from lcgym.core.task import Task, get_task
 from lcgym_algos import make_learner, register_learner
-from lcgym_algos.bc import BCConfig, BCLearner
+from lcgym_algos.bc import BCLearner, LCBCConfig
 from lcgym_algos.bench.report import comparisons
 from lcgym_algos.critics import (
     CriticConfig,
@@ -101,7 +101,7 @@ def toy(monkeypatch):
         loss_tokens=lambda targets: torch.full((len(targets["good"]),), 2.0),
     )
     register_learner(
-        "lc-bc-toy", BCLearner, lambda: BCConfig(critic=ToyConfig()), family="BC", order=7
+        "lc-bc-toy", BCLearner, lambda: LCBCConfig(critic=ToyConfig()), family="BC", order=7
     )
 
 
