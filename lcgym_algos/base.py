@@ -48,7 +48,7 @@ from lcgym_algos.loop import (
     learner_stages,
     plan,
 )
-from lcgym_algos.run import Run, execute
+from lcgym_algos.run import Run, Stage, execute
 from lcgym_algos.sampling import critic_seed, epochs_to_steps
 
 MODEL_CHECKSUM_KEY = "model_sha256"
@@ -111,6 +111,14 @@ class Learner(ABC):
         """Optional hook, before the first update with the normalizer fitted: what a learner
         derives from the data besides batches (initial states, a selection, expert states)."""
 
+    def stages_before_policy(
+        self, expert: TransitionData, general: TransitionData, logger: TrainLogger | None
+    ) -> list[Stage]:
+        """Optional hook: run stages of what the learner trains from the data before its
+        policy (ILID's discriminator), with the normalizer fitted; ``logger`` is the run's
+        (:func:`lcgym_algos.loop.stage_logger` makes a stage's own). None by default."""
+        return []
+
     def batch_tensors(
         self, data: TransitionData, index: torch.Tensor, kind: str = "expert"
     ) -> dict[str, torch.Tensor]:
@@ -159,10 +167,11 @@ class Learner(ABC):
 
         The run (:func:`lcgym_algos.loop.learner_stages`): the critic's stages when the config
         has a critic not yet trained (on D_G less its held-out episodes), then the policy's
-        (:meth:`policy_plan`). Its length is ``steps`` policy updates, else ``epochs`` over the
-        ``epoch_data``, else the run settings'. The normalizer is fit on D_G. ``checkpoint_dir``
-        holds one resumable ``checkpoint.pt``; with ``logger`` the critic's rows go to
-        ``<logger dir>/critic``. ``announce`` gets the plan, ETAs and resume points as lines
+        (:meth:`stages_before_policy`, :meth:`policy_plan`). Its length is ``steps`` policy
+        updates, else ``epochs`` over the ``epoch_data``, else the run settings'. The normalizer
+        is fit on D_G. ``checkpoint_dir`` holds one resumable ``checkpoint.pt``; with ``logger``
+        the critic's rows go to ``<logger dir>/critic`` (ILID's discriminator's to
+        ``<logger dir>/discriminator``). ``announce`` gets the plan, ETAs and resume points as lines
         of text. Returns the log rows (step, losses, metrics).
         """
         general = general if general is not None else expert

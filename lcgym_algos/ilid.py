@@ -13,8 +13,10 @@
    uniformly with replacement.
 
 The policy is the BC policy (a deterministic MLP, the paper's BC learning rates). The
-discriminator trains before the policy (``disc_steps`` updates from the learner's critic
-stream, so the policy's initialisation and batch order match BC's); a resumed run keeps it.
+discriminator trains in a run stage before the policy's (:class:`DiscriminatorFit`,
+``disc_steps`` updates from the learner's critic stream, so the policy's initialisation and
+batch order match BC's); it checkpoints and resumes like every stage, and a learner whose
+discriminator is trained (a loaded one) skips it.
 Shapes: obs (B, O) normalised, actions (B, A) in [−1, 1].
 
 Logged (``selection``, also in every log row): the selected share of D_G, the share of the
@@ -25,7 +27,7 @@ selection that are expert steps against D_G's expert share, the discriminator's 
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import nn
@@ -35,11 +37,14 @@ from lcgym_algos.config import LearnerConfig
 from lcgym_algos.data import TransitionData
 from lcgym_algos.fields import fraction, positive
 from lcgym_algos.init import init_weights
+from lcgym_algos.loop import stage_logger
 from lcgym_algos.nets import mlp
-from lcgym_algos.sampling import BatchSampler
+from lcgym_algos.run import Sink, Stage
+from lcgym_algos.sampling import BatchSampler, Samplers
 
 if TYPE_CHECKING:
     from lcgym_algos.loop import Batches
+    from lcgym_algos.train_log import TrainLogger
 
 
 @dataclasses.dataclass
@@ -118,11 +123,18 @@ class ILIDLearner(Learner):
         """d(s) (B,) of normalised states."""
         return torch.sigmoid(self.discriminator(obs).squeeze(-1))
 
+    def stages_before_policy(
+        self, expert: TransitionData, general: TransitionData, logger: TrainLogger | None
+    ) -> list[Stage]:
+        """The discriminator's stage (none once it is trained, or with ``disc_steps`` 0)."""
+        if bool(self.discriminator.trained) or self.config.disc_steps <= 0:
+            return []
+        fit = DiscriminatorFit(self, expert, general)
+        return [fit.stage(stage_logger(logger, "discriminator"))]
+
     def use_data(self, expert: TransitionData, general: TransitionData) -> None:
-        """Train the discriminator (unless a resumed run has it), then select D_G steps."""
+        """Select D_G steps by the trained discriminator (step 2)."""
         assert self.normalizer is not None
-        if not bool(self.discriminator.trained):
-            self._train_discriminator(expert, general)
         with torch.no_grad():
             next_scores = self.score(self.normalizer.obs(general.next_obs.to(self.device)))
             scores = self.score(self.normalizer.obs(general.obs.to(self.device)))
@@ -144,27 +156,6 @@ class ILIDLearner(Learner):
             "next_score_q90": float(next_scores.quantile(0.9)),
             "next_score_max": float(next_scores.max()),
         }
-
-    def _train_discriminator(self, expert: TransitionData, general: TransitionData) -> None:
-        assert self.normalizer is not None
-        config = self.config
-        positives = self.normalizer.obs(expert.obs.to(self.device))
-        unlabelled = self.normalizer.obs(general.obs.to(self.device))
-        eta = config.eta or float(general.is_expert.float().mean())
-        pos = BatchSampler(len(positives), config.disc_batch_size, self.critic_generator)
-        unl = BatchSampler(len(unlabelled), config.disc_batch_size, self.critic_generator)
-        softplus = nn.functional.softplus  # −log σ(x) = softplus(−x), −log(1 − σ(x)) = softplus(x)
-        self.discriminator.train()
-        for _ in range(config.disc_steps):
-            logit_p = self.discriminator(positives[pos.next()]).squeeze(-1)
-            logit_u = self.discriminator(unlabelled[unl.next()]).squeeze(-1)
-            negative_risk = softplus(logit_u).mean() - eta * softplus(logit_p).mean()
-            loss = eta * softplus(-logit_p).mean() + negative_risk.clamp_min(0.0)
-            self.disc_optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            self.disc_optimizer.step()
-        self.discriminator.trained.fill_(True)
-        self.discriminator.eval()
 
     def train_step(self, batches: Batches) -> dict[str, float]:
         expert = batches.expert()
@@ -189,3 +180,77 @@ class ILIDLearner(Learner):
             **stats,
             **self.selection,
         }
+
+
+class DiscriminatorFit:
+    """ILID's discriminator training (step 1) as a run :class:`~lcgym_algos.run.Trainable`:
+    D_E and D_G batches of ``disc_batch_size`` from two samplers on the critic generator."""
+
+    label = "discriminator"
+
+    def __init__(
+        self, learner: ILIDLearner, expert: TransitionData, general: TransitionData
+    ) -> None:
+        self.learner, self.expert, self.general = learner, expert, general
+        config, generator = learner.config, learner.critic_generator
+        self.eta = config.eta or float(general.is_expert.float().mean())
+        self.samplers = Samplers(
+            positive=BatchSampler(len(expert), config.disc_batch_size, generator),
+            unlabelled=BatchSampler(len(general), config.disc_batch_size, generator),
+        )
+        self.positives: torch.Tensor | None = None
+        self.unlabelled: torch.Tensor | None = None
+
+    def stage(self, logger: TrainLogger | None) -> Stage:
+        """The run stage of ``disc_steps`` updates (constant learning rate, no evaluation)."""
+        learner = self.learner
+        config, every = learner.config, learner.run.log_every
+        return Stage(
+            name="discriminator",
+            trainable=self,
+            update=self.update,
+            updates=config.disc_steps,
+            optimizers=lambda: [learner.disc_optimizer],
+            generator=learner.critic_generator,
+            stream=self.samplers,
+            sink=Sink(every, logger, window=every, key="discriminator_loss"),
+            checkpoint_every=learner.run.checkpoint_every,
+            opening=(
+                f"{learner.name} discriminator: {config.disc_steps} updates "
+                f"(batch {config.disc_batch_size} of D_E and of D_G)"
+            ),
+            eta=lambda ms, left: (
+                f"{learner.name} discriminator: {ms:.0f} ms/update, about {left} left"
+            ),
+        )
+
+    def update(self) -> dict[str, float]:
+        """One step of the non-negative PU loss (module docstring, step 1)."""
+        assert self.positives is not None and self.unlabelled is not None
+        discriminator, optimizer = self.learner.discriminator, self.learner.disc_optimizer
+        logit_p = discriminator(self.positives[self.samplers["positive"].next()]).squeeze(-1)
+        logit_u = discriminator(self.unlabelled[self.samplers["unlabelled"].next()]).squeeze(-1)
+        softplus = nn.functional.softplus  # −log σ(x) = softplus(−x), −log(1 − σ(x)) = softplus(x)
+        negative_risk = softplus(logit_u).mean() - self.eta * softplus(logit_p).mean()
+        loss = self.eta * softplus(-logit_p).mean() + negative_risk.clamp_min(0.0)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        return {"loss": float(loss.detach())}
+
+    def prepare(self) -> None:
+        learner = self.learner
+        assert learner.normalizer is not None
+        self.positives = learner.normalizer.obs(self.expert.obs.to(learner.device))
+        self.unlabelled = learner.normalizer.obs(self.general.obs.to(learner.device))
+        learner.discriminator.train()
+
+    def state(self) -> dict[str, Any]:
+        return {"weights": self.learner.discriminator.state_dict()}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.learner.discriminator.load_state_dict(state["weights"])
+
+    def finish(self) -> None:
+        self.learner.discriminator.trained.fill_(True)
+        self.learner.discriminator.eval()

@@ -198,7 +198,8 @@ def learner_stages(
     evaluator: Evaluator | None,
     logger: TrainLogger | None,
 ) -> list[Stage]:
-    """The run of ``learner``: its critic's stages (when it trains one), then its policy's.
+    """The run of ``learner``: its critic's stages (when it trains one), the stages the learner
+    trains before its policy (:meth:`Learner.stages_before_policy`), then its policy's.
 
     ``total`` ends the run after that many policy updates (None: the planned ones); each
     policy stage's schedule spans its planned updates, so a run stopped early resumes exactly.
@@ -209,10 +210,8 @@ def learner_stages(
     critic = None
     if critic_of(learner.config) is not None and learner.critic is None:
         critic = critic_fit(learner, general)
-        critic_logger = None
-        if logger is not None:
-            critic_logger = TrainLogger(logger.directory / "critic", tensorboard=logger.tensorboard)
-        stages += critic.stages(settings.checkpoint_every, critic_logger)
+        stages += critic.stages(settings.checkpoint_every, stage_logger(logger, "critic"))
+    stages += learner.stages_before_policy(expert, general, logger)
     fit = PolicyFit(learner, expert, general, critic)
     plans = learner.policy_plan(len(expert), len(general))
     end = total if total is not None else sum(plan.updates for plan in plans)
@@ -254,6 +253,13 @@ def learner_stages(
         )
         start += updates
     return stages
+
+
+def stage_logger(logger: TrainLogger | None, name: str) -> TrainLogger | None:
+    """The logger of a stage beside the policy's: ``<logger dir>/<name>`` (None: no logging)."""
+    if logger is None:
+        return None
+    return TrainLogger(logger.directory / name, tensorboard=logger.tensorboard)
 
 
 def critic_fit(learner: Learner, general: TransitionData) -> CriticFit:

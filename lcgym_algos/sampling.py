@@ -60,3 +60,14 @@ class BatchSampler:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.order, self.cursor = state["order"], int(state["cursor"])
+
+
+class Samplers(dict[str, BatchSampler]):
+    """Named batch samplers checkpointed together (a run stage's stream)."""
+
+    def state_dict(self) -> dict[str, Any]:
+        return {name: sampler.state_dict() for name, sampler in self.items()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for name, sampler_state in state.items():
+            self[name].load_state_dict(sampler_state)

@@ -111,3 +111,45 @@ def test_demodice_keeps_nu_of_terminal_states_in_line(tiny_data, outcome):
         after = learner.normalizer.obs(general.next_obs[terminal])
         drop = float(learner.nu(obs).mean() - learner.nu(after).mean())
     outcome.below(drop, 1.0, "ν(s_T) − ν(absorbing successor)")
+
+
+def test_ilid_discriminator_stage_resumes_mid_stage_and_is_skipped_once_trained(
+    tiny_data, tmp_path, monkeypatch
+):
+    from lcgym_algos.ilid import DiscriminatorFit
+
+    expert, general = tiny_data
+    overrides = {**learner_spec("ilid").tiny, "disc_steps": 30, "checkpoint_every": 10}
+
+    def make():
+        return make_learner("ilid", task="boxclose", device="cpu", steps=4, **overrides)
+
+    straight = make()
+    straight.fit(expert, general, progress=False)
+
+    class Killed(Exception):
+        pass
+
+    update, calls = DiscriminatorFit.update, []
+
+    def dying(self):  # killed during its 25th update: the checkpoint holds update 20
+        calls.append(1)
+        if len(calls) == 25:
+            raise Killed
+        return update(self)
+
+    monkeypatch.setattr(DiscriminatorFit, "update", dying)
+    with pytest.raises(Killed):
+        make().fit(expert, general, checkpoint_dir=tmp_path, progress=False)
+    calls.clear()
+    monkeypatch.setattr(DiscriminatorFit, "update", lambda self: calls.append(1) or update(self))
+    resumed = make()
+    resumed.fit(expert, general, checkpoint_dir=tmp_path, progress=False)
+    assert len(calls) == 10  # updates 21-30 only
+    for key, module in straight.modules().items():
+        for name, value in module.state_dict().items():
+            assert torch.equal(value, resumed.modules()[key].state_dict()[name]), (key, name)
+    assert resumed.selection == straight.selection
+
+    # a trained discriminator (fitted, or loaded with the learner) is not trained again
+    assert resumed.stages_before_policy(expert, general, None) == []
