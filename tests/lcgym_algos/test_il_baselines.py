@@ -117,6 +117,7 @@ def test_ilid_discriminator_stage_resumes_mid_stage_and_is_skipped_once_trained(
     tiny_data, tmp_path, monkeypatch
 ):
     from lcgym_algos.ilid import DiscriminatorFit
+    from lcgym_algos.train_log import TrainLogger
 
     expert, general = tiny_data
     overrides = {**learner_spec("ilid").tiny, "disc_steps": 30, "checkpoint_every": 10}
@@ -125,7 +126,9 @@ def test_ilid_discriminator_stage_resumes_mid_stage_and_is_skipped_once_trained(
         return make_learner("ilid", task="boxclose", device="cpu", steps=4, **overrides)
 
     straight = make()
-    straight.fit(expert, general, progress=False)
+    straight.fit(expert, general, logger=TrainLogger(tmp_path / "log", False), progress=False)
+    rows = (tmp_path / "log" / "discriminator" / "log.csv").read_text().splitlines()
+    assert rows[0] == "step,discriminator_loss,lr,time" and rows[-1].startswith("30,")
 
     class Killed(Exception):
         pass
