@@ -32,7 +32,7 @@ html_theme = "furo"
 html_title = "lcgym"
 myst_enable_extensions = ["dollarmath", "colon_fence"]
 myst_heading_anchors = 3
-# Heading jumps (H3 to H5) come from the generated result pages (bench/critic_report.py).
+# Heading jumps (H3 to H5) come from the generated result pages (studies/critic_report.py).
 # A link to a missing page or file is an error (no `myst.xref_missing` here): dataset cards are
 # linked as their generated site pages, `cards/<name>.md`.
 suppress_warnings = ["myst.header"]

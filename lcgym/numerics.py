@@ -32,7 +32,7 @@ REPRODUCIBLE_ENV = {
 }
 """The reproducible mode's environment: ATen's non-vectorised (``default``) kernels and MKL's
 conditional numerical reproducibility in its most portable branch; with it, oneDNN is
-disabled in the process (:func:`apply_numerics`). Measured by ``bench/numerics.py``."""
+disabled in the process (:func:`apply_numerics`). Measured by ``studies/numerics.py``."""
 
 NUMERICS_VARIABLES = (
     MODE_VARIABLE,

@@ -54,17 +54,23 @@ def test_the_readme_bench_report_commands_work_on_a_fresh_clone(tmp_path, monkey
 
 
 def test_every_timed_readme_command_is_found_by_the_checker():
-    import importlib.util
+    """``studies/readme_commands.py --list``, run as a user runs it: one ``[N s] command`` line
+    per timed README command."""
+    import subprocess
+    import sys
 
-    spec = importlib.util.spec_from_file_location(
-        "readme_commands", README.parent / "bench" / "readme_commands.py"
+    script = README.parent / "studies" / "readme_commands.py"
+    done = subprocess.run(
+        [sys.executable, str(script), "--list", "--readme", str(README)],
+        capture_output=True,
+        text=True,
+        check=True,
     )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    timed = module.timed_commands(README)
-    assert timed[0][0].startswith("lcgym demo")  # the others use its datasets
-    assert any(command.startswith("lcgym train") and "lc-bc" in command for command, _ in timed)
-    assert all(bound > 0 for _, bound in timed)
+    timed = [re.fullmatch(r"\[(\d+) s\] (.+)", line) for line in done.stdout.splitlines()]
+    assert timed and all(timed), done.stdout
+    assert timed[0][2].startswith("lcgym demo")  # the others use its datasets
+    assert any(m[2].startswith("lcgym train") and "lc-bc" in m[2] for m in timed)
+    assert all(int(m[1]) > 0 for m in timed)
 
 
 def test_the_readme_lists_exactly_the_registered_learners():

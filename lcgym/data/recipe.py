@@ -142,7 +142,7 @@ def tiny_recipe(
     random_steps: int = 60,
 ) -> Recipe:
     """A recipe built in seconds: a few expert episodes, noisy-0.05 and random steps (the tests'
-    datasets and quick checks such as ``bench/numerics.py``)."""
+    datasets and quick checks such as ``studies/numerics.py``)."""
     return Recipe(
         task=task,
         seed=seed,

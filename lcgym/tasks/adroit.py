@@ -532,7 +532,7 @@ HAMMER = _register(
     "up a hammer and drives a nail into a board. 46-D observation, 26-D action (normalised "
     "joint-position targets), horizon 200, terminates on success. Expert: the DAPG policy of "
     "hand_dapg (mean action): 100% success over 100 held-out seeds, 39.8 steps per success "
-    "(python bench/adroit_experts.py).",
+    "(python studies/adroit_experts.py).",
     HammerLabeler,
     (
         *(f"hand_qpos_{i}" for i in range(26)),
@@ -552,7 +552,7 @@ RELOCATE = _register(
     "picks up a ball and carries it to a random target. 39-D observation, 30-D action "
     "(normalised joint-position targets), horizon 200, terminates on success. Expert: the "
     "DAPG policy of hand_dapg (mean action): 100% success over 100 held-out seeds, 49.3 steps "
-    "per success (python bench/adroit_experts.py).",
+    "per success (python studies/adroit_experts.py).",
     RelocateLabeler,
     (
         *(f"hand_qpos_{i}" for i in range(30)),

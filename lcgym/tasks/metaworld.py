@@ -19,7 +19,7 @@ Deliberate deviations from the reference generator, each measured or argued in
   of the current episode's (settled) reset, not of the wrapper's first-ever step.
 * **Sweep grab height.** MetaWorld's scripted sweep policy was written for per-step deltas;
   executed as absolute targets it starts sweeping before the gripper has closed on the cube
-  (66/100 successes, ``python bench/expert_success.py --variant scripted --tasks sweep``).
+  (66/100 successes, ``python studies/expert_success.py --variant scripted --tasks sweep``).
   The expert closes the gripper already during the last descent: the script's grab-height
   threshold 0.15 becomes 0.18 (0.17–0.19 all give 100/100; 0.2 closes the gripper at the
   initial pose when the cube starts under the hand). Everything else is the scripted policy.

@@ -147,7 +147,7 @@ class PpoExpert:
     256 → 8, tanh between layers) and ξ ~ N(0, I) drawn from the env's seeded generator
     (``env.unwrapped.np_random``, seeded at every reset), so episodes stay reproducible. The
     policy is sampled because its mean gets stuck at the hole on the CPU simulator: 58% vs
-    89% success over 100 held-out seeds (``python bench/peginsert_expert.py``; the label
+    89% success over 100 held-out seeds (``python studies/peginsert_expert.py``; the label
     generator used the mean).
 
     Args:
@@ -368,7 +368,7 @@ class PegInsertLabeler(TransitionLabeler):
       ‖v_hp‖₁ > ‖v_hp‖₀ − ε; align θ₁ > θ₀ − ε; approach and insert ‖v_hp‖₁ > ‖v_hp‖₀ − ε;
       inserted never. Deviation (as Adroit's rule and BlockPush's expert clause): a step is
       also good when its action is within RMS ``EXPERT_CLOSE`` of π_E(s_t). The progress
-      rules alone label 23% of the expert's own steps bad (``bench/label_checks.py``): while
+      rules alone label 23% of the expert's own steps bad (``studies/label_checks.py``): while
       it pushes at the hole θ does not fall every step, and the peg wiggles on its way in.
     * <M> "close the gripper" in grip; translation on the axes where |v| grew (v_tp in reach
       and grip, v_hp in approach_align, approach and insert), rotation on the axes where |ρ|

@@ -1,13 +1,6 @@
-"""bench/budget.py: the measured wall time per run counts only whole runs."""
+"""lcgym_algos/bench/budget.py: the measured wall time per run counts only whole runs."""
 
-import importlib.util
-from pathlib import Path
-
-SPEC = importlib.util.spec_from_file_location(
-    "budget", Path(__file__).parents[2] / "bench" / "budget.py"
-)
-budget = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(budget)
+from lcgym_algos.bench.budget import run_walls
 
 
 def _record(algo, wall, **fields):
@@ -22,7 +15,7 @@ def test_resumed_runs_and_runs_that_trained_their_critic_are_left_out():
         _record("lc-bc", 400.0, critic={"reused": True}),
         _record("lc-bc", 1500.0, critic={"reused": False}),  # trained its critic in the run
     ]
-    assert budget.run_walls(records) == {
+    assert run_walls(records) == {
         ("sweep", "dt"): [2000.0, 2400.0],
         ("sweep", "lc-bc"): [400.0],
     }

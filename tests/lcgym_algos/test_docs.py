@@ -21,17 +21,12 @@ def test_adding_a_learner_example_registers_fits_and_predicts(tiny_data, monkeyp
 
 
 def test_the_run_times_and_seed_counts_in_the_results_prose_match_the_records():
-    """The pages quote these from ``python bench/record_facts.py``; a new or rerun record that
+    """The pages quote these from ``python studies/record_facts.py``; a new or rerun record that
     changes one fails here until the page is updated."""
-    import importlib.util
+    import lcgym_algos.bench.budget as facts
+    from lcgym_algos.bench.report import load_records
 
     root = DOC.parents[1]
-    spec = importlib.util.spec_from_file_location(
-        "record_facts", root / "bench" / "record_facts.py"
-    )
-    facts = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(facts)
-    from lcgym_algos.bench.report import load_records
 
     records = load_records(root / "docs" / "results" / "bench", "cpu-v2")
     seeds = facts.seeds(records)

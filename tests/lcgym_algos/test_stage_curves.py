@@ -1,15 +1,8 @@
-"""bench/stage_curves.py: per-seed curves of two learners and their paired endpoint Δ."""
-
-import importlib.util
-from pathlib import Path
+"""lcgym_algos/bench/curves.py: per-seed curves of two learners and their paired endpoint Δ."""
 
 import pytest
 
-SPEC = importlib.util.spec_from_file_location(
-    "stage_curves", Path(__file__).parents[2] / "bench" / "stage_curves.py"
-)
-stage_curves = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(stage_curves)
+from lcgym_algos.bench.curves import curves
 
 
 def _record(algo, seed, curve):
@@ -33,9 +26,9 @@ def test_curves_pair_the_seeds_both_learners_have():
         _record("dp", 2, [(1000, 0.3), (2000, 0.9)]),  # no edp seed 2: not paired
         _record("bc", 0, [(500, 0.9)]),  # another learner's steps are not columns
     ]
-    text = stage_curves.curves(records, "sweep", ("edp", "dp"))
+    text = curves(records, "sweep", ("edp", "dp"))
     assert "| seed | learner | 1000 | 2000 | endpoint |" in text
     assert "| 1 | dp | 30 | 90 | 90.0 |" in text
     assert "edp − dp (2 seeds): -25.0 points" in text
     with pytest.raises(ValueError, match="no seed of sweep has records of both edp and cql"):
-        stage_curves.curves(records, "sweep", ("edp", "cql"))
+        curves(records, "sweep", ("edp", "cql"))

@@ -1,6 +1,6 @@
 """Which parts of the label carry the captioner's action gradient?
 
-    python bench/label_gradients.py --task boxclose --root data/minari --protocol cpu-v2 \
+    python studies/label_gradients.py --task boxclose --root data/minari --protocol cpu-v2 \
         --critics runs/critics
 
 ℓ_CE (Eq. ℓ_CE) is the mean token cross-entropy of the label, so it splits exactly into the

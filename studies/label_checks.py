@@ -1,6 +1,6 @@
 """Measurements behind the label generator's rules and documented deviations (docs/labels.md).
 
-    python bench/label_checks.py --episodes 100 [--tasks sweep,boxclose]
+    python studies/label_checks.py --episodes 100 [--tasks sweep,boxclose]
 
 Episodes reset with the held-out evaluation seeds ``EVAL_SEED_OFFSET + i``. For every
 registered task (default) it prints, over the expert's episodes:

@@ -1,13 +1,13 @@
 """Re-run one committed bench record with the current code and compare it field by field.
 
-    python bench/reproduce_record.py docs/results/bench/records/cpu/boxclose/bc/seed0.json \
+    python studies/reproduce_record.py docs/results/bench/records/cpu/boxclose/bc/seed0.json \
         --root data/minari_v0
 
 The run uses the record's task, algorithm, seed and protocol and the datasets under ``--root``
 (the record's dataset ids must be there; the record's file hashes are printed beside the local
 ones, since files written by other library versions may differ in metadata only). A record of
 an older dataset version (e.g. ``-v0``) is re-run against a worktree of a commit of that
-version: ``PYTHONPATH=<worktree> python bench/reproduce_record.py ...``. Prints, per
+version: ``PYTHONPATH=<worktree> python studies/reproduce_record.py ...``. Prints, per
 field, whether the new run equals the record: the per-episode results, the success rate and the
 training history (losses and evaluations at every logged step, wall-clock columns excluded).
 Exit code 0 when episodes, success and history are identical, 1 otherwise. The last line names

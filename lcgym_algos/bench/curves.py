@@ -1,6 +1,5 @@
-"""Two learners' evaluation curves seed by seed, and their paired endpoint difference.
-
-    python bench/stage_curves.py edp dp --task boxclose --protocol cpu-v2 --out docs/results/bench
+"""Two learners' evaluation curves seed by seed, and their paired endpoint difference
+(``studies/stage_curves.py`` prints it).
 
 Says where a staged learner's endpoint sits on its curve (EDP's D_E stage against DP's whole
 run, docs/results/offline_rl.md): one row per seed and learner, success (%) at every
@@ -9,10 +8,7 @@ evaluation, then the endpoint difference method − baseline with its paired-t i
 
 from __future__ import annotations
 
-import argparse
-
-from lcgym.cli import run_command
-from lcgym_algos.bench.report import load_records, paired
+from lcgym_algos.bench.report import paired
 
 
 def curves(records: list[dict], task: str, algos: tuple[str, str]) -> str:
@@ -40,24 +36,3 @@ def curves(records: list[dict], task: str, algos: tuple[str, str]) -> str:
         f"{pair.interval_text()}, {pair.verdict}, p = {pair.p_value:.3f} (paired t, uncorrected)"
     )
     return "\n".join(lines) + "\n"
-
-
-def _report(args: argparse.Namespace) -> int:
-    records = load_records(args.out, args.protocol)
-    print(curves(records, args.task, (args.method, args.baseline)), end="")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("method", help="a learner, e.g. edp")
-    parser.add_argument("baseline", help="the learner it is paired with, e.g. dp")
-    parser.add_argument("--task", required=True)
-    parser.add_argument("--protocol", default="cpu-v2")
-    parser.add_argument("--out", default="docs/results/bench", help="bench folder")
-    parser.set_defaults(func=_report)
-    return run_command(parser, parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,6 +1,6 @@
 """The DAPG experts of Hammer and Relocate over held-out seeds, by both success conventions.
 
-    python bench/adroit_experts.py --episodes 100
+    python studies/adroit_experts.py --episodes 100
 
 Each episode runs the full 200-step horizon without terminating (the raw gymnasium-robotics
 env), acting with the expert's mean action. Reported: the share of episodes with success at

@@ -1,6 +1,6 @@
 """Critic reports: is each critic worth its name? (issue 11; lcgym_algos.critics.report)
 
-    python bench/critic_report.py --task boxclose --root /work/data/minari --protocol cpu \\
+    python studies/critic_report.py --task boxclose --root /work/data/minari --protocol cpu \\
         --kinds reward,classifier critic.holdout=0.1 --write docs/results/x.md
 
 For each critic kind, the critic of the protocol's LC-BC variant (``lc-bc``,

@@ -1,6 +1,6 @@
 """Does a reproducible-numerics mode make a run bit-identical across CPUs, and what does it cost?
 
-    python bench/numerics.py [--root DIR] [--learners bc,dp] [--steps bc=600,dp=120] [--rounds 2]
+    python studies/numerics.py [--root DIR] [--learners bc,dp] [--steps bc=600,dp=120] [--rounds 2]
 
 "Another CPU" is *emulated* on this one by capping the instruction sets the kernels may use:
 ATen's vectorised kernels (``ATEN_CPU_CAPABILITY=avx2`` instead of the native AVX-512), MKL's

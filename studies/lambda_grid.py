@@ -1,6 +1,6 @@
 """λ sensitivity of the language-critique methods: success vs the L_LC weight (paper's grid).
 
-    python bench/lambda_grid.py --tasks boxclose --algos lc-bc --seeds 1 \
+    python studies/lambda_grid.py --tasks boxclose --algos lc-bc --seeds 1 \
         --root data/minari --critics docs/results/bench/critics --write docs/results/lambda.md
 
 ``--expert-fraction F`` runs the grid on a share F of the D_E episodes (the data-scarcity setting,

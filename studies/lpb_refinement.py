@@ -3,9 +3,9 @@ what it does to the actions.
 
     # a bench run's checkpoint (copy it before the run ends: the runner deletes it);
     # --finish trains it on to the run's last update, so the weights are the record's
-    python bench/lpb_refinement.py seed0.ckpt/checkpoint.pt --root data/minari --finish
+    python studies/lpb_refinement.py seed0.ckpt/checkpoint.pt --root data/minari --finish
     # or a saved learner: lcgym train --algo lpb-offline ... --out RUN; RUN/model
-    python bench/lpb_refinement.py RUN/model --root data/minari --episodes 200
+    python studies/lpb_refinement.py RUN/model --root data/minari --episodes 200
 
 Success: the same weights evaluated at each ``--refine-steps`` on the same env seeds (the
 held-out evaluation seeds), with the per-episode paired difference to the plain DP

@@ -6,9 +6,9 @@ use its datasets) in a fresh scratch folder with the repository's ``lcgym`` on `
 wall time is compared with the bound. Prints one row per command and exits 1 when a command
 fails or takes longer than its bound::
 
-    python bench/readme_commands.py                 # all timed commands
-    python bench/readme_commands.py --list          # what would run
-    python bench/readme_commands.py --out docs/results/readme_commands.md
+    python studies/readme_commands.py                 # all timed commands
+    python studies/readme_commands.py --list          # what would run
+    python studies/readme_commands.py --out docs/results/readme_commands.md
 
 The bounds are for this project's two-core machine; measure with the load you state.
 """
@@ -86,9 +86,8 @@ def main() -> int:
             print(rows[-1], flush=True)
             if code:
                 print(f"    {tail}", flush=True)
-    note = (
-        f"`python bench/readme_commands.py` on {time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores"
-    )
+    note = f"`python studies/readme_commands.py` on {time.strftime('%Y-%m-%d')}"
+    note += f", {os.cpu_count()} cores"
     note += f"; meanwhile: {args.load}" if args.load else ""
     table = f"# The README's timed commands, measured\n\n{note}.\n\n"
     table += "| command | bound s | wall s | exit | within |\n|---|---:|---:|---:|---|\n"

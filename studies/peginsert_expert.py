@@ -1,6 +1,6 @@
 """The PegInsert PPO expert on ManiSkill's CPU simulator over held-out seeds.
 
-    python bench/peginsert_expert.py --episodes 100
+    python studies/peginsert_expert.py --episodes 100
 
 Variants, each over the same seeds ``EVAL_SEED_OFFSET + i`` (100 steps, stop at success):
 

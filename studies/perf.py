@@ -1,6 +1,6 @@
 """Performance benchmarks: ratios measured side by side (interleaved rounds) in one run.
 
-    python bench/perf.py --root data/minari [--parts labelling,relabel,critique,loop,dp]
+    python studies/perf.py --root data/minari [--parts labelling,relabel,critique,loop,dp]
 
 Parts:
 * labelling: labelled env steps/s ÷ raw base-env steps/s (same actions, same seeds); goal ≥ 0.8

@@ -1,7 +1,7 @@
 """BlockPush: the oracle over seeded episodes (success, partial success, each order's share
 and success, actions and control steps per episode) and the env's speed, raw and labelled.
 
-    python bench/blockpush_oracle.py --episodes 100
+    python studies/blockpush_oracle.py --episodes 100
 
 Seeds are ``EVAL_SEED_OFFSET + i`` (disjoint from every dataset's seeds). Speed: steps/s of
 the oracle's actions and of uniformly random actions (which cross the workspace and run up

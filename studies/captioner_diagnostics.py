@@ -1,6 +1,6 @@
 """Why does (or doesn't) LC-BC beat BC? Measurements of the captioner μ_φ itself.
 
-    python bench/captioner_diagnostics.py --task boxclose --root data/minari --protocol cpu
+    python studies/captioner_diagnostics.py --task boxclose --root data/minari --protocol cpu
 
 1. held-out NLL: ℓ_CE on a 10% episode split of D_G vs the 90% it was trained on;
 2. reproduction: how often ``generate(s, a)`` has the true <T>, <A> and <M> (parsed back to codes);

@@ -2,7 +2,7 @@
 
     lcgym train --task sweep --algo demodice --protocol cpu-v2 --root data/minari \\
         --out runs/demodice_sweep --episodes 0
-    python bench/demodice_weights.py runs/demodice_sweep/model --root data/minari
+    python studies/demodice_weights.py runs/demodice_sweep/model --root data/minari
 
 The weight of every D_G step is the policy's w = exp((A − max A)/(1 + α)) with A = −cost(s, a)
 + γ ν(s') − ν(s), normalised to mean 1 over all of D_G (the learner normalises per batch; the

@@ -1,7 +1,7 @@
 """Success rate and label statistics of each task's expert over seeded episodes.
 
-    python bench/expert_success.py --episodes 100
-    python bench/expert_success.py --episodes 100 --variant scripted   # unmodified sweep policy
+    python studies/expert_success.py --episodes 100
+    python studies/expert_success.py --episodes 100 --variant scripted   # unmodified sweep policy
 
 Seeds are ``EVAL_SEED_OFFSET + i`` (disjoint from every dataset's seeds).
 """

@@ -1,11 +1,11 @@
 """The measured cost of a protocol's runs, from its records: the budget line of a protocol file.
 
-    python bench/budget.py --protocol cpu-v2 --out docs/results/bench --seeds bc=10,lc-bc=5
+    python studies/budget.py --protocol cpu-v2 --out docs/results/bench --seeds bc=10,lc-bc=5
 
 Per (task, learner): runs, mean wall seconds per run (``record["wall_time_s"]``: training +
 evaluations; runs with a cached critic and not resumed from a checkpoint, since a resumed
 run's wall time is only the part after the resume), plus the critics' training seconds given with
-``--critic-s`` (measured by ``bench/critic_report.py``; once per task and critic). The total
+``--critic-s`` (measured by ``studies/critic_report.py``; once per task and critic). The total
 is the core-hours of the full table at the given seeds per learner (learners not listed:
 ``--default-seeds``), each run on one core.
 """
@@ -13,20 +13,11 @@ is the core-hours of the full table at the given seeds per learner (learners not
 from __future__ import annotations
 
 import argparse
-from collections import defaultdict
 
 import numpy as np
 
+from lcgym_algos.bench.budget import run_walls
 from lcgym_algos.bench.report import load_records
-
-
-def run_walls(records: list[dict]) -> dict[tuple[str, str], list[float]]:
-    """Wall seconds of each whole run per (task, learner): no critic training, no resume."""
-    walls: dict[tuple[str, str], list[float]] = defaultdict(list)
-    for record in records:
-        if (record.get("critic") or {}).get("reused", True) and not record.get("resumed"):
-            walls[record["task"], record["algo"]].append(float(record["wall_time_s"]))
-    return walls
 
 
 def main() -> int:
