@@ -66,9 +66,13 @@ def _register(
     order: int,
     tiny: dict[str, Any],
     tables: tuple[str, ...] = ("il",),
+    *,
+    baseline: str | None = None,
+    rivals: tuple[str, ...] = (),
     **fields: Any,
 ) -> None:
-    family = "BC" if learner_cls is BCLearner else "DP"
+    # BCLearner logs its imitation term as "bc", DPLearner as "dp"
+    family, imitation_loss = ("BC", "bc") if learner_cls is BCLearner else ("DP", "dp")
     register_learner(
         name,
         learner_cls,
@@ -77,15 +81,32 @@ def _register(
         order=order,
         tiny=tiny,
         tables=tables,
+        baseline=baseline,
+        rivals=rivals,
+        imitation_loss=imitation_loss,
     )
 
 
 # display order within a family: plain, the IL baselines, reward, classifier, captioner (the
 # paper's Table 1)
 _register("bc", BCLearner, BCConfig, None, 0, TINY_BC)
-_register("lc-bc-reward", BCLearner, BCConfig, RewardConfig, 4, {**TINY_BC, **TINY_MLP_CRITIC})
 _register(
-    "lc-bc-classifier", BCLearner, BCConfig, ClassifierConfig, 5, {**TINY_BC, **TINY_MLP_CRITIC}
+    "lc-bc-reward",
+    BCLearner,
+    BCConfig,
+    RewardConfig,
+    4,
+    {**TINY_BC, **TINY_MLP_CRITIC},
+    baseline="bc",
+)
+_register(
+    "lc-bc-classifier",
+    BCLearner,
+    BCConfig,
+    ClassifierConfig,
+    5,
+    {**TINY_BC, **TINY_MLP_CRITIC},
+    baseline="bc",
 )
 _register(
     "lc-bc",
@@ -95,6 +116,8 @@ _register(
     6,
     {**TINY_BC, "batch_size": 16, "grad_accum": 1, **TINY_CAPTIONER},
     ("il", "offline-rl"),
+    rivals=("lc-bc-reward", "lc-bc-classifier"),
+    baseline="bc",
     batch_size=16,
     grad_accum=8,
 )
@@ -106,9 +129,16 @@ _register(
     RewardConfig,
     2,
     {**TINY_DP, "lc_weight": 1e-4, "critic.hidden": (32,), "critic.steps": 30},
+    baseline="dp",
 )
 _register(
-    "lc-dp-classifier", DPLearner, DPConfig, ClassifierConfig, 3, {**TINY_DP, **TINY_MLP_CRITIC}
+    "lc-dp-classifier",
+    DPLearner,
+    DPConfig,
+    ClassifierConfig,
+    3,
+    {**TINY_DP, **TINY_MLP_CRITIC},
+    baseline="dp",
 )
 _register(
     "lc-dp",
@@ -118,6 +148,8 @@ _register(
     4,
     {**TINY_DP, "grad_accum": 1, **TINY_CAPTIONER},
     ("il", "offline-rl"),
+    rivals=("lc-dp-reward", "lc-dp-classifier"),
+    baseline="dp",
     batch_size=16,
     grad_accum=16,
 )
@@ -129,6 +161,8 @@ register_learner(
     family="BC",
     order=1,
     tiny={**TINY_BC, "disc_hidden": 16, "lr": 1e-3, "disc_lr": 1e-3},
+    baseline="bc",
+    imitation_loss="nll_expert",
 )
 register_learner(
     "demodice",
@@ -137,6 +171,8 @@ register_learner(
     family="BC",
     order=2,
     tiny={**TINY_BC, "critic_hidden": (32, 32), "lr": 1e-3, "critic_lr": 1e-3},
+    baseline="bc",
+    imitation_loss="loss",
 )
 register_learner(
     "ilid",
@@ -146,6 +182,8 @@ register_learner(
     order=3,
     data=("expert", "general"),
     tiny={**TINY_BC, "disc_hidden": (32,), "disc_steps": 50, "disc_lr": 1e-3},
+    baseline="bc",
+    imitation_loss="bc_expert",
 )
 register_learner(
     "lpb-offline",
@@ -154,6 +192,8 @@ register_learner(
     family="DP",
     order=1,
     tiny={**TINY_DP, "dynamics_hidden": (32,), "refine_steps": 2, "dynamics_lr": 1e-3},
+    baseline="dp",
+    imitation_loss="dp",
 )
 
 # offline RL on label rewards (the paper's Table 3), through d3rlpy (optional extra)
@@ -165,6 +205,8 @@ register_learner(
     family="offline-RL",
     order=1,
     tiny={**TINY_D3RLPY, "n_action_samples": 4, "bc_steps": 100, "lr": 1e-3, "critic_lr": 1e-3},
+    offline_rl_baseline="lc-bc",
+    imitation_loss="actor_loss",  # a tiny run is all BC warm-up
 )
 register_learner(
     "td3+bc",
@@ -173,6 +215,8 @@ register_learner(
     family="offline-RL",
     order=2,
     tiny={**TINY_D3RLPY, "finetune_steps": 10},
+    offline_rl_baseline="lc-bc",
+    imitation_loss="bc_loss",
 )
 register_learner(
     "edp",
@@ -182,6 +226,9 @@ register_learner(
     order=1,
     tiny={**TINY_DP, "critic_hidden": (32,), "finetune_steps": 10, "target_sample_steps": 2},
     tables=("offline-rl",),
+    baseline="dp",
+    offline_rl_baseline="lc-dp",
+    imitation_loss="dp",
 )
 register_learner(
     "dt",
@@ -197,5 +244,9 @@ register_learner(
         "num_heads": 1,
         "lr": 1e-3,
     },
+    offline_rl_baseline="lc-bc",
+    imitation_loss="loss",
 )
-register_prefix(D3RLPY_PREFIX, d3rlpy_learner, family="offline-RL", order=100)
+register_prefix(
+    D3RLPY_PREFIX, d3rlpy_learner, family="offline-RL", order=100, offline_rl_baseline="lc-bc"
+)

@@ -1,4 +1,5 @@
-"""Learners by name, each with its metadata (family, display order, data needs, tiny config).
+"""Learners by name, each with its metadata (family, display order, data needs, tiny config,
+pairings in the results tables, the log key of its imitation term).
 
 Built-in learners register in :mod:`lcgym_algos.learners` (imported with the package);
 third-party packages register through the entry-point group ``lcgym_algos.learners`` (each
@@ -51,6 +52,13 @@ class LearnerSpec:
             normalizer; ``"general"`` here means the learner or its critic trains on D_G).
         tiny: overrides of a tiny config that fits in a test (seconds on one CPU thread).
         tables: the results tables it is a row of, a subset of :data:`TABLES`.
+        baseline: the learner its row is paired against in Table 1 (same seeds): its family's
+            critic-free learner; None for a learner that is itself the reference.
+        rivals: learners it is also paired against in Table 1, method against method (the
+            paper's "language > reward": LC-BC against LC-BC-reward and -classifier).
+        offline_rl_baseline: the LC learner its row is paired against in Table 3; None: none.
+        imitation_loss: the log key of its imitation term, which falls on any data (the
+            shared learner tests watch it; a critique or discriminator term need not fall).
     """
 
     name: str
@@ -61,10 +69,23 @@ class LearnerSpec:
     data: tuple[str, ...]
     tiny: Mapping[str, Any]
     tables: tuple[str, ...] = ("il",)
+    baseline: str | None = None
+    rivals: tuple[str, ...] = ()
+    offline_rl_baseline: str | None = None
+    imitation_loss: str | None = None
+
+    def require(self, field: str) -> Any:
+        """The metadata ``field``; ValueError naming the learner when it declares none."""
+        value = getattr(self, field)
+        if value is None or value == ():
+            raise ValueError(f"learner {self.name!r} declares no {field} in its registration")
+        return value
 
 
 _REGISTRY: dict[str, LearnerSpec] = {}
-_PREFIXES: dict[str, tuple[Callable[[str], tuple[type, Callable[[], Any]]], str, int]] = {}
+_PREFIXES: dict[
+    str, tuple[Callable[[str], tuple[type, Callable[[], Any]]], str, int, str | None]
+] = {}
 
 
 def register_prefix(
@@ -73,12 +94,13 @@ def register_prefix(
     *,
     family: str,
     order: int = 1000,
+    offline_rl_baseline: str | None = None,
 ) -> None:
     """Names ``<prefix>:<rest>`` resolve on first use: ``resolve(rest)`` gives the class and
     preset factory of ``d3rlpy:IQLConfig``-style names. They work wherever a name does
     (:func:`learner_spec`, ``make_learner``, the bench) but are not listed by
     :func:`available_learners` (which lists what is registered)."""
-    _PREFIXES[prefix] = (resolve, family, order)
+    _PREFIXES[prefix] = (resolve, family, order, offline_rl_baseline)
 
 
 def register_learner(
@@ -91,6 +113,10 @@ def register_learner(
     data: tuple[str, ...] | None = None,
     tiny: Mapping[str, Any] | None = None,
     tables: tuple[str, ...] | None = None,
+    baseline: str | None = None,
+    rivals: tuple[str, ...] = (),
+    offline_rl_baseline: str | None = None,
+    imitation_loss: str | None = None,
 ) -> LearnerSpec:
     """Register ``name`` → implementation, preset-config factory and metadata.
 
@@ -99,6 +125,15 @@ def register_learner(
     and ``("il",)`` otherwise.
     """
     spec = make_spec(name, learner_cls, make_config, family, order, data, tiny, tables)
+    spec = dataclasses.replace(
+        spec,
+        baseline=baseline,
+        rivals=tuple(rivals),
+        offline_rl_baseline=offline_rl_baseline,
+        imitation_loss=imitation_loss,
+    )
+    if name == baseline or name == offline_rl_baseline or name in spec.rivals:
+        raise ValueError(f"learner {name!r} is paired against itself")
     _REGISTRY[name] = spec
     return spec
 
@@ -167,13 +202,14 @@ def learner_spec(name: str) -> LearnerSpec:
         return _RESOLVED[name]
     prefix, _, rest = name.partition(":")
     if name not in _REGISTRY and rest and prefix in _PREFIXES:
-        resolve, family, order = _PREFIXES[prefix]
+        resolve, family, order, offline_rl_baseline = _PREFIXES[prefix]
         try:
             learner_cls, make_config = resolve(rest)
         except (ValueError, ImportError) as err:
             raise UnknownLearnerError(f"unknown algorithm {name!r}: {err}") from None
         # by name only: the registered list stays the registry's
-        _RESOLVED[name] = make_spec(name, learner_cls, make_config, family, order)
+        spec = make_spec(name, learner_cls, make_config, family, order)
+        _RESOLVED[name] = dataclasses.replace(spec, offline_rl_baseline=offline_rl_baseline)
         return _RESOLVED[name]
     if name not in _REGISTRY:
         raise UnknownLearnerError(

@@ -27,7 +27,8 @@ from pathlib import Path
 import scipy.stats
 
 from lcgym_algos.bench import load_records, make_jobs, run_local
-from lcgym_algos.bench.report import Paired, family, holm, load_scarcity_records
+from lcgym_algos.bench.report import Paired, holm, load_scarcity_records
+from lcgym_algos.registry import learner_spec
 
 GRID = (1.0, 1e-1, 1e-2, 1e-3, 1e-4)
 
@@ -89,7 +90,7 @@ def paired_baseline(
     base = {(r["task"], r["algo"], r["seed"]): r for r in runs}
     paired = []
     for task, algo, seed in sorted(wanted):
-        record = base.get((task, family(algo), seed))
+        record = base.get((task, learner_spec(algo).require("baseline"), seed))
         if record is not None:
             config = {**record["config"], "lc_weight": 0.0}
             paired.append({**record, "algo": algo, "config": config})

@@ -20,16 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
-from lcgym_algos.registry import TABLES
+from lcgym_algos.registry import TABLES, LearnerSpec
 
 FAMILY_COLORS = {"bc": "tab:blue", "dp": "tab:orange", "offline-rl": "tab:green"}
 """Bar colour per family (others grey)."""
 
 
 def family(algo: str) -> str:
-    """The registry family of ``algo``, lowercase (``"bc"``, ``"dp"``, ``"offline-rl"``, ...:
-    for BC and DP also the name of the family's critic-free learner); unregistered: ``"other"``.
-    """
+    """The registry family of ``algo``, lowercase (``"bc"``, ``"dp"``, ``"offline-rl"``, ...);
+    unregistered: ``"other"``."""
     from lcgym_algos.registry import UnknownLearnerError, family_of
 
     try:
@@ -257,39 +256,38 @@ class Paired:
         return "better" if bounds[0] > 0 else "worse" if bounds[1] < 0 else "undecided"
 
 
-def critic_kind(algo: str) -> str | None:
-    """The critic kind of a registered learner's default config (None: critic-free)."""
-    from lcgym_algos import make_config
+def _spec(algo: str) -> LearnerSpec | None:
+    """The registry entry of ``algo``; None for a learner no longer registered."""
+    from lcgym_algos.registry import UnknownLearnerError, learner_spec
 
-    critic = make_config(algo).critic
-    return None if critic is None else critic.kind
+    try:
+        return learner_spec(algo)
+    except UnknownLearnerError:
+        return None
 
 
 def comparisons(algos: set[str]) -> list[tuple[str, str]]:
-    """(method, baseline) pairs among ``algos``: every learner against the critic-free learner
-    of its family, and each captioner learner against its family's reward and classifier
-    learners (the paper's "language > reward" claim)."""
-    pairs = [(a, family(a)) for a in algos if family(a) in algos and family(a) != a]
-    kinds = {a: critic_kind(a) for a in algos}
-    for algo in algos:
-        if kinds[algo] == "captioner":
-            pairs += [
-                (algo, other)
-                for other in algos
-                if family(other) == family(algo) and kinds[other] in ("reward", "classifier")
-            ]
-    return pairs
+    """(method, baseline) pairs of Table 1 among ``algos``, from the registry: every learner
+    against its ``baseline`` (its family's critic-free learner), then against its ``rivals``
+    (the captioner learners against their family's reward and classifier learners: the
+    paper's "language > reward" claim)."""
+    specs = {a: spec for a in sorted(algos) if (spec := _spec(a)) is not None}
+    pairs = [(a, s.baseline) for a, s in specs.items() if s.baseline in algos]
+    return pairs + [(a, rival) for a, s in specs.items() for rival in s.rivals if rival in algos]
 
 
 def offline_rl_comparisons(algos: set[str]) -> list[tuple[str, str]]:
-    """(method, baseline) pairs of Table 3: each critic-free learner against the paper's LC
-    learner of its kind, LC-DP for the diffusion family (EDP), LC-BC for the others."""
-    pairs = []
-    for algo in sorted(algos):
-        base = "lc-dp" if family(algo) == "dp" else "lc-bc"
-        if critic_kind(algo) is None and base in algos:
-            pairs.append((algo, base))
-    return pairs
+    """(method, baseline) pairs of Table 3: each learner against the LC learner the registry
+    names as its ``offline_rl_baseline`` (LC-DP for the diffusion family's EDP, LC-BC for the
+    others)."""
+    specs = {a: spec for a in sorted(algos) if (spec := _spec(a)) is not None}
+    return [(a, s.offline_rl_baseline) for a, s in specs.items() if s.offline_rl_baseline in algos]
+
+
+def _is_reference(algo: str) -> bool:
+    """``algo`` is paired against no baseline itself (a family's critic-free learner)."""
+    spec = _spec(algo)
+    return spec is None or spec.baseline is None
 
 
 def paired(records: list[dict], pairs: list[tuple[str, str]] | None = None) -> list[Paired]:
@@ -318,7 +316,7 @@ def paired(records: list[dict], pairs: list[tuple[str, str]] | None = None) -> l
     # against the critic-free learners first, then method against method
     return sorted(
         rows,
-        key=lambda r: (r.task, r.baseline != family(r.baseline), order[r.algo], order[r.baseline]),
+        key=lambda r: (r.task, not _is_reference(r.baseline), order[r.algo], order[r.baseline]),
     )
 
 

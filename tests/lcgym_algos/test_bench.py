@@ -338,6 +338,27 @@ def test_table_kinds_follow_the_registry_tables():
     assert "71.6 ± 5.2" in rows["edp"] and "10.0 ± 10.3" in rows["cql"]  # the paper's Table 3
 
 
+def test_table_1_pairs_come_from_the_registry_metadata(monkeypatch):
+    import lcgym_algos.registry as registry
+    from lcgym_algos.bc import BCConfig, BCLearner
+    from lcgym_algos.bench.report import comparisons
+
+    algos = {"bc", "dp", "lc-bc", "lc-bc-reward", "lc-dp", "edp", "cql"}
+    assert sorted(comparisons(algos)) == [
+        ("edp", "dp"),
+        ("lc-bc", "bc"),
+        ("lc-bc", "lc-bc-reward"),
+        ("lc-bc-reward", "bc"),
+        ("lc-dp", "dp"),
+    ]
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    registry.register_learner("my-bc", BCLearner, BCConfig, baseline="lc-bc", rivals=("dp",))
+    assert sorted(comparisons({"my-bc", "lc-bc", "dp", "gone"})) == [
+        ("my-bc", "dp"),
+        ("my-bc", "lc-bc"),
+    ]  # whatever its name; a learner no longer registered is paired with nothing
+
+
 def test_table_3_pairs_each_offline_rl_learner_with_the_lc_learner_of_its_kind():
     from lcgym_algos.bench.report import offline_rl_comparisons, paired
 

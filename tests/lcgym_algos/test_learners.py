@@ -22,17 +22,6 @@ from lcgym_algos.train_log import TrainLogger
 
 ALGOS = available_learners()
 IL_BASELINES = ("dwbc", "demodice", "ilid", "lpb-offline")
-PRIMARY = {
-    "dwbc": "nll_expert",
-    "demodice": "loss",
-    "ilid": "bc_expert",
-    "lpb-offline": "dp",
-    "cql": "actor_loss",  # the tiny run is all BC warm-up
-    "td3+bc": "bc_loss",
-    "dt": "loss",
-    "edp": "dp",
-}
-"""The imitation term each learner logs (L_LC and the discriminators' terms move)."""
 
 
 def tiny(name, **extra):
@@ -60,12 +49,34 @@ def test_the_paper_learners_are_registered_with_metadata():
     assert {learner_spec(n).family for n in IL_BASELINES} == {"BC", "DP"}
 
 
+def test_every_pairing_the_registry_declares_names_a_registered_learner():
+    for spec in learner_specs():
+        assert spec.imitation_loss, f"{spec.name} declares no imitation_loss"
+        named = [spec.baseline, spec.offline_rl_baseline, *spec.rivals]
+        for other in filter(None, named):
+            assert other in ALGOS, f"{spec.name} is paired against unregistered {other!r}"
+        if spec.tables == ("offline-rl",):  # a Table 3 row beside the LC learners
+            assert spec.offline_rl_baseline in ALGOS, spec.name
+
+
+def test_a_learner_without_the_metadata_gets_a_clear_error(monkeypatch):
+    import lcgym_algos.registry as registry
+    from lcgym_algos.bc import BCConfig, BCLearner
+
+    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+    spec = registry.register_learner("plain-bc", BCLearner, BCConfig)
+    with pytest.raises(ValueError, match="'plain-bc' declares no imitation_loss"):
+        spec.require("imitation_loss")
+    with pytest.raises(ValueError, match="'self-bc' is paired against itself"):
+        registry.register_learner("self-bc", BCLearner, BCConfig, baseline="self-bc")
+
+
 @pytest.mark.parametrize("name", ALGOS)
 def test_fit_lowers_the_loss_and_save_load_keeps_predictions(name, tiny_data, tmp_path, outcome):
     expert, general = tiny_data
     learner = tiny(name, steps=80, seed=outcome.seed)
     history = learner.fit(expert, general, progress=False)
-    primary = PRIMARY.get(name, "dp" if "dp" in name else "bc")
+    primary = learner_spec(name).require("imitation_loss")  # L_LC and discriminators may rise
     losses = [row[primary] for row in history]
     drop = (np.mean(losses[-4:]) - np.mean(losses[:4])) / abs(np.mean(losses[:4]))
     outcome.below(drop, 0.0, f"relative change of {primary}, last 4 rows vs first 4")
