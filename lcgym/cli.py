@@ -1,4 +1,4 @@
-"""``lcgym``: one command line for tasks, datasets, learners and benchmarks.
+"""``lcgym``: one command line for tasks, datasets and, through plugins, learners.
 
   lcgym list                                     registered tasks, local datasets
   lcgym build --task boxclose [--scale 0.05]     collect lcgym/<task>/{expert,general}-vN
@@ -7,10 +7,12 @@
   lcgym relabel SRC --components TA --to DST     re-label a dataset into a new id
   lcgym combine SRC SRC ... --to DST             combine datasets of one task (lcgym metadata kept)
   lcgym play --task boxclose --seed 3            roll out the expert (or --model) with critiques
-  lcgym train --task boxclose --algo lc-bc       train a learner (--print-config: show config)
-  lcgym eval --model runs/.../model              evaluate a saved learner
-  lcgym bench run | table | plot | scarcity      the benchmark harness
-  lcgym demo [--data-only]                       the main job on a small default
+
+Learner commands are plugins: a package lists each in the entry-point group ``lcgym.commands``
+(name → a :class:`Command`) and its saved-model reader in ``lcgym.models`` (for ``play
+--model``); ``lcgym_algos`` adds train, eval, bench and demo. This package never imports one:
+it reads the entry points' names and loads a plugin only to run it or to list it in ``--help``
+(one that fails to import is listed as unavailable, and running it says why).
 
 Datasets folder (--root): the flag, else $MINARI_DATASETS_PATH, else Minari's own default
 ~/.minari/datasets, so plain `minari.load_dataset(id)` finds what `lcgym build` wrote.
@@ -25,10 +27,13 @@ import shlex
 import sys
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
-from lcgym.core.task import get_task, list_tasks
+from lcgym.core.task import Task, get_task, list_tasks
+from lcgym.numerics import prepare_numerics
 
 DEFAULT_ROOT = "~/.minari/datasets"
 """Minari's own default datasets folder (``minari.storage.get_dataset_path``), expanded."""
@@ -36,19 +41,10 @@ ROOT_HELP = (
     "Minari datasets folder (default: $MINARI_DATASETS_PATH if set, else ~/.minari/datasets)"
 )
 COMPONENTS = "TAM"
-BENCH_COMMANDS = {
-    "run": "train + evaluate every (task, algo, seed); resumable",
-    "table": "summary table of the records",
-    "plot": "plots of the records",
-    "scarcity": "data-scarcity curve: table and plot",
-}
-"""The subcommands of ``lcgym bench`` (``lcgym_algos.bench.cli`` adds exactly these)."""
-_ALGOS_COMMANDS = {
-    "train": "train a learner on a task's datasets (or --print-config)",
-    "eval": "evaluate a saved learner on held-out episodes",
-    "bench": "benchmark harness: " + " | ".join(BENCH_COMMANDS),
-    "demo": "the main job: small BoxClose datasets, BC vs LC-BC (--data-only: data table)",
-}
+COMMAND_GROUP = "lcgym.commands"
+"""Entry-point group of plugin subcommands: name → :class:`Command`."""
+MODEL_GROUP = "lcgym.models"
+"""Entry-point group of ``play --model`` readers: name → ``(path) -> Policy | None``."""
 BAD_INPUT = (KeyError, ValueError, OSError, ImportError)
 """Exceptions that mean bad input: reported as one line with exit code 2."""
 
@@ -77,6 +73,57 @@ class Parser(argparse.ArgumentParser):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
+
+
+@dataclass(frozen=True)
+class Command:
+    """A subcommand a plugin adds to ``lcgym``: its one-line help, and what adds its arguments
+    and its ``func`` (``args -> exit code``) to its parser."""
+
+    help: str
+    add_arguments: Callable[[argparse.ArgumentParser], None]
+
+
+class Policy(Protocol):
+    """What ``play --model`` rolls out: a saved model a :data:`MODEL_GROUP` reader loaded."""
+
+    task: Task
+    name: str
+
+    def reset(self, seed: int) -> None:
+        """Seed the policy's own randomness for the episode of env seed ``seed``."""
+
+    def act(self, obs: Any) -> Any:
+        """The action for one observation."""
+
+
+def plugin_commands() -> dict[str, EntryPoint]:
+    """The :data:`COMMAND_GROUP` entry points by name, not loaded."""
+    return {entry.name: entry for entry in entry_points(group=COMMAND_GROUP)}
+
+
+def load_model(path: str) -> Policy:
+    """The saved model in ``path``, by the first :data:`MODEL_GROUP` reader (in name order)
+    that reads it (a reader returns None for a folder it did not write)."""
+    tried = []
+    for reader in sorted(entry_points(group=MODEL_GROUP), key=lambda entry: entry.name):
+        try:
+            read = reader.load()
+        except ImportError as err:
+            tried.append(f"{reader.name}: unavailable, {err}")
+            continue
+        policy = read(path)
+        if policy is not None:
+            return policy
+        tried.append(reader.name)
+    if not tried:
+        raise ValueError(
+            f"--model {path}: no model reader installed (entry-point group {MODEL_GROUP!r}; "
+            "lcgym_algos provides one)"
+        )
+    raise ValueError(
+        f"--model {path}: no saved model there that a reader reads ({'; '.join(tried)})"
+    )
 
 
 def task_names() -> str:
@@ -257,21 +304,20 @@ def _cmd_play(args: argparse.Namespace) -> int:
     if args.stride < 1 or not args.fps > 0:
         raise ValueError(f"--stride must be ≥ 1 and --fps > 0, got {args.stride} / {args.fps}")
     act: Callable[[np.ndarray, dict], np.ndarray]
+    reset: Callable[[int], None]
     if args.model:
-        import torch
-
-        from lcgym_algos import load_learner
-
-        torch.set_num_threads(1)
-        learner = load_learner(args.model, device="cpu")
-        if args.task and get_task(args.task).name != learner.task.name:
-            raise ValueError(f"{args.model} is a {learner.task.name} model, not {args.task}")
-        task, who = learner.task, f"{learner.name} ({args.model})"
+        policy = load_model(args.model)
+        if args.task and get_task(args.task).name != policy.task.name:
+            raise ValueError(f"{args.model} is a {policy.task.name} model, not {args.task}")
+        task, who, reset = policy.task, f"{policy.name} ({args.model})", policy.reset
 
         def act(obs: np.ndarray, info: dict) -> np.ndarray:
-            return learner.predict(obs)
+            return policy.act(obs)
     else:
         task, who = get_task(_task_argument(args)), "expert"
+
+        def reset(seed: int) -> None:
+            """The expert is deterministic."""
 
         def act(obs: np.ndarray, info: dict) -> np.ndarray:
             return np.asarray(info["expert_action"])
@@ -281,8 +327,7 @@ def _cmd_play(args: argparse.Namespace) -> int:
     try:
         for episode in range(args.episodes):
             seed = args.seed + episode
-            if args.model:
-                torch.manual_seed(seed)
+            reset(seed)
             obs, info = env.reset(seed=seed)
             print(f"{task.title} episode {episode} (seed {seed}), actions by {who}")
             print(f"{'t':>3}  {'action':<{8 * task.act_dim}} {'<A>':<4}  critique")
@@ -345,30 +390,29 @@ def write_gif(frames: list[Any], path: str, fps: float) -> None:
     tmp.replace(target)
 
 
-def _algos_parser(sub: argparse._SubParsersAction, name: str) -> None:
-    """Add a learner-side subcommand (its module is imported only when it is the one run)."""
-    p = sub.add_parser(name, help=_ALGOS_COMMANDS[name], description=_ALGOS_COMMANDS[name])
-    if name == "train":
-        from lcgym_algos.cli import add_train_arguments
-
-        add_train_arguments(p)
-    elif name == "eval":
-        from lcgym_algos.cli import add_eval_arguments
-
-        add_eval_arguments(p)
-    elif name == "bench":
-        from lcgym_algos.bench.cli import add_bench_commands
-
-        add_bench_commands(p)
-    else:
-        from lcgym_algos.demo import add_demo_arguments
-
-        add_demo_arguments(p)
+def _add_plugin(
+    parser: argparse.ArgumentParser, sub: argparse._SubParsersAction, entry: EntryPoint, run: bool
+) -> None:
+    """The plugin subcommand of ``entry``, loaded (its package is imported). One that fails to
+    import is listed as unavailable, and exits with code 2 saying why when ``run``."""
+    name = entry.name
+    try:
+        command = entry.load()
+    except ImportError as err:
+        if run:
+            parser.exit(2, f"{parser.prog}: error: {name} is unavailable: {entry.value} ({err})\n")
+        sub.add_parser(name, help=f"unavailable ({err})", add_help=False)
+        return
+    if not isinstance(command, Command):
+        raise TypeError(f"entry point {name} = {entry.value} is not an lcgym.cli.Command")
+    p = sub.add_parser(name, help=command.help, description=command.help)
+    command.add_arguments(p)
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
-    """The ``lcgym`` parser; ``command`` names the subcommand that needs its full arguments
-    (the learner-side ones import torch, so the others get a placeholder)."""
+    """The ``lcgym`` parser; ``command`` names the subcommand that is run. Plugins are loaded
+    for it, and all of them without one (the listing of ``--help``); otherwise a plugin
+    subcommand is a placeholder, so that a core command imports no plugin."""
     parser = Parser(prog="lcgym", description=f"{__doc__}\nTasks: {task_names()}.")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -422,7 +466,11 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument(
         "--task", help=f"task of the expert: {task_names()} (default with --model: the model's)"
     )
-    p.add_argument("--model", help="folder written by Learner.save (default: the expert)")
+    p.add_argument(
+        "--model",
+        help="saved model folder, read by an installed plugin (lcgym_algos: Learner.save's); "
+        "default: the expert",
+    )
     p.add_argument("--seed", type=int, default=0, help="env seed of the first episode")
     p.add_argument("--episodes", type=int, default=1, help="episodes (seeds seed, seed+1, ...)")
     p.add_argument("--record", help="also write the rendered rollout with its critiques as a GIF")
@@ -430,11 +478,16 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--stride", type=int, default=1, help="record every this many steps")
     p.set_defaults(func=_cmd_play)
 
-    for name, text in _ALGOS_COMMANDS.items():
-        if name == command:
-            _algos_parser(sub, name)
+    for name, entry in plugin_commands().items():
+        if name in sub.choices:
+            print(
+                f"lcgym: warning: plugin {entry.value} ignored: {name!r} is built in",
+                file=sys.stderr,
+            )
+        elif command is None or name == command:
+            _add_plugin(parser, sub, entry, run=name == command)
         else:
-            sub.add_parser(name, help=text, add_help=False)
+            sub.add_parser(name, add_help=False)
     return parser
 
 
@@ -442,10 +495,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``lcgym``; bad input (unknown task, existing dataset, bad recipe) exits with code 2."""
     argv = list(sys.argv[1:] if argv is None else argv)
     command = next((a for a in argv if not a.startswith("-")), None)
-    if command in ("train", "bench"):
-        from lcgym.numerics import prepare_numerics
-
-        prepare_numerics(argv)  # --numerics reproducible: its environment before torch loads
+    prepare_numerics(argv)  # --numerics reproducible: its environment before a plugin loads torch
     parser = build_parser(command)
     args = parse_args(parser, argv)
     args.argv = argv

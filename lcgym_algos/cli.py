@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from lcgym.cli import (
+    Command,
     Parser,
     add_root_argument,
     check_at_least,
@@ -235,6 +236,42 @@ def evaluate_model(args: argparse.Namespace) -> int:
     }
     print(json.dumps(summary))
     return 0
+
+
+TRAIN = Command("train a learner on a task's datasets (or --print-config)", add_train_arguments)
+"""``lcgym train``, a plugin command (entry point ``lcgym.commands``: ``train``)."""
+EVAL = Command("evaluate a saved learner on held-out episodes", add_eval_arguments)
+"""``lcgym eval``, a plugin command (entry point ``lcgym.commands``: ``eval``)."""
+
+
+class LearnerPolicy:
+    """A saved learner as ``lcgym play --model`` rolls it out (:class:`lcgym.cli.Policy`)."""
+
+    def __init__(self, path: str) -> None:
+        import torch
+
+        from lcgym_algos import load_learner
+
+        torch.set_num_threads(1)
+        self.learner = load_learner(path, device="cpu")
+        self.task, self.name = self.learner.task, self.learner.name
+
+    def reset(self, seed: int) -> None:
+        """Seed torch per episode: a diffusion policy samples its actions."""
+        import torch
+
+        torch.manual_seed(seed)
+
+    def act(self, obs: Any) -> Any:
+        return self.learner.predict(obs)
+
+
+def read_model(path: str) -> LearnerPolicy | None:
+    """The ``lcgym.models`` reader: the learner saved in ``path``; None for a folder that
+    :meth:`Learner.save` did not write (no ``config.json``), which another reader may read."""
+    if not (Path(path) / "config.json").exists():
+        return None
+    return LearnerPolicy(path)
 
 
 def _alias(prog: str, add: Any, argv: Sequence[str] | None) -> int:

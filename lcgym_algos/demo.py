@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from lcgym.cli import Parser, add_root_argument, parse_args, run_command, show_progress
+from lcgym.cli import Command, Parser, add_root_argument, parse_args, run_command, show_progress
 
 DEMO = {
     "bc": {"steps": 1000},
@@ -228,6 +228,13 @@ def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
     parser.set_defaults(func=run_demo)
+
+
+DEMO_COMMAND = Command(
+    "the main job: small BoxClose datasets, BC vs LC-BC (--data-only: data table)",
+    add_demo_arguments,
+)
+"""``lcgym demo``, a plugin command (entry point ``lcgym.commands``: ``demo``)."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:

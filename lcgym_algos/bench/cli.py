@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from lcgym.cli import (
-    BENCH_COMMANDS,
+    Command,
     Parser,
     add_root_argument,
     check_at_least,
@@ -31,6 +31,13 @@ from lcgym.cli import (
 from lcgym_algos.cli import add_numerics_argument
 from lcgym_algos.registry import TABLES
 
+BENCH_COMMANDS = {
+    "run": "train + evaluate every (task, algo, seed); resumable",
+    "table": "summary table of the records",
+    "plot": "plots of the records",
+    "scarcity": "data-scarcity curve: table and plot",
+}
+"""The subcommands of ``lcgym bench`` (:func:`add_bench_commands` adds exactly these)."""
 TABLE_TITLES = {"il": "the paper's Table 1", "offline-rl": "the paper's Table 3"}
 """How ``--kind`` help names each table of :data:`lcgym_algos.registry.TABLES`."""
 
@@ -264,7 +271,7 @@ def _scarcity(args: argparse.Namespace) -> int:
 
 
 def add_bench_commands(parser: argparse.ArgumentParser) -> None:
-    """The subcommands of ``lcgym bench`` / ``lcgym-bench``: :data:`lcgym.cli.BENCH_COMMANDS`."""
+    """The subcommands of ``lcgym bench`` / ``lcgym-bench``: :data:`BENCH_COMMANDS`."""
     from lcgym_algos.bench.runner import packaged_protocols
 
     protocols = packaged_protocols()
@@ -325,6 +332,10 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
         if name != "table":
             p.add_argument("--dest", default="docs/results", help="folder for the plots")
         p.set_defaults(func=func)
+
+
+BENCH = Command("benchmark harness: " + " | ".join(BENCH_COMMANDS), add_bench_commands)
+"""``lcgym bench``, a plugin command (entry point ``lcgym.commands``: ``bench``)."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:

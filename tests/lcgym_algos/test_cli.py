@@ -389,8 +389,8 @@ def test_help_texts_list_every_registered_task_protocol_and_table_kind(monkeypat
     subcommand or table kind shows up without editing a help string."""
     from pathlib import Path
 
-    from lcgym.cli import BENCH_COMMANDS
     from lcgym.core.task import list_tasks
+    from lcgym_algos.bench.cli import BENCH_COMMANDS
     from lcgym_algos.bench.report import KINDS
     from lcgym_algos.bench.runner import packaged_protocols
 
