@@ -364,7 +364,6 @@ register_critic(
     scores=_scores,
     held_out_extra=_held_out_extra,
     loss_tokens=_loss_tokens,
-    language=True,
 )
 
 

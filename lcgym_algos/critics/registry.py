@@ -61,9 +61,6 @@ class CriticSpec:
         held_out_extra: optional extra held-out metrics (:data:`HeldOutExtraFn`), e.g. the
             captioner's generated-text accuracy.
         loss_tokens: optional ℓ → nats factor (:data:`LossTokensFn`).
-        language: ℓ scores the critique text itself (the captioner). The bench compares each
-            learner of a language critic with the same family's learners of the other critics
-            (the paper's "language > reward / classifier").
     """
 
     kind: str
@@ -72,7 +69,6 @@ class CriticSpec:
     scores: ScoresFn
     held_out_extra: HeldOutExtraFn | None = None
     loss_tokens: LossTokensFn | None = None
-    language: bool = False
 
 
 _REGISTRY: dict[str, CriticSpec] = {}
@@ -86,7 +82,6 @@ def register_critic(
     scores: ScoresFn,
     held_out_extra: HeldOutExtraFn | None = None,
     loss_tokens: LossTokensFn | None = None,
-    language: bool = False,
 ) -> CriticSpec:
     """Register critic ``kind``: its config class, builder and report hooks."""
     if config_cls.kind != kind:
@@ -94,7 +89,7 @@ def register_critic(
             f"critic kind {kind!r}: {config_cls.__name__}.kind is {config_cls.kind!r}; "
             "they must match"
         )
-    spec = CriticSpec(kind, config_cls, build, scores, held_out_extra, loss_tokens, language)
+    spec = CriticSpec(kind, config_cls, build, scores, held_out_extra, loss_tokens)
     _REGISTRY[kind] = spec
     return spec
 

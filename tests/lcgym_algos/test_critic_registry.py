@@ -101,7 +101,13 @@ def toy(monkeypatch):
         loss_tokens=lambda targets: torch.full((len(targets["good"]),), 2.0),
     )
     register_learner(
-        "lc-bc-toy", BCLearner, lambda: LCBCConfig(critic=ToyConfig()), family="BC", order=7
+        "lc-bc-toy",
+        BCLearner,
+        lambda: LCBCConfig(critic=ToyConfig()),
+        family="BC",
+        order=7,
+        baseline="bc",
+        imitation_loss="bc",
     )
 
 
@@ -157,10 +163,9 @@ def test_a_task_without_an_action_oracle_reports_the_distance_one(tiny_data, toy
     assert row["oracle_agreement"] == pytest.approx(row["worse_share"])
 
 
-def test_the_bench_pairs_language_critics_with_the_other_critics_by_metadata(toy):
-    assert critic_spec("captioner").language and not critic_spec("toy").language
+def test_the_bench_pairs_a_new_critics_learner_by_its_registered_baseline(toy):
     pairs = set(comparisons({"bc", "lc-bc", "lc-bc-reward", "lc-bc-toy", "dp", "lc-dp-reward"}))
-    assert {("lc-bc", "lc-bc-reward"), ("lc-bc", "lc-bc-toy"), ("lc-bc-toy", "bc")} <= pairs
+    assert {("lc-bc", "lc-bc-reward"), ("lc-bc-toy", "bc")} <= pairs
     assert ("lc-bc", "lc-dp-reward") not in pairs and ("lc-bc-toy", "lc-bc") not in pairs
 
 
