@@ -503,4 +503,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # run as ``python -m lcgym.cli``: hand over to the imported module, whose ``Command`` is
+    # the class the plugins (``from lcgym.cli import Command``) instantiate
+    from lcgym.cli import main as module_main
+
+    raise SystemExit(module_main())
