@@ -8,6 +8,10 @@
     obs, reward, terminated, truncated, info = env.step(info["expert_action"])
     info["critique"]  # "You should fetch the lid. Also, the action is good for the state. Yet, ..."
 
+A new task is a ``Task`` (env factory, expert, ``TransitionLabeler``, ``LabelSchema`` of
+``Stage`` / ``Guidance`` / ``PhraseSlot`` heads, optional ``ActionOracle``) passed to
+``register_task``; docs/tutorials/new_task.md walks through one.
+
 Rendering on a server: with no display (``$DISPLAY`` unset) and no ``$MUJOCO_GL`` set before
 ``import lcgym``, lcgym sets ``MUJOCO_GL=egl`` (headless OpenGL through Mesa or a GPU driver),
 so ``env.render()`` works without a window system; set ``MUJOCO_GL`` yourself (``glfw``,
@@ -31,15 +35,26 @@ headless_gl_default()
 
 from lcgym import tasks  # noqa: E402  (after the GL default: MuJoCo reads it on import)
 from lcgym.core import (  # noqa: E402
+    ActionOracle,
+    AxisSlot,
     Critique,
+    Expert,
+    Guidance,
+    Head,
     InvalidActionError,
+    Labeler,
+    LabelSchema,
     LanguageLabelWrapper,
+    PhraseSlot,
+    Stage,
     Task,
     Transition,
+    TransitionLabeler,
     UnknownTaskError,
     get_task,
     list_tasks,
     make_labelled_env,
+    register_task,
 )
 
 __version__ = "0.1.0"
@@ -62,16 +77,27 @@ def __dir__() -> list[str]:
 
 
 __all__ = [
+    "ActionOracle",
+    "AxisSlot",
     "Critique",
+    "Expert",
+    "Guidance",
+    "Head",
     "InvalidActionError",
+    "LabelSchema",
+    "Labeler",
     "LanguageLabelWrapper",
+    "PhraseSlot",
+    "Stage",
     "Task",
     "Transition",
+    "TransitionLabeler",
     "UnknownTaskError",
     "__version__",
     "get_task",
     "headless_gl_default",
     "list_tasks",
     "make_labelled_env",
+    "register_task",
     "tasks",
 ]

@@ -37,6 +37,17 @@ REWARDS = ("label", "env")
 """``label``: the label reward of each transition; ``env``: the env's reward."""
 
 
+__all__ = [
+    "D3rlpyConfig",
+    "D3rlpyLearner",
+    "d3rlpy_learner",
+    "import_d3rlpy",
+    "make_d3rlpy_config",
+    "mdp_arrays",
+    "to_mdp_dataset",
+]
+
+
 def import_d3rlpy() -> Any:
     """``import d3rlpy`` (MissingDependencyError naming the extra if absent), without the
     notice its top-level ``import gym`` prints to stderr (lcgym uses gymnasium only)."""

@@ -130,6 +130,7 @@ def evaluate(
 
 
 def success_rate(records: list[EpisodeRecord]) -> float:
+    """Share of successful episodes (NaN for none)."""
     return float(np.mean([r.success for r in records])) if records else float("nan")
 
 
