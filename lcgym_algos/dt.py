@@ -48,7 +48,7 @@ class DTConfig(D3rlpyConfig):
         lr: learning rate ("Policy Learning Rate").
         target_return: R̂_0 of rollouts: ``"expert-mean"`` / ``"expert-max"`` of the D_E
             episodes' label returns, or a number ("Target Return", on lcgym's reward scale).
-        return_scale: R̂ is divided by this; 0 = the largest |label return| of a D_G episode.
+        return_scale: R̂ is divided by this; 0 = the largest absolute label return of a D_G episode.
         context_size: steps per window (K).
         max_timestep: size of the timestep embedding (longer episodes reuse the last).
         num_layers: transformer blocks.
