@@ -6,6 +6,7 @@
   lcgym show lcgym/boxclose/general-v1           summarise a dataset
   lcgym relabel SRC --components TA --to DST     re-label a dataset into a new id
   lcgym combine SRC SRC ... --to DST             combine datasets of one task (lcgym metadata kept)
+  lcgym pseudo-expert SRC --n 5 [--to DST]       runs of ≥ N good <A> of a D_G as a new dataset
   lcgym play --task boxclose --seed 3            roll out the expert (or --model) with critiques
 
 Learner commands are plugins: a package lists each in the entry-point group ``lcgym.commands``
@@ -288,6 +289,19 @@ def _cmd_combine(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_pseudo_expert(args: argparse.Namespace) -> int:
+    from lcgym.data.pseudo_expert import pseudo_expert_dataset, render_partition_card
+
+    target, block = pseudo_expert_dataset(args.dataset, args.n, args.to, root=args.root)
+    card = render_partition_card(block, target)
+    if args.card:
+        Path(args.card).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.card).write_text(card)
+    print(card)
+    print(f"wrote {target}")
+    return 0
+
+
 def _format_action(action: Sequence[float]) -> str:
     return "[" + " ".join(f"{float(a):+.2f}" for a in action) + "]"
 
@@ -461,6 +475,21 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--to", required=True, help="new dataset id, e.g. lcgym/sweep/combined-v1")
     add_root_argument(p)
     p.set_defaults(func=_cmd_combine)
+
+    p = sub.add_parser(
+        "pseudo-expert",
+        help="pseudo-expert partition of a labelled D_G: its runs of ≥ N consecutive good <A>",
+    )
+    p.add_argument("dataset", help="source dataset, e.g. lcgym/boxclose/general-v1")
+    p.add_argument("--n", type=int, required=True, help="least run length N (≥ 1), e.g. 5")
+    p.add_argument(
+        "--to",
+        help="new dataset id (default: 'general' in the source's name becomes "
+        "'pseudo-expert-n<N>', e.g. lcgym/boxclose/pseudo-expert-n5-v1)",
+    )
+    p.add_argument("--card", help="also write the partition's card (Markdown) to this path")
+    add_root_argument(p)
+    p.set_defaults(func=_cmd_pseudo_expert)
 
     p = sub.add_parser("play", help="roll out the expert or a saved model, print each critique")
     p.add_argument(

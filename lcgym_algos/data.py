@@ -139,14 +139,18 @@ def episode_fraction(data: TransitionData, fraction: float, seed: int) -> Transi
 
 
 def load_task_data(
-    task: str | Task, kind: str = "general", root: str | Path | None = None
+    task: str | Task,
+    kind: str = "general",
+    root: str | Path | None = None,
+    dataset_id: str | None = None,
 ) -> TransitionData:
-    """Load ``lcgym/<task>/<kind>-vN`` (the task's current dataset version) into tensors."""
+    """Load ``lcgym/<task>/<kind>-vN`` (the task's current dataset version) into tensors;
+    ``dataset_id``: another dataset of the task instead (e.g. a pseudo-expert partition)."""
     from lcgym.data.collection import datasets_root
     from lcgym.data.verify import read_episodes
 
     spec = get_task(task)
-    dataset_id = spec.dataset_id(kind)
+    dataset_id = dataset_id or spec.dataset_id(kind)
     base = datasets_root(root)
     if not (base / dataset_id).exists():
         raise FileNotFoundError(

@@ -22,9 +22,10 @@ ENTRY_POINT_GROUP = "lcgym_algos.learners"
 FAMILIES = ("BC", "DP", "offline-RL", "IL baseline")
 """Learner families, in table order (results are ranked within a family)."""
 
-TABLES = ("il", "offline-rl")
+TABLES = ("il", "offline-rl", "mixed")
 """The paper's results tables a learner appears in: ``il`` (Table 1, imitation from suboptimal
-demonstrations) and ``offline-rl`` (Table 3, offline RL on label rewards, beside LC-BC / LC-DP)."""
+demonstrations), ``offline-rl`` (Table 3, offline RL on label rewards, beside LC-BC / LC-DP) and
+``mixed`` (Table 4, Table 1's learners with a pseudo-expert D_E taken from D_G)."""
 
 DATA_KINDS = ("expert", "general", "dataset")
 """What a learner trains on: D_E batches, D_G batches, or the whole dataset (D_G with next_obs,
@@ -122,7 +123,7 @@ def register_learner(
 
     ``data`` defaults to the class's ``data_needs`` plus ``"general"`` when the preset has a
     critic (critics train on D_G); ``tables`` to ``("offline-rl",)`` for the offline-RL family
-    and ``("il",)`` otherwise.
+    and ``("il", "mixed")`` otherwise.
     """
     spec = make_spec(name, learner_cls, make_config, family, order, data, tiny, tables)
     spec = dataclasses.replace(
@@ -160,7 +161,7 @@ def make_spec(
     if unknown:
         raise ValueError(f"unknown data kinds {sorted(unknown)}; known: {', '.join(DATA_KINDS)}")
     if tables is None:
-        tables = ("offline-rl",) if family == "offline-RL" else ("il",)
+        tables = ("offline-rl",) if family == "offline-RL" else ("il", "mixed")
     if set(tables) - set(TABLES):
         raise ValueError(f"unknown tables {sorted(set(tables) - set(TABLES))}; known: {TABLES}")
     return LearnerSpec(

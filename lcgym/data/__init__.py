@@ -1,4 +1,5 @@
-"""Behaviours, collection to Minari, dataset recipes, cards and loading helpers."""
+"""Behaviours, collection to Minari, dataset recipes, cards, loading helpers and derived
+datasets (relabelled, pseudo-expert partitions)."""
 
 from lcgym.data.behaviours import Behaviour
 from lcgym.data.card import LabelStats, render_card
@@ -18,6 +19,13 @@ from lcgym.data.episodes import (
     load_episodes,
     to_arrays,
 )
+from lcgym.data.pseudo_expert import (
+    PartitionStats,
+    positive_runs,
+    pseudo_expert_dataset,
+    pseudo_expert_id,
+    pseudo_expert_partition,
+)
 from lcgym.data.recipe import MixtureEntry, Recipe, load_recipe, tiny_recipe
 from lcgym.data.relabel import relabel_dataset
 
@@ -29,6 +37,7 @@ __all__ = [
     "LabelStats",
     "MissingLabelsError",
     "MixtureEntry",
+    "PartitionStats",
     "Recipe",
     "build",
     "collect",
@@ -36,6 +45,10 @@ __all__ = [
     "datasets_root",
     "load_episodes",
     "load_recipe",
+    "positive_runs",
+    "pseudo_expert_dataset",
+    "pseudo_expert_id",
+    "pseudo_expert_partition",
     "relabel_dataset",
     "render_card",
     "tiny_recipe",

@@ -4,6 +4,8 @@ lcgym bench run --tasks boxclose,sweep --algos bc,lc-bc --num-seeds 5 --protocol
 lcgym bench table --protocol cpu --format md
 lcgym bench plot --protocol cpu --dest docs/results
 lcgym bench run --tasks boxclose --algos bc,lc-bc --expert-fractions 0.05,0.1,0.25,0.5 ...
+lcgym bench run --tasks boxclose,sweep --pseudo-expert 2,3,5,10 ...  # D_E from D_G (Table 4)
+lcgym bench table --kind mixed --protocol cpu-v2 --out runs/bench
 lcgym bench run --tasks boxclose,sweep --num-seeds 5 --dry-run   # what is left, in core-hours
 lcgym bench run --tasks boxclose --algos bc --numerics reproducible  # same bits on any x86-64
 lcgym bench run --tasks boxclose --algos edp --seed-list 2 --out runs/ablation alpha=0
@@ -38,7 +40,11 @@ BENCH_COMMANDS = {
     "scarcity": "data-scarcity curve: table and plot",
 }
 """The subcommands of ``lcgym bench`` (:func:`add_bench_commands` adds exactly these)."""
-TABLE_TITLES = {"il": "the paper's Table 1", "offline-rl": "the paper's Table 3"}
+TABLE_TITLES = {
+    "il": "the paper's Table 1",
+    "offline-rl": "the paper's Table 3",
+    "mixed": "the paper's Table 4 (runs of --pseudo-expert N)",
+}
 """How ``--kind`` help names each table of :data:`lcgym_algos.registry.TABLES`."""
 
 if TYPE_CHECKING:
@@ -70,6 +76,15 @@ def _fractions(text: str) -> list[float]:
         raise ValueError(f"--expert-fractions: not a comma list of numbers: {text!r}") from None
 
 
+def _pseudo_experts(text: str | None) -> list[int]:
+    if text is None:
+        return []
+    try:
+        return [int(x) for x in _names(text, [], "pseudo-expert")]
+    except ValueError:
+        raise ValueError(f"--pseudo-expert: not a comma list of whole numbers: {text!r}") from None
+
+
 def _seeds(args: argparse.Namespace) -> list[int]:
     """``--seed-list 2,4`` if given, else ``0 .. --num-seeds - 1``."""
     if args.seed_list is None:
@@ -88,7 +103,13 @@ def _seeds(args: argparse.Namespace) -> list[int]:
 def _run(args: argparse.Namespace) -> int:
     from lcgym.core.task import list_tasks
     from lcgym_algos import available_learners
-    from lcgym_algos.bench.runner import ensure_datasets, load_protocol, make_jobs, run_local
+    from lcgym_algos.bench.runner import (
+        ensure_datasets,
+        ensure_pseudo_expert,
+        load_protocol,
+        make_jobs,
+        run_local,
+    )
     from lcgym_algos.cli import parse_overrides, use_numerics
 
     seeds = _seeds(args)
@@ -108,6 +129,7 @@ def _run(args: argparse.Namespace) -> int:
         extra,
         critics=args.critics,
         expert_fractions=_fractions(args.expert_fractions),
+        pseudo_experts=_pseudo_experts(args.pseudo_expert),
     )
     if args.dry_run:
         print(_plan(jobs, protocol), end="")
@@ -117,6 +139,8 @@ def _run(args: argparse.Namespace) -> int:
         return code
     for task in tasks:
         ensure_datasets(task, protocol.dataset_scale, args.root)
+        for n in sorted({job.pseudo_expert for job in jobs if job.task == task} - {0}):
+            ensure_pseudo_expert(task, n, args.root)  # once, before the runs share it
     print(f"{len(jobs)} runs to do under protocol {protocol.name!r}", flush=True)
     if args.executor == "ray":
         from lcgym_algos.bench.runner import run_ray
@@ -130,7 +154,10 @@ def _run(args: argparse.Namespace) -> int:
 def _plan(jobs: Sequence[Job], protocol: Protocol) -> str:
     """The runs still to do per (task, learner, D_E share) and their core-hours from the
     protocol's ``[budget]`` (critic training not counted: it is cached across runs)."""
-    groups = Counter((job.task, job.algo, job.expert_fraction) for job in jobs)
+    groups = Counter(
+        (job.task, job.algo, f"N={job.pseudo_expert}" if job.pseudo_expert else job.expert_fraction)
+        for job in jobs
+    )
     lines = [
         f"{len(jobs)} runs to do under protocol {protocol.name!r}",
         "| task | learner | D_E share | runs | s / run | core-h |",
@@ -145,7 +172,8 @@ def _plan(jobs: Sequence[Job], protocol: Protocol) -> str:
         else:
             total += runs * seconds / 3600
             cost, hours = f"{seconds:.0f}", f"{runs * seconds / 3600:.2f}"
-        lines.append(f"| {task} | {algo} | {fraction:g} | {runs} | {cost} | {hours} |")
+        share = fraction if isinstance(fraction, str) else f"{fraction:g}"
+        lines.append(f"| {task} | {algo} | {share} | {runs} | {cost} | {hours} |")
     lines.append(f"total: {total:.2f} core-hours, critics not counted (trained once per task)")
     if unknown:
         lines.append(f"no [budget] entry, not counted: {', '.join(sorted(unknown))}")
@@ -164,6 +192,8 @@ def _table(args: argparse.Namespace) -> int:
         summarise,
     )
 
+    if args.kind == "mixed":
+        return _mixed_table(args)
     records = select_kind(load_records(args.out, args.protocol), args.kind)
     if not records:
         raise ValueError(
@@ -188,6 +218,28 @@ def _table(args: argparse.Namespace) -> int:
         option = "" if args.kind == "all" else f" --kind {args.kind}"
         command = f"table --protocol {args.protocol} --out {args.out}{option} --write {args.write}"
         _write_page(args.write, title, command, text, args.protocol)
+    _superseded_note(args.protocol)
+    print(text, end="")
+    return 0
+
+
+def _mixed_table(args: argparse.Namespace) -> int:
+    """``table --kind mixed``: the runs of ``run --pseudo-expert N`` beside the paper's Table 4."""
+    from lcgym_algos.bench.report import load_mixed_records, mixed_table, provenance, select_kind
+
+    if args.format != "md":
+        raise ValueError(f"--kind mixed renders Markdown only, not --format {args.format}")
+    records = select_kind(load_mixed_records(args.out, args.protocol), "mixed")
+    if not records:
+        raise ValueError(
+            f"no pseudo-expert records of protocol {args.protocol!r} under {args.out} "
+            "(run `lcgym bench run --pseudo-expert 2,3,5,10` first)"
+        )
+    text = mixed_table(records) + "\n" + provenance(records)
+    if args.write:
+        command = f"table --protocol {args.protocol} --out {args.out} --kind mixed"
+        title = f"Mixed-quality data (pseudo-expert D_E), protocol `{args.protocol}`"
+        _write_page(args.write, title, f"{command} --write {args.write}", text, args.protocol)
     _superseded_note(args.protocol)
     print(text, end="")
     return 0
@@ -303,6 +355,11 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
         "--expert-fractions",
         default="1",
         help="shares of the D_E episodes, e.g. 0.05,0.1,0.25,0.5,1 (data-scarcity curve)",
+    )
+    p.add_argument(
+        "--pseudo-expert",
+        help="comma list of N, e.g. 2,3,5,10: D_E is the pseudo-expert partition of N of D_G "
+        "(runs of ≥ N good <A>; the paper's Table 4), built under --root if missing",
     )
     p.add_argument(
         "--dry-run",

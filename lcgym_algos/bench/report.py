@@ -11,12 +11,14 @@ A cell whose runs used a critic that misses the critic gate (its report's
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tomllib
 from collections import defaultdict
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -184,7 +186,60 @@ def plot_scarcity(records: list[dict], out_dir: str | Path) -> Path:
     return path
 
 
-def paper_results() -> dict[str, dict[str, list[float]]]:
+def load_mixed_records(out: str | Path, protocol: str) -> list[dict]:
+    """The pseudo-expert runs of a protocol (``<algo>/pseudo-expert-n<N>/seed*.json``,
+    ``bench run --pseudo-expert``)."""
+    from lcgym_algos.bench.runner import PSEUDO_EXPERT_FOLDER, load_protocol
+
+    base = Path(out) / "records" / load_protocol(protocol).name
+    pattern = f"*/*/{PSEUDO_EXPERT_FOLDER}*/seed*.json"
+    return [json.loads(p.read_text()) for p in sorted(base.glob(pattern))]
+
+
+def mixed_table(records: list[dict]) -> str:
+    """Markdown of the pseudo-expert runs (the paper's Table 4): per (task, N) the partition's
+    expert accuracy beside the paper's, each learner's success (mean ± std over seeds, n)
+    beside the paper's; then the pairs of Table 1 (:func:`paired`) within each (task, N), with
+    Holm's adjustment over all of them."""
+    paper: dict[str, Any] = paper_results().get("mixed", {})
+    groups: dict[tuple[str, int], list[dict]] = defaultdict(list)
+    for record in records:
+        groups[record["task"], int(record["pseudo_expert"]["n"])].append(record)
+    lines = [
+        "| task | N | expert accuracy (paper) | method | n | success (%) | paper (%) |",
+        "|---|---:|---|---|---:|---:|---:|",
+    ]
+    pairs: list[Paired] = []
+    for (task, n), group in sorted(groups.items()):
+        measured = float(group[0]["pseudo_expert"]["expert_accuracy"])
+        reference = paper.get("expert_accuracy", {}).get(task, {}).get(f"n{n}")
+        accuracy = f"{100 * measured:.1f}%" + ("" if reference is None else f" ({reference:.1f}%)")
+        by_algo: dict[str, list[float]] = defaultdict(list)
+        for record in group:
+            by_algo[record["algo"]].append(100.0 * record["success"])
+        for algo in _ordered(set(by_algo)):
+            values = by_algo[algo]
+            reported = paper.get(task, {}).get(f"n{n}", {}).get(algo)
+            ref = "–" if reported is None else f"{reported[0]:.1f} ± {reported[1]:.1f}"
+            lines.append(
+                f"| {task} | {n} | {accuracy} | {algo} | {len(values)} | "
+                f"{np.mean(values):.1f} ± {np.std(values):.1f} | {ref} |"
+            )
+        pairs += [dataclasses.replace(p, task=f"{task} N={n}") for p in paired(group)]
+    text = "\n".join(lines) + "\n"
+    if pairs:
+        text += (
+            "\nPaired differences (same seeds, within each task and N; against the critic-free "
+            "learner, then language vs reward / classifier; Holm over every row):\n\n"
+        )
+        text += render_paired(pairs)
+    return text
+
+
+def paper_results() -> dict[str, Any]:
+    """The paper's numbers (``paper_results.toml``): ``{task: {algo: [mean, std]}}`` of
+    Tables 1 and 3, and ``mixed``: Table 4 (``{task: {"n<N>": {algo: [mean, std]}}}`` and
+    ``expert_accuracy``)."""
     text = (resources.files("lcgym_algos.bench") / "paper_results.toml").read_text()
     return tomllib.loads(text)
 

@@ -216,6 +216,9 @@ class Job:
     critics: str | None = None
     expert_fraction: float = 1.0
     """Share of the D_E episodes the policy trains on (data-scarcity runs; D_G unchanged)."""
+    pseudo_expert: int = 0
+    """N > 0: the policy's D_E is the pseudo-expert partition of N of D_G instead of D_E (the
+    paper's Table 4; :func:`ensure_pseudo_expert`); D_G and the critics unchanged."""
 
     @property
     def record_path(self) -> Path:
@@ -223,7 +226,39 @@ class Job:
         folder = Path(self.out) / "records" / name / self.task / self.algo
         if self.expert_fraction < 1.0:  # kept apart from the main table's records
             folder = folder / f"expert{self.expert_fraction:g}"
+        if self.pseudo_expert:
+            folder = folder / f"{PSEUDO_EXPERT_FOLDER}{self.pseudo_expert}"
         return folder / f"seed{self.seed}.json"
+
+
+PSEUDO_EXPERT_FOLDER = "pseudo-expert-n"
+"""Records of pseudo-expert runs lie in ``<algo>/pseudo-expert-n<N>/`` (apart from the main
+table's, as the data-scarcity runs' ``<algo>/expert<f>/``)."""
+
+
+def ensure_pseudo_expert(task: str, n: int, root: str | None) -> str:
+    """The id of the pseudo-expert partition of N of the task's D_G under ``root``
+    (:func:`lcgym.data.pseudo_expert_id`), written from D_G if missing (deterministic: the
+    same D_G gives the same partition). One found must come from the D_G there now (its
+    recorded source checksum), else ValueError."""
+    from lcgym.data import datasets_root, pseudo_expert_dataset, pseudo_expert_id
+    from lcgym.data.verify import dataset_checksum, read_metadata
+
+    base = datasets_root(root)
+    source = get_task(task).dataset_id("general")
+    target = pseudo_expert_id(source, n)
+    if not (base / target).exists():
+        try:
+            pseudo_expert_dataset(source, n, target, base)
+        except FileExistsError:  # another run wrote it meanwhile
+            pass
+    block = read_metadata(target, base).get("lcgym", {})
+    if block.get("n") != n or block.get("source_content_sha256") != dataset_checksum(source, base):
+        raise ValueError(
+            f"{target} under {base} is not the partition of N = {n} of the {source} there now; "
+            "remove it and rerun to rebuild it"
+        )
+    return target
 
 
 def versions() -> dict[str, str]:
@@ -471,7 +506,7 @@ def run_job(job: Job) -> dict[str, Any]:
     shared across seeds); its report is copied into the record (``record["critic"]``).
     """
     from lcgym.data import datasets_root
-    from lcgym.data.verify import dataset_checksum
+    from lcgym.data.verify import dataset_checksum, read_metadata
     from lcgym_algos import evaluate, load_task_data, make_evaluator, make_learner, success_rate
     from lcgym_algos.data import episode_fraction
     from lcgym_algos.loop import policy_bounds
@@ -488,9 +523,14 @@ def run_job(job: Job) -> dict[str, Any]:
     learner = make_learner(job.algo, task=job.task, seed=job.seed, **overrides)
     expert = load_task_data(job.task, "expert", job.root)
     general = load_task_data(job.task, "general", job.root)
-    policy_expert = episode_fraction(
-        expert, job.expert_fraction, stream_seed(job.seed, EXPERT_SUBSET_STREAM)
-    )
+    partition = None
+    if job.pseudo_expert:
+        partition = ensure_pseudo_expert(job.task, job.pseudo_expert, job.root)
+        policy_expert = load_task_data(job.task, root=job.root, dataset_id=partition)
+    else:
+        policy_expert = episode_fraction(
+            expert, job.expert_fraction, stream_seed(job.seed, EXPERT_SUBSET_STREAM)
+        )
     # the evaluator first: a protocol it refuses fails before any critic trains
     evaluator: Any = None
     if protocol.uses_endpoint:
@@ -501,6 +541,7 @@ def run_job(job: Job) -> dict[str, Any]:
     critic_info = None
     critic_config = critic_of(learner.config)
     if critic_config is not None:
+        # trained on D_G alone (the same entry for every N); the report reads the true D_E
         critic, critic_file, critic_reused, critic_rep = shared_critic(
             job, critic_config, expert, general, learner.device
         )
@@ -527,6 +568,15 @@ def run_job(job: Job) -> dict[str, Any]:
         success = success_rate(records)
     base = datasets_root(job.root)
     spec = get_task(job.task)
+    pseudo_expert = None
+    if partition is not None:
+        block = read_metadata(partition, base)["lcgym"]
+        pseudo_expert = {
+            "n": job.pseudo_expert,
+            "id": partition,
+            "content_sha256": dataset_checksum(partition, base),
+            **{k: block["partition"][k] for k in ("expert_accuracy", "kept_steps", "runs")},
+        }
     record = {
         "task": spec.name,
         "algo": job.algo,
@@ -548,6 +598,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "protocol_version": protocol.version,
         "expert_fraction": job.expert_fraction,
         "expert_episodes": int(policy_expert.episode.unique().numel()),
+        "pseudo_expert": pseudo_expert,
         "episodes": [dataclasses.asdict(r) for r in records],
         "success": success,
         "endpoint": endpoint,
@@ -574,6 +625,7 @@ def make_jobs(
     extra: dict[str, Any] | None = None,
     critics: str | None = None,
     expert_fractions: Sequence[float] = (1.0,),
+    pseudo_experts: Sequence[int] = (),
 ) -> list[Job]:
     """Seed-major job list; runs whose record exists are dropped, after checking that the
     record's config is the one the protocol gives now (:class:`StaleRecordError` if not).
@@ -581,20 +633,28 @@ def make_jobs(
 
     ``critics``: folder of trained critics shared across runs (default ``<out>/critics``).
     ``expert_fractions``: shares of the D_E episodes (data-scarcity runs; 1.0 = the main
-    table's runs, shared with it).
+    table's runs, shared with it). ``pseudo_experts``: values of N; given, the runs take the
+    pseudo-expert partition of each N as D_E (:attr:`Job.pseudo_expert`) instead.
     """
     for fraction in expert_fractions:
         if not 0.0 < fraction <= 1.0:
             raise ValueError(f"expert fractions must be in (0, 1], got {fraction}")
+    from lcgym.data.pseudo_expert import check_n
+
+    for n in pseudo_experts:
+        check_n(n)
+    if pseudo_experts and tuple(expert_fractions) != (1.0,):
+        raise ValueError("pseudo-expert runs take all of their partition: no expert fractions")
+    partitions = [(1.0, n) for n in pseudo_experts] or [(f, 0) for f in expert_fractions]
     from lcgym_algos.registry import learner_spec
 
     for algo in algos:
         learner_spec(algo)  # UnknownLearnerError names the known ones (prefixed names resolve)
     frozen = tuple(sorted((extra or {}).items()))
     jobs = [
-        Job(get_task(t).name, a, s, protocol, out, root, frozen, critics, f)
+        Job(get_task(t).name, a, s, protocol, out, root, frozen, critics, f, n)
         for s in seeds
-        for f in expert_fractions
+        for f, n in partitions
         for t in tasks
         for a in algos
     ]
