@@ -618,3 +618,72 @@ def test_pages_of_a_superseded_protocol_carry_a_banner(tmp_path, capsys):
     assert lines[2].startswith("> **Superseded by protocol `cpu-v2`.**")
     for name in ("table_cpu.md", "lambda.md", "dp_recipe.md", "diagnostics_boxclose.md"):
         assert "Superseded by protocol `cpu-v2`" in (committed / name).read_text(), name
+
+
+def test_pseudo_expert_runs_keep_their_records_apart_and_share_the_critic_cache(
+    tiny_root, tmp_path, protocol_file, capsys
+):
+    from lcgym.data import pseudo_expert_id
+    from lcgym.data.verify import read_metadata
+    from lcgym_algos.bench.report import load_mixed_records
+    from lcgym_algos.bench.runner import ensure_pseudo_expert
+
+    out, protocol = str(tmp_path / "bench"), str(protocol_file)
+    with pytest.raises(ValueError, match="no expert fractions"):
+        make_jobs(["boxclose"], ["bc"], [0], protocol, out, pseudo_experts=[2],
+                  expert_fractions=[0.5])  # fmt: skip
+    with pytest.raises(ValueError, match="whole number"):
+        make_jobs(["boxclose"], ["bc"], [0], protocol, out, pseudo_experts=[0])
+    main_runs = make_jobs(["boxclose"], ["lc-bc-reward"], [0], protocol, out, str(tiny_root))
+    jobs = make_jobs(
+        ["boxclose"], ["bc", "lc-bc-reward"], range(2), protocol, out, str(tiny_root),
+        pseudo_experts=[2],
+    )  # fmt: skip
+    assert len(jobs) == 4 and all("pseudo-expert-n2" in str(j.record_path) for j in jobs)
+    (normal,) = run_local(main_runs, workers=1)
+    records = run_local(jobs, workers=1)
+    partition = pseudo_expert_id("lcgym/boxclose/general-v1", 2)
+    assert ensure_pseudo_expert("boxclose", 2, str(tiny_root)) == partition  # found, not rebuilt
+    block = read_metadata(partition, tiny_root)["lcgym"]
+    assert len(load_records(out, protocol)) == 1  # the main table: the normal run only
+    mixed = load_mixed_records(out, protocol)
+    assert len(mixed) == 4 and {r["pseudo_expert"]["id"] for r in mixed} == {partition}
+    assert {r["pseudo_expert"]["expert_accuracy"] for r in mixed} == {
+        block["partition"]["expert_accuracy"]
+    }
+    assert {r["expert_episodes"] for r in mixed} == {block["episodes"]}
+    # the critic trains on D_G, which N does not change: the normal run's cache entry, reused
+    lc = [r for r in records if r["algo"] == "lc-bc-reward"]
+    assert {r["critic"]["file"] for r in lc} == {normal["critic"]["file"]}
+    assert all(r["critic"]["reused"] for r in lc)
+    assert bench_main(["table", "--kind", "mixed", "--protocol", protocol, "--out", out]) == 0
+    text = capsys.readouterr().out
+    assert "| boxclose | 2 |" in text and "(32.9%)" in text and "50.0 ± 4.0" in text
+    assert "boxclose N=2 | lc-bc-reward − bc | 2 |" in text
+    with pytest.raises(SystemExit) as exit_info:
+        bench_main(["table", "--kind", "mixed", "--protocol", protocol, "--out", str(tmp_path)])
+    assert exit_info.value.code == 2 and "no pseudo-expert records" in capsys.readouterr().err
+
+
+def test_the_mixed_table_pairs_within_each_task_and_n_beside_the_paper():
+    from lcgym_algos.bench.report import mixed_table, select_kind
+
+    records = [
+        {
+            "task": "sweep",
+            "algo": a,
+            "seed": s,
+            "success": v + 0.1 * s,
+            "critic": None,
+            "pseudo_expert": {"n": n, "expert_accuracy": 0.25},
+        }  # fmt: skip
+        for n in (2, 10)
+        for a, v in [("bc", 0.5), ("lc-bc", 0.7), ("cql", 0.1)]
+        for s in range(3)
+    ]
+    chosen = select_kind(records, "mixed")
+    assert {r["algo"] for r in chosen} == {"bc", "lc-bc"}  # Table 4's rows: the registry's
+    text = mixed_table(chosen)
+    assert "| sweep | 2 | 25.0% (22.7%) | bc | 3 | 60.0 ± 8.2 | 53.3 ± 8.1 |" in text
+    assert "| sweep | 10 | 25.0% (84.3%) | lc-bc | 3 | 80.0 ± 8.2 | 88.0 ± 5.3 |" in text
+    assert "sweep N=2 | lc-bc − bc | 3 | +20.0" in text and "sweep N=10 | lc-bc − bc" in text

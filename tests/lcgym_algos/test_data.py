@@ -47,3 +47,17 @@ def test_other_task_data_is_rejected(tiny_root):
         ep.observations = np.concatenate([ep.observations, ep.observations[:, :1]], axis=1)
     with pytest.raises(ValueError, match="10 dims but task 'sweep' has 9"):
         TransitionData.from_episodes("sweep", eps)
+
+
+def test_a_pseudo_expert_partition_loads_as_task_data(tiny_root, tmp_path):
+    from lcgym.data import pseudo_expert_dataset
+
+    root = tmp_path / "minari"
+    (root / "lcgym" / "boxclose").mkdir(parents=True)
+    source = get_task("boxclose").dataset_id("general")
+    (root / source).symlink_to(tiny_root / source)
+    target, block = pseudo_expert_dataset(source, 3, root=root)
+    data = load_task_data("boxclose", root=root, dataset_id=target)
+    assert len(data) == block["partition"]["kept_steps"] > 0
+    assert data.episode.unique().numel() == block["partition"]["runs"]
+    assert bool((data.codes[:, 1] == 1).all())  # every step's <A> is good
