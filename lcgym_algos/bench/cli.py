@@ -152,19 +152,17 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _plan(jobs: Sequence[Job], protocol: Protocol) -> str:
-    """The runs still to do per (task, learner, D_E share) and their core-hours from the
-    protocol's ``[budget]`` (critic training not counted: it is cached across runs)."""
-    groups = Counter(
-        (job.task, job.algo, f"N={job.pseudo_expert}" if job.pseudo_expert else job.expert_fraction)
-        for job in jobs
-    )
+    """The runs still to do per (task, learner, D_E share or pseudo-expert N) and their
+    core-hours from the protocol's ``[budget]`` (critic training not counted: it is cached
+    across runs)."""
+    groups = Counter((job.task, job.algo, job.expert_fraction, job.pseudo_expert) for job in jobs)
     lines = [
         f"{len(jobs)} runs to do under protocol {protocol.name!r}",
         "| task | learner | D_E share | runs | s / run | core-h |",
         "|---|---|---:|---:|---:|---:|",
     ]
     total, unknown = 0.0, set()
-    for (task, algo, fraction), runs in sorted(groups.items()):
+    for (task, algo, fraction, n), runs in sorted(groups.items()):
         seconds = protocol.seconds_per_run(algo)
         if seconds is None:
             unknown.add(algo)
@@ -172,7 +170,7 @@ def _plan(jobs: Sequence[Job], protocol: Protocol) -> str:
         else:
             total += runs * seconds / 3600
             cost, hours = f"{seconds:.0f}", f"{runs * seconds / 3600:.2f}"
-        share = fraction if isinstance(fraction, str) else f"{fraction:g}"
+        share = f"N={n} partition" if n else f"{fraction:g}"
         lines.append(f"| {task} | {algo} | {share} | {runs} | {cost} | {hours} |")
     lines.append(f"total: {total:.2f} core-hours, critics not counted (trained once per task)")
     if unknown:

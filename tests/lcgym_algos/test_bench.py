@@ -575,6 +575,12 @@ def test_a_dry_run_lists_what_is_left_with_its_core_hours_and_runs_nothing(tmp_p
     assert "| boxclose | lc-bc-reward | 1 | 3 | – | – |" in text
     assert "total: 0.30 core-hours" in text and "not counted: lc-bc-reward" in text
     assert not out.exists()  # no datasets checked, nothing written
+    assert bench_main([*argv, "--pseudo-expert", "2,5", "--dry-run"]) == 0
+    assert "| boxclose | bc | N=5 partition | 3 | 360 | 0.30 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_info:
+        bench_main([*argv, "--pseudo-expert", "two", "--dry-run"])
+    assert exit_info.value.code == 2 and "--pseudo-expert" in capsys.readouterr().err
+    assert not out.exists()
 
 
 def test_a_record_trained_with_another_config_is_refused_not_skipped(tmp_path, capsys):
@@ -676,7 +682,7 @@ def test_the_mixed_table_pairs_within_each_task_and_n_beside_the_paper():
             "success": v + 0.1 * s,
             "critic": None,
             "pseudo_expert": {"n": n, "expert_accuracy": 0.25},
-        }  # fmt: skip
+        }
         for n in (2, 10)
         for a, v in [("bc", 0.5), ("lc-bc", 0.7), ("cql", 0.1)]
         for s in range(3)
