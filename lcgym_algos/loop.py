@@ -16,7 +16,7 @@ import torch
 
 from lcgym_algos.config import critic_of
 from lcgym_algos.critics import Critic, make_critic
-from lcgym_algos.critics.base import CriticFit
+from lcgym_algos.critics.base import CriticFit, critic_data, label_texts
 from lcgym_algos.critique import CritiqueTerm
 from lcgym_algos.data import TransitionData
 from lcgym_algos.run import Evaluation, Sink, Stage
@@ -209,7 +209,7 @@ def learner_stages(
     stages: list[Stage] = []
     critic = None
     if critic_of(learner.config) is not None and learner.critic is None:
-        critic = critic_fit(learner, general)
+        critic = critic_fit(learner, expert, general)
         stages += critic.stages(settings.checkpoint_every, stage_logger(logger, "critic"))
     stages += learner.stages_before_policy(expert, general, logger)
     fit = PolicyFit(learner, expert, general, critic)
@@ -262,18 +262,21 @@ def stage_logger(logger: TrainLogger | None, name: str) -> TrainLogger | None:
     return TrainLogger(logger.directory / name, tensorboard=logger.tensorboard)
 
 
-def critic_fit(learner: Learner, general: TransitionData) -> CriticFit:
-    """The training of ``learner``'s critic on D_G, on its own generator (so the policy's
-    initialisation and batch order are the same whether the critic is trained or loaded)."""
+def critic_fit(learner: Learner, expert: TransitionData, general: TransitionData) -> CriticFit:
+    """The training of ``learner``'s critic on D_G (or what ``critic_data`` picks), on its own
+    generator (so the policy's initialisation and batch order are the same whether the critic
+    is trained or loaded)."""
     config = critic_of(learner.config)
     assert config is not None
     assert learner.normalizer is not None
+    data = critic_data(config, expert, general)
+    labels = label_texts(config, data)
 
     def make() -> Critic:
-        made = make_critic(config, learner.task.name, general.labels, learner.critic_generator)
+        made = make_critic(config, learner.task.name, labels, learner.critic_generator)
         return made.to(learner.device)
 
-    return CriticFit(make, general, learner.normalizer, learner.critic_generator, config)
+    return CriticFit(make, data, learner.normalizer, learner.critic_generator, config)
 
 
 def _policy_update(learner: Learner, plan: PolicyStage, batches: Batches) -> dict[str, float]:
@@ -318,7 +321,7 @@ def plan(
     lines = [f"{learner.name} on {learner.task.name}: D_E {len(expert)} / D_G {len(general)} steps"]
     critic = critic_of(config)
     if critic is not None and learner.critic is None:
-        stages = critic.stages(critic.training_rows(general))
+        stages = critic.stages(critic.training_rows(critic_data(critic, expert, general)))
         text = ", ".join(f"{name} {updates} updates" for name, updates in stages)
         lines.append(f"  critic {critic.kind}: {text} (early stopping may end it sooner)")
     elif critic is not None:

@@ -26,6 +26,7 @@ from typing import Literal
 import numpy as np
 
 from lcgym.core.templates import (
+    ALL_COMPONENTS,
     BAD_ACTION,
     DEFAULT_STYLE,
     DEGREE_WORDS,
@@ -37,6 +38,7 @@ from lcgym.core.templates import (
     degree_bucket,
     lower_first,
     pick,
+    upper_first,
 )
 
 ConnectiveKind = Literal["positive", "negative"]
@@ -282,6 +284,45 @@ class LabelSchema:
                     break
         return codes
 
+    def restrict(self, text: str, components: str) -> str:
+        """Label ``text`` (default style) with only the ``components`` fragments kept.
+
+        The text-level form of relabelling with ``Style.make(components)``
+        (:func:`lcgym.data.relabel.relabelled`) for data whose episodes are not at hand: the
+        kept fragments and their connectives are those of ``text`` (each fragment's connective
+        is drawn from its own pool, so dropping others leaves them valid); the first kept one
+        is capitalised and loses its connective, as :func:`~lcgym.core.templates.assemble`
+        renders it. A sentence is <T> if it is a stage sentence, <A> if it is an <A> pool's
+        (reason clause aside), else <M>. ValueError when ``text`` is not in the default style.
+        """
+        keep = Style.make(components).components
+        if keep == ALL_COMPONENTS:
+            return text
+        parts = self._fragments_of(text)
+        if _join(parts) != text.strip():
+            raise ValueError(f"label {text!r} is not in the default style; cannot keep parts")
+        return _join([part for part in parts if part[0] in keep])
+
+    def _fragments_of(self, text: str) -> list[tuple[str, str | None, str]]:
+        """(component, connective or None, body) of each sentence of a default-style label."""
+        sentences = [s.strip() for s in text.strip().split(". ") if s.strip()]
+        sentences = [s if s.endswith(".") else s + "." for s in sentences]
+        stage_sentences = {s for stage in self.stages for s in stage.sentences}
+        actions = set(self.good_action) | set(self.bad_action)
+        parts: list[tuple[str, str | None, str]] = []
+        for index, sentence in enumerate(sentences):
+            connective, body = None, sentence
+            if index > 0 and ", " in sentence:
+                connective, body = sentence.split(", ", 1)
+            if body in stage_sentences:
+                component = "T"
+            elif self._strip_reason(lower_first(body)) in actions:
+                component = "A"
+            else:
+                component = "M"
+            parts.append((component, connective, body))
+        return parts
+
     def _strip_reason(self, sentence: str) -> str:
         """An <A> sentence without its reason clause (what follows the first joiner)."""
         if not any(s.good_reasons or s.bad_reasons for s in self.stages):
@@ -294,6 +335,18 @@ class LabelSchema:
     ) -> str:
         """Text of a critique; every random choice is drawn from ``rng``."""
         return assemble(self.fragments(critique, rng), rng, style, optimal=critique.optimal)
+
+
+def _join(parts: Sequence[tuple[str, str | None, str]]) -> str:
+    """Sentences (component, connective, body) joined as ``assemble`` does: the first
+    capitalised without connective, each later one ``" {connective}, {body}"``."""
+    out = []
+    for index, (_, connective, body) in enumerate(parts):
+        if index == 0:
+            out.append(upper_first(body))
+        else:
+            out.append(f" {connective}, {lower_first(body)}" if connective else f" {body}")
+    return "".join(out)
 
 
 @dataclass(frozen=True)

@@ -367,26 +367,38 @@ def normalizer_checksum(normalizer: Any) -> str:
     return digest.hexdigest()
 
 
-def critic_path(job: Job, critic_config: Any, general: Any = None, normalizer: Any = None) -> Path:
+def critic_path(
+    job: Job,
+    critic_config: Any,
+    general: Any = None,
+    normalizer: Any = None,
+    expert: Any = None,
+) -> Path:
     """Where the trained critic of a job lives in the shared cache.
 
-    Keyed by the critic config, :data:`CRITIC_CACHE_VERSION`, the content checksum of D_G
-    (:func:`data_checksum`) and the normaliser's buffers (:func:`normalizer_checksum`), not by
+    Keyed by the critic config (:func:`~lcgym_algos.critics.base.cache_fields`: ablation
+    fields count only off their defaults), :data:`CRITIC_CACHE_VERSION`, the content checksum
+    of the data it trains on (:func:`data_checksum` of
+    :func:`~lcgym_algos.critics.base.critic_data`: D_G, or ``expert`` with
+    ``train_on="expert"``) and the normaliser's buffers (:func:`normalizer_checksum`), not by
     the policy seed: a rebuilt dataset never reuses a stale critic, and all seeds of a
     (task, critic config, data) share one. ``general`` / ``normalizer`` default to the job's
-    D_G and ``Normalizer.fit`` of it.
+    D_G and ``Normalizer.fit`` of it; ``expert`` (needed with ``train_on="expert"``) to none.
     """
+    from lcgym_algos.critics.base import cache_fields, critic_data
     from lcgym_algos.data import Normalizer, load_task_data
 
     if general is None:
         general = load_task_data(job.task, "general", job.root)
     if normalizer is None:
         normalizer = Normalizer.fit(general)
+    if critic_config.train_on == "expert" and expert is None:
+        raise ValueError("critic.train_on='expert': the critic's cache key needs its D_E")
     payload = json.dumps(
         {
-            "config": dataclasses.asdict(critic_config),
+            "config": cache_fields(critic_config),
             "version": CRITIC_CACHE_VERSION,
-            "data": data_checksum(general),
+            "data": data_checksum(critic_data(critic_config, expert, general)),
             "normalizer": normalizer_checksum(normalizer),
         },
         sort_keys=True,
@@ -409,29 +421,35 @@ def shared_critic(
     general: Any,
     device: torch.device | str = "cpu",
     progress: bool = False,
+    train_expert: Any = None,
 ) -> tuple[Any, Path, bool, dict[str, Any]]:
     """The job's critic from the cache, or trained once (seed :data:`CRITIC_SEED`), saved,
     and reported (:func:`lcgym_algos.critics.report.critic_report`, JSON beside the .pt).
 
+    It trains on :func:`~lcgym_algos.critics.base.critic_data`: D_G, or ``train_expert``
+    (default ``expert``: the policy's D_E) with ``critic.train_on="expert"``.
     Returns (frozen critic, its file, whether it was reused, its report).
     """
     from lcgym_algos.critics import load_critic, make_critic, save_critic
+    from lcgym_algos.critics.base import critic_data, label_texts
     from lcgym_algos.critics.report import critic_report
     from lcgym_algos.data import Normalizer
     from lcgym_algos.sampling import critic_seed, stream_seed
 
     normalizer = Normalizer.fit(general).to(device)
-    path = critic_path(job, critic_config, general, normalizer)
+    train_expert = expert if train_expert is None else train_expert
+    path = critic_path(job, critic_config, general, normalizer, train_expert)
     reused = path.exists()
     if reused:
         critic = load_critic(critic_config, job.task, path, device)
     else:
+        data = critic_data(critic_config, train_expert, general)
         generator = torch.Generator().manual_seed(critic_seed(CRITIC_SEED))
-        critic = make_critic(critic_config, job.task, general.labels, generator)
+        critic = make_critic(critic_config, job.task, label_texts(critic_config, data), generator)
         critic.to(device)
         # a killed bench resumes the critic's training too (checkpoint beside the cache file)
         checkpoint = path.with_name(path.name + ".ckpt")
-        critic.fit(general, normalizer, generator, progress, checkpoint, CRITIC_CHECKPOINT_EVERY)
+        critic.fit(data, normalizer, generator, progress, checkpoint, CRITIC_CHECKPOINT_EVERY)
         critic.freeze()
         save_critic(critic, path)
         checkpoint.unlink(missing_ok=True)
@@ -543,7 +561,7 @@ def run_job(job: Job) -> dict[str, Any]:
     if critic_config is not None:
         # trained on D_G alone (the same entry for every N); the report reads the true D_E
         critic, critic_file, critic_reused, critic_rep = shared_critic(
-            job, critic_config, expert, general, learner.device
+            job, critic_config, expert, general, learner.device, train_expert=policy_expert
         )
         learner.critic = critic
         critic_info = {

@@ -17,6 +17,22 @@ C_φ), all fields of :class:`CriticConfig`:
 Defaults keep the paper's recipe (all of D_G, constant lr, fixed epochs): the same seed gives
 bit-identical critics to the recipe without these fields.
 
+The paper's ablations (issue 34 §3; defaults are the main recipe, so no number moves):
+
+* ``components``: the label parts the critic learns and scores, a subset of ``"TAM"`` in that
+  order. Label texts are cut to those parts (:meth:`LabelSchema.restrict
+  <lcgym.core.critique.LabelSchema.restrict>`, the text form of ``lcgym relabel
+  --components``) for training *and* for the L_LC targets on D_E (:func:`label_texts`); each
+  kind says what a subset means for it (captioner: the texts; classifier: its heads; reward
+  model: the ±1 of <A> and the progress of <T>);
+* ``shuffle_labels``: the paper's μ_g-shuffled control, "randomly permutes labels within
+  D_G": one permutation of all rows of the training data (before the held-out split, so the
+  held-out episodes score the same shuffled task) moves every label field together (text,
+  codes, label reward), from a generator of its own (:data:`SHUFFLE_STREAM` of
+  ``split_seed``). D_E's labels (the L_LC targets) are not shuffled;
+* ``train_on``: ``"general"`` (D_G, the paper's) or ``"expert"`` (the D_E the policy learns
+  from: the paper's expert-only captioner μ_φ^E); ``holdout`` then holds out D_E episodes.
+
 Task-declared critic features (``features``, a deviation from the paper, off by default):
 :meth:`Critic.inputs` appends ``Task.critic_features(s, a)`` of the *unnormalised* (s, a),
 z-scored with statistics of the training rows, to the normalised (s, a). They are computed in
@@ -35,11 +51,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from lcgym.core.task import get_task
 from lcgym_algos.critics.registry import critic_kinds
 from lcgym_algos.data import Normalizer, TransitionData, normalized_batch
 from lcgym_algos.fields import Checked, fraction, one_of, positive
 from lcgym_algos.run import Evaluation, Progress, Run, Sink, Stage, execute
-from lcgym_algos.sampling import BatchSampler, epochs_to_steps
+from lcgym_algos.sampling import BatchSampler, epochs_to_steps, stream_seed
 from lcgym_algos.schedule import Schedule
 from lcgym_algos.train_log import TrainLogger
 
@@ -70,6 +87,12 @@ class CriticConfig(Checked):
             with ``eval_every`` the best held-out weights are restored either way.
         features: append the task's critic features (``Task.critic_features``) to the
             normalised (s, a) (a deviation from the paper; see docs/algorithms.md).
+        components: label parts learnt and scored, ``"TAM"`` (all, the paper's) or a
+            non-empty subset in that order (``"A"``, ``"TM"``, …); ablation, see above.
+        shuffle_labels: train on D_G's labels permuted across its rows (the paper's
+            μ_g-shuffled control); ablation, see above.
+        train_on: ``"general"`` (D_G, the paper's) or ``"expert"`` (D_E alone, the paper's
+            expert-only captioner); ablation, see above.
 
     Every critic reads all of them (:meth:`Critic.split`, :meth:`Critic.fit`,
     :meth:`Critic.inputs`); the captioner's two-stage fit applies ``schedule``,
@@ -88,6 +111,9 @@ class CriticConfig(Checked):
     eval_every: int = 0
     patience: int = 0
     features: bool = False
+    components: str = "TAM"
+    shuffle_labels: bool = False
+    train_on: str = one_of("general", ("general", "expert"))
 
     def check(self, prefix: str = "critic.") -> None:
         """Also: ``kind`` is this config class's (the learner name picks the critic, not
@@ -99,6 +125,13 @@ class CriticConfig(Checked):
                 "e.g. lc-bc-reward)"
             )
         super().check(prefix)
+        if not self.components or "".join(c for c in "TAM" if c in self.components) != (
+            self.components
+        ):
+            raise ValueError(
+                f"{prefix}components={self.components!r}: must be a non-empty subset of 'TAM' "
+                "written in that order (e.g. 'A', 'TM')"
+            )
         if self.patience and not self.eval_every:
             raise ValueError(
                 f"{prefix}patience={self.patience}: needs {prefix}eval_every > 0 (evaluations "
@@ -127,10 +160,57 @@ class CriticConfig(Checked):
         return StageRecipe(self.batch_size, 1, True)
 
     def training_rows(self, data: TransitionData) -> int:
-        """Rows of ``data`` (D_G) the critic trains on: all but the held-out episodes."""
+        """Rows of ``data`` (:func:`critic_data`) the critic trains on: all but the held-out
+        episodes."""
         if self.holdout <= 0.0:
             return len(data)
         return len(holdout_split(data, self.holdout, self.split_seed)[0])
+
+
+ABLATION_FIELDS = ("components", "shuffle_labels", "train_on", "finetune")
+"""Config fields of the paper's ablations; at their defaults they are left out of
+:func:`cache_fields`, so a default config keeps the cache key it had before they existed."""
+
+SHUFFLE_STREAM = 0x5A0FF
+"""Spawn key (of ``split_seed``) of the ``shuffle_labels`` permutation's random stream."""
+
+
+def cache_fields(config: CriticConfig) -> dict[str, Any]:
+    """The config's fields as a dict for cache keys: :data:`ABLATION_FIELDS` at their
+    default value are dropped (the key of a default config is the one before they existed)."""
+    fields = dataclasses.asdict(config)
+    for field in dataclasses.fields(config):
+        if field.name in ABLATION_FIELDS and fields[field.name] == field.default:
+            del fields[field.name]
+    return fields
+
+
+def critic_data(
+    config: CriticConfig, expert: TransitionData, general: TransitionData
+) -> TransitionData:
+    """The data a critic of ``config`` trains on (and holds episodes out of): D_G, or D_E with
+    ``train_on="expert"``; with ``shuffle_labels`` its label fields (text, codes, label reward)
+    permuted together across all rows by a generator of :data:`SHUFFLE_STREAM`."""
+    data = expert if config.train_on == "expert" else general
+    if not config.shuffle_labels:
+        return data
+    seed = stream_seed(config.split_seed, SHUFFLE_STREAM)
+    order = torch.randperm(len(data), generator=torch.Generator().manual_seed(seed))
+    return dataclasses.replace(
+        data,
+        labels=[data.labels[i] for i in order.tolist()],
+        codes=data.codes[order],
+        label_reward=data.label_reward[order],
+    )
+
+
+def label_texts(config: CriticConfig, data: TransitionData) -> list[str]:
+    """``data``'s label texts cut to ``config.components`` (:meth:`LabelSchema.restrict`);
+    the texts themselves with all of ``"TAM"``."""
+    if config.components == "TAM":
+        return data.labels
+    schema = get_task(data.task).schema
+    return [schema.restrict(text, config.components) for text in data.labels]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -350,6 +430,8 @@ class CriticFit:
             self._critic = self.make()
             self._critic.bind_features(self.data, self.normalizer)
             self._targets = self._critic.targets(self.data)
+            if not any(updates for _, updates in self.config.stages(len(self.data))):
+                self._critic.freeze()  # no stage trains it (a captioner's finetune="none")
         return self._critic
 
     def optimizer(self, name: str) -> torch.optim.Optimizer:

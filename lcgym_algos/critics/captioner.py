@@ -54,11 +54,18 @@ from torch import nn
 
 from lcgym.core.task import Task
 from lcgym.utils import MissingDependencyError, require
-from lcgym_algos.critics.base import Critic, CriticConfig, FeatureFn, StageRecipe, Targets
+from lcgym_algos.critics.base import (
+    Critic,
+    CriticConfig,
+    FeatureFn,
+    StageRecipe,
+    Targets,
+    label_texts,
+)
 from lcgym_algos.critics.registry import register_critic
 from lcgym_algos.critics.report import balanced_accuracy, chunks, flip_optimality, per_slot
 from lcgym_algos.data import TransitionData
-from lcgym_algos.fields import positive
+from lcgym_algos.fields import one_of, positive
 from lcgym_algos.init import init_weights
 from lcgym_algos.nets import mlp
 from lcgym_algos.sampling import epochs_to_steps
@@ -88,6 +95,19 @@ class CaptionerConfig(CriticConfig):
         batch_size / grad_accum: stage-2 batch (paper: 128 × 1).
         max_tokens: labels are truncated to this many tokens.
         tiny_hidden / tiny_layers / tiny_heads / tiny_vocab: the ``tiny`` backbone's size.
+        finetune: the fine-tuning regime (the paper's captioner ablation): ``"full"`` (stage 1
+            then the whole model, the paper's), ``"projector"`` (stage 1 alone, the backbone
+            frozen throughout; it is then the final stage: scheduled, scored on the held-out
+            episodes, early-stopped) or ``"none"`` (no update at all: the backbone as loaded
+            and a randomly initialised projector). An off-the-shelf captioner still needs a
+            projector for the (s, a) token; trained, that is ``"projector"``, so ``"none"``
+            is the untrained control: with ``smollm2-135m`` ℓ_CE is the pretrained LM's
+            likelihood of the label after a random (s, a) embedding, with ``tiny`` a random
+            LM's (chance, a sanity floor). Both built-in backbones run on a CPU.
+
+    ``components`` (:class:`~lcgym_algos.critics.base.CriticConfig`): the captioner learns, and
+    L_LC scores, label texts cut to those parts (D_G's for training, D_E's as L_LC targets);
+    the ``tiny`` tokenizer is trained on the cut texts.
     """
 
     kind: str = "captioner"
@@ -110,11 +130,18 @@ class CaptionerConfig(CriticConfig):
     tiny_layers: int = positive(2)
     tiny_heads: int = positive(4)
     tiny_vocab: int = positive(400)
+    finetune: str = one_of("full", ("full", "projector", "none"))
 
     def check(self, prefix: str = "critic.") -> None:
-        """Also: the backbone loads without the network (:func:`check_backbone`)."""
+        """Also: the backbone loads without the network (:func:`check_backbone`), and the
+        ``"projector"`` regime has a projector stage."""
         super().check(prefix)
         check_backbone(self.backbone)
+        if self.finetune == "projector" and not (self.projector_steps or self.projector_epochs):
+            raise ValueError(
+                f"{prefix}finetune='projector': needs {prefix}projector_steps or "
+                f"{prefix}projector_epochs > 0 (the only stage it trains)"
+            )
 
     def stage_steps(self, n: int) -> tuple[int, int]:
         """Updates of stage 1 (projector) and stage 2 (whole model) over ``n`` training rows."""
@@ -126,13 +153,19 @@ class CaptionerConfig(CriticConfig):
         return steps1, steps2
 
     def stages(self, n: int) -> list[tuple[str, int]]:
-        """Planned (stage, updates): ``projector`` (if any), then ``finetune``."""
+        """Planned (stage, updates) of the ``finetune`` regime: ``projector`` (if any), then
+        ``finetune`` (``"full"``); ``projector`` alone; none (``"none"``)."""
+        if self.finetune == "none":
+            return []
         steps1, steps2 = self.stage_steps(n)
+        if self.finetune == "projector":
+            return [("projector", steps1)]
         return [("projector", steps1)] * (steps1 > 0) + [("finetune", steps2)]
 
     def stage_recipe(self, name: str) -> StageRecipe:
         if name == "projector":
-            return StageRecipe(self.projector_batch_size, self.projector_grad_accum, False)
+            final = self.finetune == "projector"
+            return StageRecipe(self.projector_batch_size, self.projector_grad_accum, final)
         return StageRecipe(self.batch_size, self.grad_accum, True)
 
 
@@ -306,11 +339,12 @@ def _scores(
     """<A>: ℓ_CE of the bad minus the good variant of the true label (rows with an <A>
     fragment); greedy :meth:`Captioner.generate` of the first ``max_generate`` rows, parsed."""
     schema = task.schema
-    variants = [flip_optimality(schema, text) for text in data.labels]
+    labels = label_texts(critic.config, data)  # the parts it was trained on
+    variants = [flip_optimality(schema, text) for text in labels]
     ok = np.array([v is not None for v in variants])
     optimal = data.codes[:, 1].numpy() == 1
-    good = [t if o else v for t, v, o in zip(data.labels, variants, optimal, strict=True)]
-    bad = [v if o else t for t, v, o in zip(data.labels, variants, optimal, strict=True)]
+    good = [t if o else v for t, v, o in zip(labels, variants, optimal, strict=True)]
+    bad = [v if o else t for t, v, o in zip(labels, variants, optimal, strict=True)]
     score = np.full(len(data), np.nan)
     rows = np.nonzero(ok)[0]
     for piece in np.array_split(rows, max(1, math.ceil(len(rows) / chunk))):
@@ -328,7 +362,7 @@ def _scores(
         "a_pred": (score > 0).astype(np.int64),
         "a_rows": ok,
         "generated": np.stack([schema.parse(t) for t in texts]) if texts else np.zeros((0, 2)),
-        "example": {"generated": texts[0], "truth": data.labels[0]} if texts else {},
+        "example": {"generated": texts[0], "truth": labels[0]} if texts else {},
     }
 
 
@@ -446,8 +480,9 @@ class Captioner(Critic):
 
     # ------------------------------------------------------------------ sequences
     def targets(self, data: TransitionData) -> Targets:
-        """Label token ids + <eos>, right-padded: ``ids`` (N, L) and ``mask`` (N, L)."""
-        return self.encode(data.labels)
+        """Label token ids + <eos>, right-padded: ``ids`` (N, L) and ``mask`` (N, L), of the
+        label texts cut to ``config.components`` (:func:`~.base.label_texts`)."""
+        return self.encode(label_texts(self.config, data))
 
     def encode(self, labels: list[str]) -> Targets:
         """Token ids + <eos> of label strings, right-padded, with their mask."""

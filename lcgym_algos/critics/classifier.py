@@ -30,6 +30,8 @@ class ClassifierConfig(CriticConfig):
     The training recipe (``holdout``, ``schedule``, ``warmup_steps``, ``eval_every``,
     ``patience``, ``features``) is :class:`~lcgym_algos.critics.base.CriticConfig`'s; the
     defaults are the paper's (all of D_G, constant lr, fixed epochs, no task features).
+    ``components``: the loss (training and L_LC) averages only the heads of those parts
+    (<T>: stage, <A>: optimal, <M>: one per guidance slot); the others stay untrained.
     """
 
     kind: str = "classifier"
@@ -51,6 +53,7 @@ class ClassifierCritic(Critic):
         act_dim: int,
         classes: tuple[int, ...],
         features: FeatureFn | None = None,
+        scored: tuple[int, ...] | None = None,
     ) -> None:
         super().__init__(config, obs_dim, act_dim, features)
         if not classes:
@@ -60,6 +63,8 @@ class ClassifierCritic(Critic):
             mlp(self.input_dim, encoder, width, config.activation), nn.ReLU()
         )
         self.heads = nn.ModuleList(nn.Linear(width, c) for c in classes)
+        self.scored = None if scored is None else torch.tensor(scored, dtype=torch.long)
+        """Heads the loss averages (``config.components``'s); None: all of them."""
 
     def targets(self, data: TransitionData) -> Targets:
         return {"codes": data.codes}
@@ -75,7 +80,10 @@ class ClassifierCritic(Critic):
             F.cross_entropy(logits, codes[:, h], reduction="none")
             for h, logits in enumerate(self.logits(obs, action))
         ]
-        return torch.stack(per_head, dim=1).mean(dim=1)
+        stacked = torch.stack(per_head, dim=1)
+        if self.scored is not None:
+            stacked = stacked[:, self.scored.to(stacked.device)]
+        return stacked.mean(dim=1)
 
 
 def _build(
@@ -88,7 +96,16 @@ def _build(
 ) -> ClassifierCritic:
     del labels, extra
     classes = config.classes or tuple(len(h.classes) for h in task.schema.heads)
-    critic = ClassifierCritic(config, task.obs_dim, task.act_dim, classes, features)
+    scored = None
+    if config.components != "TAM":
+        heads = task.schema.heads
+        scored = tuple(i for i, h in enumerate(heads) if h.component in config.components)
+        if not scored:
+            raise ValueError(
+                f"critic.components={config.components!r}: task {task.name!r} has no "
+                "classifier head of those parts"
+            )
+    critic = ClassifierCritic(config, task.obs_dim, task.act_dim, classes, features, scored)
     return init_weights(critic, generator)
 
 

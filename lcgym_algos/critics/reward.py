@@ -29,11 +29,22 @@ class RewardConfig(CriticConfig):
     The training recipe (``holdout``, ``schedule``, ``warmup_steps``, ``eval_every``,
     ``patience``, ``features``) is :class:`~lcgym_algos.critics.base.CriticConfig`'s; the
     defaults are the paper's (all of D_G, constant lr, fixed epochs, no task features).
+    ``components``: the target r = ±1 (<A>) + progress (<T>) keeps the parts named; <M> is
+    never in r, so it is ignored, and ``"M"`` alone is refused.
     """
 
     kind: str = "reward"
     hidden: tuple[int, ...] = (256, 256, 256)
     activation: str = "relu"
+
+    def check(self, prefix: str = "critic.") -> None:
+        """Also: ``components`` names <T> or <A> (the parts of the label reward)."""
+        super().check(prefix)
+        if not set(self.components) & set("TA"):
+            raise ValueError(
+                f"{prefix}components={self.components!r}: the reward model's target "
+                "±1 (<A>) + progress (<T>) has no <M> part; name T or A"
+            )
 
 
 class RewardCritic(Critic):
@@ -53,7 +64,12 @@ class RewardCritic(Critic):
         self.net = mlp(self.input_dim, config.hidden, 1, config.activation)
 
     def targets(self, data: TransitionData) -> Targets:
-        return {"reward": data.label_reward}
+        """The label reward r = ±1 (<A>) + progress (<T>), of ``config.components``' parts."""
+        parts = self.config.components
+        if "T" in parts and "A" in parts:
+            return {"reward": data.label_reward}
+        sign = 2.0 * data.codes[:, 1].to(data.label_reward.dtype) - 1.0
+        return {"reward": sign if "A" in parts else data.label_reward - sign}
 
     def predict(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """R_φ(s, a), shape (B,), of normalised ``obs`` (B, O) and ``action`` (B, A)."""
