@@ -12,9 +12,10 @@ from lcgym_algos.bench.runner import Job, critic_path
 from lcgym_algos.cli import train_main
 from lcgym_algos.config import critic_of
 from lcgym_algos.critics import CaptionerConfig, ClassifierConfig, RewardConfig, make_critic
-from lcgym_algos.critics.base import cache_fields, critic_data, label_texts
+from lcgym_algos.critics.base import SHUFFLE_STREAM, cache_fields, critic_data, label_texts
 from lcgym_algos.data import Normalizer
 from lcgym_algos.loop import critic_fit
+from lcgym_algos.sampling import stream_seed
 
 
 def captioner(small_captioner, **fields):
@@ -84,14 +85,15 @@ def test_shuffled_labels_are_a_seeded_permutation_of_the_training_rows(tiny_data
     first, again, other = runs
     assert sorted(first.labels) == sorted(general.labels)
     assert first.labels == again.labels and first.labels != other.labels
-    aligned = sum(a == b for a, b in zip(first.labels, general.labels, strict=True))
-    assert aligned < 0.5 * len(general)
-    # one permutation moves text, codes and label reward together; (s, a) stay
-    row = general.labels.index(first.labels[0])
-    assert torch.equal(first.codes[0], general.codes[row]) or first.labels[0] in general.labels
+    # one permutation of its own stream moves text, codes and label reward together
+    seed = stream_seed(0, SHUFFLE_STREAM)
+    order = torch.randperm(len(general), generator=torch.Generator().manual_seed(seed))
+    assert first.labels == [general.labels[i] for i in order.tolist()]
+    assert torch.equal(first.codes, general.codes[order])
+    assert torch.equal(first.label_reward, general.label_reward[order])
+    assert (order == torch.arange(len(general))).float().mean() < 0.05  # rows not aligned
     assert torch.equal(first.obs, general.obs) and torch.equal(first.action, general.action)
-    pairs = {(t, float(r)) for t, r in zip(general.labels, general.label_reward, strict=True)}
-    assert {(t, float(r)) for t, r in zip(first.labels, first.label_reward, strict=True)} <= pairs
+    assert critic_data(RewardConfig(), expert, general) is general
 
 
 def test_expert_only_critic_sees_only_expert_rows_and_holds_out_expert_episodes(tiny_data):
@@ -168,7 +170,7 @@ def test_every_knob_has_its_own_cache_file_and_defaults_keep_theirs(tiny_data, t
     default = CaptionerConfig()
     path = critic_path(job, default, general, normalizer)
     # the key of a default config is the one from before the fields existed
-    legacy = {k: v for k, v in dataclasses.asdict(default).items()}
+    legacy = dataclasses.asdict(default)
     for name in ("components", "shuffle_labels", "train_on", "finetune"):
         del legacy[name]
     assert cache_fields(default) == legacy
