@@ -25,9 +25,9 @@ import numpy as np
 
 import lcgym
 from lcgym.core.task import Task, get_task
-from lcgym.data.collection import code_digest, create_dataset, datasets_root, write_atomically
+from lcgym.data.collection import code_digest, create_dataset, write_atomically
 from lcgym.data.episodes import Episode
-from lcgym.data.verify import CHECKSUM_KEY, content_checksum, read_episodes
+from lcgym.data.verify import CHECKSUM_KEY, content_checksum, read_source
 
 RULE = (
     "maximal runs of consecutive good-<A> transitions within each episode of the source, kept "
@@ -225,17 +225,8 @@ def pseudo_expert_dataset(
 
     check_n(n)
     target_id = target_id or pseudo_expert_id(source_id, n)
-    if target_id == source_id:
-        raise ValueError(f"target dataset id must differ from the source, got {target_id!r}")
-    base = datasets_root(root)
-    if (base / target_id).exists():
-        raise FileExistsError(f"{target_id} already exists under {base}; choose another id")
-    source, episodes, checksum = read_episodes(source_id, base)
+    base, source, episodes, checksum, block, task = read_source(source_id, target_id, root)
     metadata = source.storage.metadata
-    block = metadata.get("lcgym")
-    if not isinstance(block, dict) or "task" not in block:
-        raise ValueError(f"{source_id} is not an lcgym dataset (no 'lcgym' metadata block)")
-    task = get_task(block["task"])
     kept, runs, stats = pseudo_expert_partition(task, episodes, n)
     if not kept:
         raise ValueError(

@@ -25,11 +25,10 @@ from lcgym.data.collection import (
     LABEL_CONFIG_KEY,
     code_digest,
     create_dataset,
-    datasets_root,
     write_atomically,
 )
 from lcgym.data.episodes import INFO_FIELDS, Episode
-from lcgym.data.verify import CHECKSUM_KEY, content_checksum, read_episodes
+from lcgym.data.verify import CHECKSUM_KEY, content_checksum, read_source
 
 
 def relabel_critiques(task: str, episode: Episode, style: Style | None = None) -> list[Critique]:
@@ -112,17 +111,8 @@ def relabel_dataset(
     from gymnasium.envs.registration import EnvSpec
 
     style = Style.make(components, verbose)
-    if target_id == source_id:
-        raise ValueError(f"target dataset id must differ from the source, got {target_id!r}")
-    base = datasets_root(root)
-    if (base / target_id).exists():
-        raise FileExistsError(f"{target_id} already exists under {base}; choose another id")
-    source, episodes, _ = read_episodes(source_id, base)
+    base, source, episodes, _, block, task = read_source(source_id, target_id, root)
     metadata = source.storage.metadata
-    block = metadata.get("lcgym")
-    if not isinstance(block, dict) or "task" not in block:
-        raise ValueError(f"{source_id} is not an lcgym dataset (no 'lcgym' metadata block)")
-    task = get_task(block["task"])
     episodes = [relabelled(task.name, episode, style) for episode in episodes]
     config = {"components": "".join(c for c in "TAM" if c in style.components), "verbose": verbose}
     env_spec = metadata.get("env_spec")

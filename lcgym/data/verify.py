@@ -118,6 +118,30 @@ def read_episodes(dataset_id: str, root: str | Path) -> tuple[Any, list[Episode]
     return dataset, episodes, checksum
 
 
+def read_source(
+    source_id: str, target_id: str, root: str | Path
+) -> tuple[Path, Any, list[Episode], str, dict[str, Any], Any]:
+    """What a dataset derived from ``source_id`` (relabelled, filtered) starts from: (datasets
+    folder, Minari dataset, verified episodes, content checksum, its ``lcgym`` block, task).
+
+    ValueError when ``target_id`` is the source or the source is not an lcgym dataset;
+    FileExistsError when ``target_id`` exists.
+    """
+    from lcgym.core.task import get_task
+    from lcgym.data.collection import datasets_root
+
+    if target_id == source_id:
+        raise ValueError(f"target dataset id must differ from the source, got {target_id!r}")
+    base = datasets_root(root)
+    if (base / target_id).exists():
+        raise FileExistsError(f"{target_id} already exists under {base}; choose another id")
+    source, episodes, checksum = read_episodes(source_id, base)
+    block = source.storage.metadata.get("lcgym")
+    if not isinstance(block, dict) or "task" not in block:
+        raise ValueError(f"{source_id} is not an lcgym dataset (no 'lcgym' metadata block)")
+    return base, source, episodes, checksum, block, get_task(block["task"])
+
+
 def _checksum_of(path: str, mtime_ns: int, episodes: list[Episode]) -> str:
     key = (path, mtime_ns)
     if key not in _CHECKSUMS:
