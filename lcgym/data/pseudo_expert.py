@@ -27,7 +27,7 @@ import lcgym
 from lcgym.core.task import Task, get_task
 from lcgym.data.collection import code_digest, create_dataset, write_atomically
 from lcgym.data.episodes import Episode
-from lcgym.data.verify import CHECKSUM_KEY, content_checksum, read_source
+from lcgym.data.verify import CHECKSUM_KEY, carried_metadata, content_checksum, read_source
 
 RULE = (
     "maximal runs of consecutive good-<A> transitions within each episode of the source, kept "
@@ -249,18 +249,7 @@ def pseudo_expert_dataset(
     }
     env_spec = metadata.get("env_spec")
     env: str | EnvSpec = EnvSpec.from_json(env_spec) if isinstance(env_spec, str) else task.env_id
-    extra = {
-        key: metadata[key]
-        for key in (
-            "author",
-            "author_email",
-            "code_permalink",
-            "ref_min_score",
-            "ref_max_score",
-            "num_episodes_average_score",
-        )
-        if metadata.get(key) is not None
-    }
+    extra = carried_metadata(metadata)
     description = (
         f"lcgym {task.title}: pseudo-expert partition of {source_id}, N = {n} ({RULE}). "
         f"{stats.runs} runs, {stats.kept_steps} of {stats.source_steps} steps; expert accuracy "

@@ -28,7 +28,7 @@ from lcgym.data.collection import (
     write_atomically,
 )
 from lcgym.data.episodes import INFO_FIELDS, Episode
-from lcgym.data.verify import CHECKSUM_KEY, content_checksum, read_source
+from lcgym.data.verify import CHECKSUM_KEY, carried_metadata, content_checksum, read_source
 
 
 def relabel_critiques(task: str, episode: Episode, style: Style | None = None) -> list[Critique]:
@@ -128,19 +128,7 @@ def relabel_dataset(
         "relabelled_from": source_id,
         CHECKSUM_KEY: content_checksum(episodes),
     }
-    extra = {
-        key: metadata[key]
-        for key in (
-            "algorithm_name",
-            "author",
-            "author_email",
-            "code_permalink",
-            "ref_min_score",
-            "ref_max_score",
-            "num_episodes_average_score",
-        )
-        if metadata.get(key) is not None
-    }
+    extra = carried_metadata(metadata, also=("algorithm_name",))
     description = f"{metadata.get('description', '')} Relabelled from {source_id} with " + (
         f"label components {config['components']}{', verbose' if verbose else ''}."
     )

@@ -142,6 +142,23 @@ def read_source(
     return base, source, episodes, checksum, block, get_task(block["task"])
 
 
+CARRIED_METADATA = (
+    "author",
+    "author_email",
+    "code_permalink",
+    "ref_min_score",
+    "ref_max_score",
+    "num_episodes_average_score",
+)
+"""Minari metadata a derived dataset keeps from its source (when the source has them)."""
+
+
+def carried_metadata(metadata: dict[str, Any], also: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The :data:`CARRIED_METADATA` fields (and ``also``) the source's ``metadata`` sets."""
+    keys = (*also, *CARRIED_METADATA)
+    return {key: metadata[key] for key in keys if metadata.get(key) is not None}
+
+
 def _checksum_of(path: str, mtime_ns: int, episodes: list[Episode]) -> str:
     key = (path, mtime_ns)
     if key not in _CHECKSUMS:
