@@ -195,12 +195,15 @@ def _task_argument(args: argparse.Namespace) -> str:
 
 def _cmd_list(args: argparse.Namespace) -> int:
     root = Path(args.root)
-    print(f"{'task':<10} {'env id':<22} {'obs':>4} {'act':>4} {'horizon':>7}  local datasets")
+    print(
+        f"{'task':<10} {'env id':<22} {'obs':>4} {'act':>4} {'horizon':>7}  "
+        f"{'label rules':<14} local datasets"
+    )
     for task in list_tasks():
         local = [k for k in ("expert", "general") if (root / task.dataset_id(k)).exists()]
         print(
             f"{task.name:<10} {task.env_id:<22} {task.obs_dim:>4} {task.act_dim:>4} "
-            f"{task.horizon:>7}  {', '.join(local) or '-'}"
+            f"{task.horizon:>7}  {','.join(task.rule_names):<14} {', '.join(local) or '-'}"
         )
     return 0
 
@@ -276,7 +279,12 @@ def _cmd_relabel(args: argparse.Namespace) -> int:
     if args.to == args.dataset:
         raise ValueError(f"--to {args.to!r} is the source dataset; choose a new id")
     written = relabel_dataset(
-        args.dataset, args.to, components=args.components, verbose=args.verbose, root=args.root
+        args.dataset,
+        args.to,
+        components=args.components,
+        verbose=args.verbose,
+        root=args.root,
+        rule=args.rule,
     )
     print(f"wrote {written}")
     return 0
@@ -467,6 +475,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--to", required=True, help="new dataset id, e.g. lcgym/boxclose/general-TA-v1")
     p.add_argument("--components", default=COMPONENTS, help="label components kept")
     p.add_argument("--verbose", action="store_true", help="paraphrased (verbose) label text")
+    p.add_argument(
+        "--rule", default="paper", help="label rule: paper or one of the task's (lcgym list)"
+    )
     add_root_argument(p)
     p.set_defaults(func=_cmd_relabel)
 

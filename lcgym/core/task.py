@@ -142,6 +142,30 @@ class ActionOracle:
     worse: Callable[[Any, Any, Any], Any]
 
 
+PAPER_RULE = "paper"
+"""Name of the label rule every task has: the paper's μ_g (with the fixes docs/labels.md lists)."""
+
+
+class UnknownLabelRuleError(ValueError):
+    """A label rule the task does not offer (one line naming the rules it has)."""
+
+
+@dataclass(frozen=True)
+class LabelRule:
+    """A documented alternative <A>/<T>/<M> rule of a task, selectable as a labeler setting.
+
+    Attributes:
+        name: how envs, relabelling and recipes select it (``label_rule="strict"``).
+        make_labeler: factory of the labeler with this rule.
+        departure: one sentence: how it departs from the paper's rule and why
+            (docs/labels.md has the measurement).
+    """
+
+    name: str
+    make_labeler: Callable[[], Labeler]
+    departure: str
+
+
 @dataclass(frozen=True)
 class Task:
     """Everything lcgym knows about one task.
@@ -175,6 +199,8 @@ class Task:
             share of the episodes}, e.g. BlockPush's share of each (block, target) order.
         action_oracle: optional :class:`ActionOracle`, the critic report's ground truth of a
             perturbed action (None: the report falls back on the distance to a^E).
+        label_rules: the task's alternative label rules (:class:`LabelRule`), beside
+            ``"paper"`` (:attr:`make_labeler`); select one with :meth:`labeler`.
     """
 
     name: str
@@ -195,11 +221,36 @@ class Task:
     critic_features: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
     card_statistics: Callable[[Sequence[Any]], dict[str, float]] | None = None
     action_oracle: ActionOracle | None = None
+    label_rules: tuple[LabelRule, ...] = ()
 
     def __post_init__(self) -> None:
         n = len(self.action_names)
         if len(self.action_low) != n or len(self.action_high) != n:
             raise ValueError(f"task {self.name!r}: action bounds must have {n} entries")
+        names = [PAPER_RULE, *(r.name for r in self.label_rules)]
+        if len(set(names)) != len(names):
+            raise ValueError(f"task {self.name!r}: label rule names repeat: {names}")
+
+    @property
+    def rule_names(self) -> tuple[str, ...]:
+        """``("paper", *alternatives)``: every label rule :meth:`labeler` accepts."""
+        return (PAPER_RULE, *(r.name for r in self.label_rules))
+
+    def labeler(self, rule: str = PAPER_RULE) -> Labeler:
+        """A fresh labeler μ_g with label rule ``rule``.
+
+        Raises:
+            UnknownLabelRuleError: ``rule`` is not one of :attr:`rule_names`.
+        """
+        if rule == PAPER_RULE:
+            return self.make_labeler()
+        for alternative in self.label_rules:
+            if alternative.name == rule:
+                return alternative.make_labeler()
+        raise UnknownLabelRuleError(
+            f"task {self.name!r} has no label rule {rule!r}; its rules: "
+            + ", ".join(self.rule_names)
+        )
 
     @property
     def env_id(self) -> str:

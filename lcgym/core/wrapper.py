@@ -26,7 +26,7 @@ import numpy as np
 from gymnasium.utils import RecordConstructorArgs
 
 from lcgym.core.critique import Critique
-from lcgym.core.task import Task, get_task
+from lcgym.core.task import PAPER_RULE, Task, get_task
 from lcgym.core.templates import Style
 
 LabelCallback = Callable[[Critique, dict[str, Any]], None]
@@ -63,6 +63,7 @@ class LanguageLabelWrapper(gym.Wrapper, RecordConstructorArgs):
         components: which label components to render, any subset of ``"TAM"``.
         verbose: render with the verbose paraphrase pools (same content, diverse wording).
         callbacks: functions called as ``callback(critique, info)`` after each step.
+        label_rule: the task's label rule, ``"paper"`` or one of ``Task.label_rules``.
     """
 
     def __init__(
@@ -72,15 +73,21 @@ class LanguageLabelWrapper(gym.Wrapper, RecordConstructorArgs):
         components: str = "TAM",
         verbose: bool = False,
         callbacks: Sequence[LabelCallback] = (),
+        label_rule: str = PAPER_RULE,
     ) -> None:
         self.task = get_task(task)
         RecordConstructorArgs.__init__(
-            self, task=self.task.name, components=components, verbose=verbose
+            self,
+            task=self.task.name,
+            components=components,
+            verbose=verbose,
+            label_rule=label_rule,
         )
         gym.Wrapper.__init__(self, env)
         self.style = Style.make(components, verbose)
         self.expert = self.task.make_expert()
-        self.labeler = self.task.make_labeler()
+        self.label_rule = label_rule
+        self.labeler = self.task.labeler(label_rule)
         self.callbacks = tuple(callbacks)
         self._rng = np.random.default_rng()
         self._obs: np.ndarray | None = None
@@ -161,11 +168,18 @@ def make_labelled_env(
     components: str = "TAM",
     verbose: bool = False,
     callbacks: Sequence[LabelCallback] = (),
+    label_rule: str = PAPER_RULE,
     **env_kwargs: Any,
 ) -> LanguageLabelWrapper:
     """Entry point of ``lcgym/<Task>-v0``: the task's base env wrapped with its labels."""
     spec = get_task(task)
+    spec.labeler(label_rule)  # an unknown rule fails before the simulator starts
     base = spec.make_base_env(**env_kwargs)
     return LanguageLabelWrapper(
-        base, spec, components=components, verbose=verbose, callbacks=callbacks
+        base,
+        spec,
+        components=components,
+        verbose=verbose,
+        callbacks=callbacks,
+        label_rule=label_rule,
     )

@@ -3,7 +3,8 @@
 A transition's label depends only on (s_t, a_t, s_{t+1}), π_E(s_t) and π_E(s_{t+1}) (stored
 in the infos), the expert's label features (stored too) and the episode's language
 generator, so relabelling with the same style reproduces a dataset's labels exactly, and
-another style (components, verbose) gives the ablation labels of the same data.
+another style (components, verbose) or label rule (``Task.label_rules``, e.g. a stricter
+<A>) gives the ablation labels of the same data.
 :func:`relabel_dataset` writes such a relabelled copy as a new Minari dataset.
 """
 
@@ -18,7 +19,7 @@ import numpy as np
 
 import lcgym
 from lcgym.core.critique import Critique
-from lcgym.core.task import get_task
+from lcgym.core.task import PAPER_RULE, get_task
 from lcgym.core.templates import Style
 from lcgym.core.wrapper import language_rng
 from lcgym.data.collection import (
@@ -31,10 +32,12 @@ from lcgym.data.episodes import INFO_FIELDS, Episode
 from lcgym.data.verify import CHECKSUM_KEY, carried_metadata, content_checksum, read_source
 
 
-def relabel_critiques(task: str, episode: Episode, style: Style | None = None) -> list[Critique]:
-    """The rendered critiques of one episode's transitions (length T)."""
+def relabel_critiques(
+    task: str, episode: Episode, style: Style | None = None, rule: str = PAPER_RULE
+) -> list[Critique]:
+    """The rendered critiques of one episode's transitions (length T) under label ``rule``."""
     spec = get_task(task)
-    labeler = spec.make_labeler()
+    labeler = spec.labeler(rule)
     rng = language_rng(episode.seed)
     style = style or Style()
     infos = episode.infos
@@ -68,9 +71,11 @@ def relabel(task: str, episodes: Iterable[Episode], style: Style | None = None) 
     return [relabel_episode(task, episode, style) for episode in episodes]
 
 
-def relabelled(task: str, episode: Episode, style: Style | None = None) -> Episode:
+def relabelled(
+    task: str, episode: Episode, style: Style | None = None, rule: str = PAPER_RULE
+) -> Episode:
     """A copy of ``episode`` whose critique, codes and label reward are recomputed."""
-    critiques = relabel_critiques(task, episode, style)
+    critiques = relabel_critiques(task, episode, style, rule)
     infos = dict(episode.infos)
     infos["critique"] = [episode.infos["critique"][0], *(c.text for c in critiques)]
     codes = np.array(episode.infos["critique_codes"], dtype=np.int64, copy=True)
@@ -88,11 +93,13 @@ def relabel_dataset(
     components: str = "TAM",
     verbose: bool = False,
     root: str | Path | None = None,
+    rule: str = PAPER_RULE,
 ) -> str:
     """Write ``target_id``: dataset ``source_id`` relabelled with another label configuration.
 
     Observations, actions, rewards, seeds and every other info are kept; the labels
-    (critique text, codes, label reward) are regenerated with ``components`` / ``verbose``.
+    (critique text, codes, label reward) are regenerated with ``components`` / ``verbose`` and
+    the task's label ``rule``.
     The source's metadata is kept (description, author, requirements, the lcgym block); the
     lcgym block records the label configuration and the source id, and the recorded env spec
     gets ``components`` / ``verbose``, so ``recover_environment()`` labels the same way.
@@ -104,6 +111,8 @@ def relabel_dataset(
         components: any non-empty subset of ``"TAM"``.
         verbose: the verbose paraphrase style.
         root: Minari datasets folder (default: ``$MINARI_DATASETS_PATH``).
+        rule: the task's label rule (``"paper"`` or one of ``Task.label_rules``); recorded
+            in the lcgym block and the env spec only when it is not the paper's.
 
     Returns:
         ``target_id``.
@@ -112,14 +121,21 @@ def relabel_dataset(
 
     style = Style.make(components, verbose)
     base, source, episodes, _, block, task = read_source(source_id, target_id, root)
+    task.labeler(rule)  # an unknown rule fails before any episode is relabelled
     metadata = source.storage.metadata
-    episodes = [relabelled(task.name, episode, style) for episode in episodes]
-    config = {"components": "".join(c for c in "TAM" if c in style.components), "verbose": verbose}
+    episodes = [relabelled(task.name, episode, style, rule) for episode in episodes]
+    config: dict[str, Any] = {
+        "components": "".join(c for c in "TAM" if c in style.components),
+        "verbose": verbose,
+    }
+    env_config: dict[str, Any] = dict(config)
+    if rule != PAPER_RULE:
+        config["rule"] = env_config["label_rule"] = rule
     env_spec = metadata.get("env_spec")
     spec = EnvSpec.from_json(env_spec) if isinstance(env_spec, str) else None
     env: str | EnvSpec = task.env_id
     if spec is not None:
-        env = dataclasses.replace(spec, kwargs={**spec.kwargs, **config})
+        env = dataclasses.replace(spec, kwargs={**spec.kwargs, **env_config})
     lcgym_block = {
         **block,
         "version": lcgym.__version__,
@@ -130,7 +146,8 @@ def relabel_dataset(
     }
     extra = carried_metadata(metadata, also=("algorithm_name",))
     description = f"{metadata.get('description', '')} Relabelled from {source_id} with " + (
-        f"label components {config['components']}{', verbose' if verbose else ''}."
+        f"label components {config['components']}{', verbose' if verbose else ''}"
+        + (f", label rule {rule!r}." if rule != PAPER_RULE else ".")
     )
     write_atomically(
         base,
