@@ -42,7 +42,14 @@ from lcgym.core.critique import (
     PhraseSlot,
     Stage,
 )
-from lcgym.core.task import ActionOracle, Task, Transition, TransitionLabeler, register_task
+from lcgym.core.task import (
+    ActionOracle,
+    LabelRule,
+    Task,
+    Transition,
+    TransitionLabeler,
+    register_task,
+)
 from lcgym.utils import require
 
 GRAB_THRESHOLD = 0.5
@@ -165,13 +172,24 @@ class MetaWorldTaskEnv(gym.Env):
 # ---------------------------------------------------------------- experts
 
 
+def _in_bounds(target: np.ndarray, grab: float) -> np.ndarray:
+    """The expert's action clipped into the action box, i.e. the action the env executes.
+
+    MetaWorld's scripted targets can lie below the hand's z floor (0.05); the env clips
+    them, so ``info["expert_action"]``, D_E's actions and the labels all use the clipped one.
+    """
+    action = np.append(target, grab)
+    return np.clip(action, _ACTION_LOW, _ACTION_HIGH).astype(np.float32)
+
+
 def _policy_view(env: MetaWorldTaskEnv) -> dict[str, np.ndarray]:
     obs = env._observation()
     return {"hand_pos": obs[0:3], "obj_pos": obs[3:6], "goal_pos": obs[6:9]}
 
 
 class SweepExpert:
-    """MetaWorld's ``SawyerSweepV3Policy`` waypoint + grab, closing the gripper on the way down.
+    """MetaWorld's ``SawyerSweepV3Policy`` waypoint + grab, closing the gripper on the way down,
+    clipped into the action box.
 
     The waypoints are the scripted policy's ``_desired_pos``. The grab effort follows its
     ``_grab_effort`` rule (0.7 when the hand is over the cube, the cube is left of x = 0.4 and
@@ -193,11 +211,11 @@ class SweepExpert:
         over_cube = np.linalg.norm(hand[:2] - cube[:2]) <= 0.04
         near = over_cube and abs(hand[2] - cube[2]) <= self.grab_height
         grab = 0.7 if near and cube[0] < 0.4 else -1.0
-        return np.append(target, grab).astype(np.float32)
+        return _in_bounds(target, grab)
 
 
 class BoxCloseExpert:
-    """MetaWorld's ``SawyerBoxCloseV3Policy`` waypoint + grab, unmodified."""
+    """MetaWorld's ``SawyerBoxCloseV3Policy`` waypoint + grab, clipped into the action box."""
 
     def __init__(self) -> None:
         self.policy = _mw_modules()[1].SawyerBoxCloseV3Policy
@@ -210,7 +228,7 @@ class BoxCloseExpert:
             "box_pos": view["goal_pos"][:2],
         }
         target = np.asarray(self.policy._desired_pos(o_d), dtype=np.float64)
-        return np.append(target, float(self.policy._grab_effort(o_d))).astype(np.float32)
+        return _in_bounds(target, float(self.policy._grab_effort(o_d)))
 
 
 # ---------------------------------------------------------------- labels
@@ -298,6 +316,13 @@ BOXCLOSE_SCHEMA = LabelSchema(
 REACH_TOLERANCE = 0.01
 """<A>: a hand within this distance of the expert target is never judged bad (m)."""
 
+STRICT_TARGET_RATIO = 0.5
+"""Strict <A>: the commanded target must lie within this share of the hand's distance to
+the expert target (docs/labels.md, "strict rule")."""
+
+STRICT_TOLERANCE = 0.02
+"""Strict <A>: the floor of that radius and the reach tolerance (m)."""
+
 
 class MetaWorldLabeler(TransitionLabeler):
     """<A>, gripper clause and axis guidance shared by Sweep and BoxClose (label-rules §4).
@@ -310,13 +335,24 @@ class MetaWorldLabeler(TransitionLabeler):
       axis i: mentioned iff |e'_i − p₁ᵢ| > |e'_i − p₀ᵢ| and |e'_i − p₁ᵢ| ≥ ``axis_dead_band``;
       direction from the sign of r = e' − p₁, degree from |r_i|.
     Subclasses decide the stage <T> (from s_{t+1}, label-rules §1.1).
+
+    ``strict=True`` is lcgym's stricter <A> (a departure, the ``"strict"`` label rule): the
+    progress test above with the tolerance :data:`STRICT_TOLERANCE`, *and* the commanded
+    target within max(:data:`STRICT_TARGET_RATIO` · ‖e − p₀‖, :data:`STRICT_TOLERANCE`) of
+    e, *and* the grab command on the expert's side of 0.5 (not judged when the expert sends
+    exactly 0.5). The paper's rule rewards any step toward e, so uniform random targets are
+    good about half the time, as often as noisy-expert ones (docs/labels.md).
     """
 
     def __init__(
-        self, axis_dead_band: float = 1e-3, reach_tolerance: float = REACH_TOLERANCE
+        self,
+        axis_dead_band: float = 1e-3,
+        reach_tolerance: float = REACH_TOLERANCE,
+        strict: bool = False,
     ) -> None:
         self.axis_dead_band = axis_dead_band
-        self.reach_tolerance = reach_tolerance
+        self.reach_tolerance = STRICT_TOLERANCE if strict else reach_tolerance
+        self.strict = strict
         self.object_at_reset = np.zeros(3)
 
     def reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
@@ -324,8 +360,18 @@ class MetaWorldLabeler(TransitionLabeler):
 
     def optimal(self, t: Transition) -> bool:
         target = np.asarray(t.expert_action[:3], dtype=np.float64)
+        before = np.linalg.norm(target - t.obs[:3])
         after = np.linalg.norm(target - t.next_obs[:3])
-        return bool(after <= np.linalg.norm(target - t.obs[:3]) or after < self.reach_tolerance)
+        progress = bool(after <= before or after < self.reach_tolerance)
+        if not self.strict:
+            return progress
+        radius = max(STRICT_TARGET_RATIO * before, STRICT_TOLERANCE)
+        on_target = np.linalg.norm(t.action[:3] - target) <= radius
+        expert_grab, grab = float(t.expert_action[3]), float(t.action[3])
+        same_grab = expert_grab == GRAB_THRESHOLD or (
+            (grab > GRAB_THRESHOLD) == (expert_grab > GRAB_THRESHOLD)
+        )
+        return bool(progress and on_target and same_grab)
 
     def guidance(self, t: Transition) -> list[Guidance]:
         expert = np.asarray(t.next_expert_action, dtype=np.float64)
@@ -356,7 +402,7 @@ class SweepLabeler(MetaWorldLabeler):
     schema = SWEEP_SCHEMA
 
     def __init__(
-        self, moved_tolerance: float = 1e-4, swept_distance: float = 0.1, **kwargs: float
+        self, moved_tolerance: float = 1e-4, swept_distance: float = 0.1, **kwargs: Any
     ) -> None:
         super().__init__(**kwargs)
         self.moved_tolerance = moved_tolerance
@@ -388,7 +434,7 @@ class BoxCloseLabeler(MetaWorldLabeler):
 
     schema = BOXCLOSE_SCHEMA
 
-    def __init__(self, moved_tolerance: float = 1e-3, **kwargs: float) -> None:
+    def __init__(self, moved_tolerance: float = 1e-3, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.moved_tolerance = moved_tolerance
 
@@ -429,6 +475,11 @@ KINEMATIC_ORACLE = ActionOracle("kinematic <A>", commanded_target_worse)
 """The critic report's ground truth of a perturbed action on Sweep and BoxClose."""
 
 _REQUIREMENTS = ("metaworld==3.1.1", "mujoco==3.3.0")
+_STRICT_DEPARTURE = (
+    "<A> also needs the commanded target within max(0.5 x the distance to go, 2 cm) of the "
+    "expert's and the grab on the expert's side of 0.5 (the paper's rule rewards any step "
+    "toward the expert target, random ones included)"
+)
 _ACTIONS = ("target_x", "target_y", "target_z", "grab_effort")
 _ACTION_LOW = (-0.5, 0.4, 0.05, -1.0)
 """MetaWorld's ``hand_low`` (Sawyer tasks) and the grab effort's lower bound."""
@@ -447,6 +498,7 @@ SWEEP = register_task(
         make_base_env=partial(MetaWorldTaskEnv, "sweep-v3"),
         make_expert=SweepExpert,
         make_labeler=SweepLabeler,
+        label_rules=(LabelRule("strict", partial(SweepLabeler, strict=True), _STRICT_DEPARTURE),),
         schema=SWEEP_SCHEMA,
         horizon=30,
         observation_names=tuple(f"{b}_{a}" for b in ("hand", "cube", "goal") for a in "xyz"),
@@ -455,7 +507,7 @@ SWEEP = register_task(
         action_high=_ACTION_HIGH,
         expert_success_threshold=0.9,
         requirements=_REQUIREMENTS,
-        dataset_version=1,
+        dataset_version=2,  # v2: the expert's action clipped into the action box (v1 was not)
         critic_features=target_minus_hand,
         action_oracle=KINEMATIC_ORACLE,
     )
@@ -473,6 +525,9 @@ BOXCLOSE = register_task(
         make_base_env=partial(MetaWorldTaskEnv, "box-close-v3"),
         make_expert=BoxCloseExpert,
         make_labeler=BoxCloseLabeler,
+        label_rules=(
+            LabelRule("strict", partial(BoxCloseLabeler, strict=True), _STRICT_DEPARTURE),
+        ),
         schema=BOXCLOSE_SCHEMA,
         horizon=30,
         observation_names=tuple(f"{b}_{a}" for b in ("hand", "lid", "box") for a in "xyz"),
@@ -481,7 +536,7 @@ BOXCLOSE = register_task(
         action_high=_ACTION_HIGH,
         expert_success_threshold=0.9,
         requirements=_REQUIREMENTS,
-        dataset_version=1,
+        dataset_version=2,  # v2: the expert's action clipped into the action box (v1 was not)
         critic_features=target_minus_hand,
         action_oracle=KINEMATIC_ORACLE,
     )

@@ -308,3 +308,56 @@ def test_random_actions_nearly_always_get_guidance(env_id):
     # over 100 episodes; the shared suite checks < 50%); nearly all carry corrective guidance.
     codes = random_action_codes(env_id, 200)
     assert np.mean(np.any(codes[:, 2:] > 0, axis=1)) > 0.8
+
+
+@pytest.mark.parametrize("name", ["sweep", "boxclose"])
+def test_strict_rule_is_the_last_label_rule_and_departs_in_writing(name):
+    task = get_task(name)
+    assert task.rule_names == ("paper", "strict")
+    strict = task.labeler("strict")
+    assert type(strict) is type(task.labeler()) and strict.strict and not task.labeler().strict
+    assert "random" in task.label_rules[0].departure
+
+
+def test_strict_rule_needs_the_commanded_target_near_the_experts():
+    paper, strict = SweepLabeler(), SweepLabeler(strict=True)
+    for labeler in (paper, strict):
+        labeler.reset(obs((0.0, 0.6, 0.2)), {})
+    expert, hand0, hand1 = [0.2, 0.6, 0.2, -1.0], (0.0, 0.6, 0.2), (0.05, 0.6, 0.2)
+
+    def judged(labeler, target, grab=-1.0):
+        s0, s1 = obs(hand0), obs(hand1)
+        action = np.array([*target, grab], dtype=np.float64)
+        e = np.array(expert, dtype=np.float64)
+        return labeler.label(Transition(s0, action, s1, e, e, {})).optimal
+
+    # 0.2 m to go: a target 0.09 m from the expert's is within half of it, 0.15 m is not
+    assert judged(paper, (0.2, 0.69, 0.2)) and judged(strict, (0.2, 0.69, 0.2))
+    assert judged(paper, (0.2, 0.75, 0.2)) and not judged(strict, (0.2, 0.75, 0.2))
+    # the grab on the wrong side of 0.5 is bad only under the strict rule
+    assert judged(paper, (0.2, 0.6, 0.2), grab=0.9)
+    assert not judged(strict, (0.2, 0.6, 0.2), grab=0.9)
+    # progress is still required: the hand moving away is bad under both
+    s0, s1 = obs(hand0), obs((-0.05, 0.6, 0.2))
+    e = np.array(expert, dtype=np.float64)
+    back = Transition(s0, e, s1, e, e, {})
+    assert not paper.label(back).optimal and not strict.label(back).optimal
+
+
+@pytest.mark.parametrize("env_id", ["lcgym/Sweep-v0", "lcgym/BoxClose-v0"])
+def test_expert_action_is_inside_the_action_box_and_good_under_both_rules(env_id):
+    env = gym.make(env_id)
+    task = env.get_wrapper_attr("task")
+    space, strict = task.action_space, task.labeler("strict")
+    for seed in range(10_000, 10_003):
+        obs0, info = env.reset(seed=seed)
+        strict.reset(obs0, info)
+        done = False
+        while not done:
+            action = info["expert_action"]
+            assert space.contains(action), (seed, action)
+            nxt, _, terminated, truncated, info = env.step(action)
+            t = task.transition(obs0, action, nxt, action, info["expert_action"], info)
+            assert info["critique_codes"][1] == 1 and strict.label(t).optimal
+            obs0, done = nxt, terminated or truncated
+    env.close()
