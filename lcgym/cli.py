@@ -3,7 +3,7 @@
   lcgym list                                     registered tasks, local datasets
   lcgym build --task boxclose [--scale 0.05]     collect lcgym/<task>/{expert,general}-vN
               [--seed 1 --tag seed1]             ... or {expert,general}-seed1-vN beside them
-  lcgym show lcgym/boxclose/general-v1           summarise a dataset
+  lcgym show lcgym/boxclose/general-v2           summarise a dataset
   lcgym relabel SRC --components TA --to DST     re-label a dataset into a new id
   lcgym combine SRC SRC ... --to DST             combine datasets of one task (lcgym metadata kept)
   lcgym pseudo-expert SRC --n 5 [--to DST]       runs of ≥ N good <A> of a D_G as a new dataset
@@ -462,7 +462,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser("show", help="summarise a labelled Minari dataset")
-    p.add_argument("dataset", help="e.g. lcgym/boxclose/general-v1")
+    p.add_argument("dataset", help="e.g. lcgym/boxclose/general-v2")
     add_root_argument(p)
     p.add_argument("--labels", type=int, default=5, help="labels of the first episode to print")
     p.add_argument(
@@ -471,8 +471,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_show)
 
     p = sub.add_parser("relabel", help="re-label a dataset with other label settings, new id")
-    p.add_argument("dataset", help="source dataset, e.g. lcgym/boxclose/general-v1")
-    p.add_argument("--to", required=True, help="new dataset id, e.g. lcgym/boxclose/general-TA-v1")
+    p.add_argument("dataset", help="source dataset, e.g. lcgym/boxclose/general-v2")
+    p.add_argument("--to", required=True, help="new dataset id, e.g. lcgym/boxclose/general-TA-v2")
     p.add_argument("--components", default=COMPONENTS, help="label components kept")
     p.add_argument("--verbose", action="store_true", help="paraphrased (verbose) label text")
     p.add_argument(
@@ -482,8 +482,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_relabel)
 
     p = sub.add_parser("combine", help="combine lcgym datasets of one task (keeps lcgym metadata)")
-    p.add_argument("datasets", nargs="+", help="source datasets, e.g. lcgym/sweep/general-v1 ...")
-    p.add_argument("--to", required=True, help="new dataset id, e.g. lcgym/sweep/combined-v1")
+    p.add_argument("datasets", nargs="+", help="source datasets, e.g. lcgym/sweep/general-v2 ...")
+    p.add_argument("--to", required=True, help="new dataset id, e.g. lcgym/sweep/combined-v2")
     add_root_argument(p)
     p.set_defaults(func=_cmd_combine)
 
@@ -491,12 +491,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         "pseudo-expert",
         help="pseudo-expert partition of a labelled D_G: its runs of ≥ N consecutive good <A>",
     )
-    p.add_argument("dataset", help="source dataset, e.g. lcgym/boxclose/general-v1")
+    p.add_argument("dataset", help="source dataset, e.g. lcgym/boxclose/general-v2")
     p.add_argument("--n", type=int, required=True, help="least run length N (≥ 1), e.g. 5")
     p.add_argument(
         "--to",
         help="new dataset id (default: 'general' in the source's name becomes "
-        "'pseudo-expert-n<N>', e.g. lcgym/boxclose/pseudo-expert-n5-v1)",
+        "'pseudo-expert-n<N>', e.g. lcgym/boxclose/pseudo-expert-n5-v2)",
     )
     p.add_argument("--card", help="also write the partition's card (Markdown) to this path")
     add_root_argument(p)

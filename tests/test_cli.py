@@ -207,7 +207,7 @@ def test_a_tagged_build_writes_beside_the_untagged_one(tiny_sweep, capsys):
     argv = ["build", "--task", "sweep", "--recipe", str(tiny_sweep), "--seed", "5", "--quiet"]
     assert main([*argv, "--tag", "seed5"]) == 0
     assert (
-        "wrote lcgym/sweep/expert-seed5-v1, lcgym/sweep/general-seed5-v1" in capsys.readouterr().out
+        "wrote lcgym/sweep/expert-seed5-v2, lcgym/sweep/general-seed5-v2" in capsys.readouterr().out
     )
     code, err = _exit_code([*argv, "--tag", "v2"], capsys)
     assert code == 2 and "not a version" in err

@@ -157,7 +157,7 @@ def pseudo_expert_partition(
 
 def pseudo_expert_id(source_id: str, n: int) -> str:
     """The default id of the partition of N of ``source_id``: ``general`` in its name becomes
-    ``pseudo-expert-n<N>`` (``lcgym/boxclose/general-v1`` → ``lcgym/boxclose/pseudo-expert-n5-v1``,
+    ``pseudo-expert-n<N>`` (``lcgym/boxclose/general-v2`` → ``lcgym/boxclose/pseudo-expert-n5-v2``,
     ``general-seed1-v1`` → ``pseudo-expert-n5-seed1-v1``); another name gets the prefix
     ``pseudo-expert-n<N>-``."""
     check_n(n)
@@ -212,7 +212,7 @@ def pseudo_expert_dataset(
     the card's source. Written atomically like ``build``.
 
     Args:
-        source_id: an lcgym dataset, e.g. ``"lcgym/boxclose/general-v1"``.
+        source_id: an lcgym dataset, e.g. ``"lcgym/boxclose/general-v2"``.
         n: the least run length N (≥ 1).
         target_id: the new id (default :func:`pseudo_expert_id`; must not exist).
         root: Minari datasets folder (default: ``$MINARI_DATASETS_PATH``).

@@ -87,6 +87,18 @@ def relabelled(
     return dataclasses.replace(episode, infos=infos)
 
 
+def rule_dataset_id(dataset_id: str, rule: str) -> str:
+    """The id of ``dataset_id`` relabelled with label ``rule``: ``-<rule>`` before the version
+    (``lcgym/boxclose/general-v2`` → ``lcgym/boxclose/general-strict-v2``); the paper's rule
+    keeps the id."""
+    if rule == PAPER_RULE:
+        return dataset_id
+    stem, dash, version = dataset_id.rpartition("-")
+    if not (dash and version.startswith("v") and version[1:].isdigit()):
+        raise ValueError(f"dataset id {dataset_id!r} does not end in -v<N>")
+    return f"{stem}-{rule}-{version}"
+
+
 def relabel_dataset(
     source_id: str,
     target_id: str,
@@ -106,7 +118,7 @@ def relabel_dataset(
     Written atomically like ``build`` (staging folder, then rename).
 
     Args:
-        source_id: an lcgym dataset, e.g. ``"lcgym/boxclose/general-v1"``.
+        source_id: an lcgym dataset, e.g. ``"lcgym/boxclose/general-v2"``.
         target_id: the new dataset id (must not exist).
         components: any non-empty subset of ``"TAM"``.
         verbose: the verbose paraphrase style.
@@ -120,7 +132,7 @@ def relabel_dataset(
     from gymnasium.envs.registration import EnvSpec
 
     style = Style.make(components, verbose)
-    base, source, episodes, _, block, task = read_source(source_id, target_id, root)
+    base, source, episodes, source_checksum, block, task = read_source(source_id, target_id, root)
     task.labeler(rule)  # an unknown rule fails before any episode is relabelled
     metadata = source.storage.metadata
     episodes = [relabelled(task.name, episode, style, rule) for episode in episodes]
@@ -142,6 +154,7 @@ def relabel_dataset(
         "code": code_digest(),
         LABEL_CONFIG_KEY: config,
         "relabelled_from": source_id,
+        "source_content_sha256": source_checksum,
         CHECKSUM_KEY: content_checksum(episodes),
     }
     extra = carried_metadata(metadata, also=("algorithm_name",))
@@ -171,4 +184,5 @@ __all__ = [
     "relabel_dataset",
     "relabel_episode",
     "relabelled",
+    "rule_dataset_id",
 ]

@@ -106,6 +106,7 @@ def _run(args: argparse.Namespace) -> int:
     from lcgym_algos.bench.runner import (
         ensure_datasets,
         ensure_pseudo_expert,
+        ensure_relabelled,
         load_protocol,
         make_jobs,
         run_local,
@@ -130,6 +131,7 @@ def _run(args: argparse.Namespace) -> int:
         critics=args.critics,
         expert_fractions=_fractions(args.expert_fractions),
         pseudo_experts=_pseudo_experts(args.pseudo_expert),
+        label_rule=args.label_rule,
     )
     if args.dry_run:
         print(_plan(jobs, protocol), end="")
@@ -139,8 +141,9 @@ def _run(args: argparse.Namespace) -> int:
         return code
     for task in tasks:
         ensure_datasets(task, protocol.dataset_scale, args.root)
+        general = ensure_relabelled(task, args.label_rule, args.root)["general"]
         for n in sorted({job.pseudo_expert for job in jobs if job.task == task} - {0}):
-            ensure_pseudo_expert(task, n, args.root)  # once, before the runs share it
+            ensure_pseudo_expert(task, n, args.root, general)  # once, before the runs share it
     print(f"{len(jobs)} runs to do under protocol {protocol.name!r}", flush=True)
     if args.executor == "ray":
         from lcgym_algos.bench.runner import run_ray
@@ -358,6 +361,12 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
         "--pseudo-expert",
         help="comma list of N, e.g. 2,3,5,10: D_E is the pseudo-expert partition of N of D_G "
         "(runs of ≥ N good <A>; the paper's Table 4), built under --root if missing",
+    )
+    p.add_argument(
+        "--label-rule",
+        default="paper",
+        help="label rule of the datasets (a task's rules: `lcgym list`); other than paper, "
+        "D_E and D_G are relabelled into <kind>-<rule>-vN under --root if missing",
     )
     p.add_argument(
         "--dry-run",

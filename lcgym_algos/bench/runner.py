@@ -219,6 +219,15 @@ class Job:
     pseudo_expert: int = 0
     """N > 0: the policy's D_E is the pseudo-expert partition of N of D_G instead of D_E (the
     paper's Table 4; :func:`ensure_pseudo_expert`); D_G and the critics unchanged."""
+    label_rule: str = "paper"
+    """The task's label rule (``Task.rule_names``): D_E and D_G are the task's datasets
+    relabelled with it (:func:`ensure_relabelled`); the same observations and actions."""
+
+    def dataset_id(self, kind: str) -> str:
+        """The id of the job's ``expert`` or ``general`` dataset (its label rule's)."""
+        from lcgym.data.relabel import rule_dataset_id
+
+        return rule_dataset_id(get_task(self.task).dataset_id(kind), self.label_rule)
 
     @property
     def record_path(self) -> Path:
@@ -228,6 +237,8 @@ class Job:
             folder = folder / f"expert{self.expert_fraction:g}"
         if self.pseudo_expert:
             folder = folder / f"{PSEUDO_EXPERT_FOLDER}{self.pseudo_expert}"
+        if self.label_rule != "paper":
+            folder = folder / f"{RULE_FOLDER}{self.label_rule}"
         return folder / f"seed{self.seed}.json"
 
 
@@ -235,9 +246,46 @@ PSEUDO_EXPERT_FOLDER = "pseudo-expert-n"
 """Records of pseudo-expert runs lie in ``<algo>/pseudo-expert-n<N>/`` (apart from the main
 table's, as the data-scarcity runs' ``<algo>/expert<f>/``)."""
 
+RULE_FOLDER = "rule-"
+"""Records of runs on another label rule's datasets lie in ``.../rule-<name>/``."""
 
-def ensure_pseudo_expert(task: str, n: int, root: str | None) -> str:
-    """The id of the pseudo-expert partition of N of the task's D_G under ``root``
+
+def ensure_relabelled(task: str, rule: str, root: str | None) -> dict[str, str]:
+    """``{kind: id}`` of the task's D_E and D_G relabelled with label ``rule`` under ``root``
+    (:func:`lcgym.data.relabel.rule_dataset_id`), written from the paper-rule datasets if
+    missing (deterministic: no simulation). One found must come from the dataset there now
+    (its recorded source checksum), else ValueError. The paper's rule: the datasets as built.
+    """
+    from lcgym.data import datasets_root
+    from lcgym.data.relabel import relabel_dataset, rule_dataset_id
+    from lcgym.data.verify import dataset_checksum, read_metadata
+
+    spec = get_task(task)
+    spec.labeler(rule)  # UnknownLabelRuleError names the task's rules
+    base = datasets_root(root)
+    ids = {}
+    for kind in ("expert", "general"):
+        source = spec.dataset_id(kind)
+        target = rule_dataset_id(source, rule)
+        ids[kind] = target
+        if target == source:
+            continue
+        if not (base / target).exists():
+            try:
+                relabel_dataset(source, target, root=base, rule=rule)
+            except FileExistsError:  # another run wrote it meanwhile
+                pass
+        block = read_metadata(target, base).get("lcgym", {})
+        if block.get("source_content_sha256") != dataset_checksum(source, base):
+            raise ValueError(
+                f"{target} under {base} is not {source} there now relabelled; remove it and "
+                "rerun to relabel it"
+            )
+    return ids
+
+
+def ensure_pseudo_expert(task: str, n: int, root: str | None, source: str | None = None) -> str:
+    """The id of the pseudo-expert partition of N of the task's D_G (or ``source``) under ``root``
     (:func:`lcgym.data.pseudo_expert_id`), written from D_G if missing (deterministic: the
     same D_G gives the same partition). One found must come from the D_G there now (its
     recorded source checksum), else ValueError."""
@@ -245,7 +293,7 @@ def ensure_pseudo_expert(task: str, n: int, root: str | None) -> str:
     from lcgym.data.verify import dataset_checksum, read_metadata
 
     base = datasets_root(root)
-    source = get_task(task).dataset_id("general")
+    source = source or get_task(task).dataset_id("general")
     target = pseudo_expert_id(source, n)
     if not (base / target).exists():
         try:
@@ -389,7 +437,7 @@ def critic_path(
     from lcgym_algos.data import Normalizer, load_task_data
 
     if general is None:
-        general = load_task_data(job.task, "general", job.root)
+        general = load_task_data(job.task, root=job.root, dataset_id=job.dataset_id("general"))
     if normalizer is None:
         normalizer = Normalizer.fit(general)
     if critic_config.train_on == "expert" and expert is None:
@@ -539,11 +587,13 @@ def run_job(job: Job) -> dict[str, Any]:
     started = time.perf_counter()
     overrides, every = job_overrides(job, protocol)
     learner = make_learner(job.algo, task=job.task, seed=job.seed, **overrides)
-    expert = load_task_data(job.task, "expert", job.root)
-    general = load_task_data(job.task, "general", job.root)
+    expert = load_task_data(job.task, root=job.root, dataset_id=job.dataset_id("expert"))
+    general = load_task_data(job.task, root=job.root, dataset_id=job.dataset_id("general"))
     partition = None
     if job.pseudo_expert:
-        partition = ensure_pseudo_expert(job.task, job.pseudo_expert, job.root)
+        partition = ensure_pseudo_expert(
+            job.task, job.pseudo_expert, job.root, job.dataset_id("general")
+        )
         policy_expert = load_task_data(job.task, root=job.root, dataset_id=partition)
     else:
         policy_expert = episode_fraction(
@@ -607,12 +657,13 @@ def run_job(job: Job) -> dict[str, Any]:
         "machine": machine_info(),
         "datasets": {
             kind: {
-                "id": spec.dataset_id(kind),
-                "sha256": file_sha256(base / spec.dataset_id(kind) / "data" / "main_data.hdf5"),
-                "content_sha256": dataset_checksum(spec.dataset_id(kind), base),
+                "id": job.dataset_id(kind),
+                "sha256": file_sha256(base / job.dataset_id(kind) / "data" / "main_data.hdf5"),
+                "content_sha256": dataset_checksum(job.dataset_id(kind), base),
             }
             for kind in ("expert", "general")
         },
+        "label_rule": job.label_rule,
         "protocol_version": protocol.version,
         "expert_fraction": job.expert_fraction,
         "expert_episodes": int(policy_expert.episode.unique().numel()),
@@ -644,6 +695,7 @@ def make_jobs(
     critics: str | None = None,
     expert_fractions: Sequence[float] = (1.0,),
     pseudo_experts: Sequence[int] = (),
+    label_rule: str = "paper",
 ) -> list[Job]:
     """Seed-major job list; runs whose record exists are dropped, after checking that the
     record's config is the one the protocol gives now (:class:`StaleRecordError` if not).
@@ -653,6 +705,8 @@ def make_jobs(
     ``expert_fractions``: shares of the D_E episodes (data-scarcity runs; 1.0 = the main
     table's runs, shared with it). ``pseudo_experts``: values of N; given, the runs take the
     pseudo-expert partition of each N as D_E (:attr:`Job.pseudo_expert`) instead.
+    ``label_rule``: every run trains on the tasks' datasets relabelled with that rule
+    (:attr:`Job.label_rule`); each task must offer it.
     """
     for fraction in expert_fractions:
         if not 0.0 < fraction <= 1.0:
@@ -668,9 +722,11 @@ def make_jobs(
 
     for algo in algos:
         learner_spec(algo)  # UnknownLearnerError names the known ones (prefixed names resolve)
+    for task in tasks:
+        get_task(task).labeler(label_rule)  # UnknownLabelRuleError names the task's rules
     frozen = tuple(sorted((extra or {}).items()))
     jobs = [
-        Job(get_task(t).name, a, s, protocol, out, root, frozen, critics, f, n)
+        Job(get_task(t).name, a, s, protocol, out, root, frozen, critics, f, n, label_rule)
         for s in seeds
         for f, n in partitions
         for t in tasks

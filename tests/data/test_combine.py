@@ -22,15 +22,15 @@ def test_combined_datasets_keep_what_lcgym_reads(tmp_path, capsys):
     build(other, root=tmp_path / "b", progress=False)
     root = tmp_path / "a"
     # the second build's general dataset, under another id in the same root
-    (root / "lcgym/boxclose/other-v1").parent.mkdir(parents=True, exist_ok=True)
-    (tmp_path / "b" / GENERAL_ID).rename(root / "lcgym/boxclose/other-v1")
-    target = "lcgym/boxclose/combined-v1"
-    argv = ["combine", GENERAL_ID, "lcgym/boxclose/other-v1", "--to", target, "--root", str(root)]
+    (root / "lcgym/boxclose/other-v2").parent.mkdir(parents=True, exist_ok=True)
+    (tmp_path / "b" / GENERAL_ID).rename(root / "lcgym/boxclose/other-v2")
+    target = "lcgym/boxclose/combined-v2"
+    argv = ["combine", GENERAL_ID, "lcgym/boxclose/other-v2", "--to", target, "--root", str(root)]
     assert main(argv) == 0
     dataset, episodes, checksum = read_episodes(target, root)
     meta = dataset.storage.metadata["lcgym"]
     _, first, _ = read_episodes(GENERAL_ID, root)
-    _, second, _ = read_episodes("lcgym/boxclose/other-v1", root)
+    _, second, _ = read_episodes("lcgym/boxclose/other-v2", root)
     assert len(episodes) == len(first) + len(second) and meta[CHECKSUM_KEY] == checksum
     assert meta["task"] == "boxclose" and meta["behaviours"][:3] == [
         "expert",
@@ -48,5 +48,5 @@ def test_combined_datasets_keep_what_lcgym_reads(tmp_path, capsys):
     assert "good <A>" in capsys.readouterr().out
     assert dataset.storage.metadata["ref_max_score"] is not None
     with pytest.raises(SystemExit) as exit_info:
-        main(["combine", EXPERT_ID, "--to", "lcgym/boxclose/x-v1", "--root", str(root)])
+        main(["combine", EXPERT_ID, "--to", "lcgym/boxclose/x-v2", "--root", str(root)])
     assert exit_info.value.code == 2 and "at least two" in capsys.readouterr().err

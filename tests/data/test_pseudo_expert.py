@@ -80,13 +80,13 @@ def test_expert_accuracy_is_the_share_of_kept_steps_from_expert_episodes():
 
 
 def test_default_ids_name_n_where_the_source_says_general():
-    assert pseudo_expert_id("lcgym/boxclose/general-v1", 5) == "lcgym/boxclose/pseudo-expert-n5-v1"
+    assert pseudo_expert_id("lcgym/boxclose/general-v2", 5) == "lcgym/boxclose/pseudo-expert-n5-v2"
     assert (
-        pseudo_expert_id("lcgym/sweep/general-seed1-v1", 2)
-        == "lcgym/sweep/pseudo-expert-n2-seed1-v1"
+        pseudo_expert_id("lcgym/sweep/general-seed1-v2", 2)
+        == "lcgym/sweep/pseudo-expert-n2-seed1-v2"
     )
     assert (
-        pseudo_expert_id("lcgym/sweep/combined-v1", 3) == "lcgym/sweep/pseudo-expert-n3-combined-v1"
+        pseudo_expert_id("lcgym/sweep/combined-v2", 3) == "lcgym/sweep/pseudo-expert-n3-combined-v2"
     )
 
 
@@ -121,7 +121,7 @@ def test_bad_input_is_one_line_and_exit_code_2(minari_root, capsys):
     build(tiny(), root=minari_root, progress=False)
     root = ["--root", str(minari_root)]
     cases = [
-        (["pseudo-expert", "lcgym/boxclose/nosuch-v1", "--n", "2"], "no dataset"),
+        (["pseudo-expert", "lcgym/boxclose/nosuch-v2", "--n", "2"], "no dataset"),
         (["pseudo-expert", GENERAL_ID, "--n", "0"], "must be a whole number ≥ 1"),
         (["pseudo-expert", GENERAL_ID, "--n", "1000"], "no step of"),
         (["pseudo-expert", GENERAL_ID, "--n", "2", "--to", GENERAL_ID], "must differ"),

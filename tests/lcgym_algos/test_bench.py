@@ -6,6 +6,7 @@ import json
 import pytest
 import torch
 
+from lcgym.core.task import get_task
 from lcgym_algos.bench import load_protocol, load_records, make_jobs, plot, render, run_local
 from lcgym_algos.bench.cli import main as bench_main
 from lcgym_algos.bench.runner import run_ray
@@ -648,7 +649,7 @@ def test_pseudo_expert_runs_keep_their_records_apart_and_share_the_critic_cache(
     assert len(jobs) == 4 and all("pseudo-expert-n2" in str(j.record_path) for j in jobs)
     (normal,) = run_local(main_runs, workers=1)
     records = run_local(jobs, workers=1)
-    partition = pseudo_expert_id("lcgym/boxclose/general-v1", 2)
+    partition = pseudo_expert_id("lcgym/boxclose/general-v2", 2)
     assert ensure_pseudo_expert("boxclose", 2, str(tiny_root)) == partition  # found, not rebuilt
     block = read_metadata(partition, tiny_root)["lcgym"]
     assert len(load_records(out, protocol)) == 1  # the main table: the normal run only
@@ -693,3 +694,42 @@ def test_the_mixed_table_pairs_within_each_task_and_n_beside_the_paper():
     assert "| sweep | 2 | 25.0% (22.7%) | bc | 3 | 60.0 ± 8.2 | 53.3 ± 8.1 |" in text
     assert "| sweep | 10 | 25.0% (84.3%) | lc-bc | 3 | 80.0 ± 8.2 | 88.0 ± 5.3 |" in text
     assert "sweep N=2 | lc-bc − bc | 3 | +20.0" in text and "sweep N=10 | lc-bc − bc" in text
+
+
+def test_label_rule_runs_train_on_relabelled_datasets_with_their_own_critics(
+    tiny_root, tmp_path, protocol_file, capsys
+):
+    from lcgym.data.relabel import relabel_critiques
+    from lcgym.data.verify import read_episodes, read_metadata
+    from lcgym_algos.bench.runner import ensure_relabelled
+
+    out, protocol = str(tmp_path / "bench"), str(protocol_file)
+    with pytest.raises(ValueError, match="no label rule 'nosuch'; its rules: paper, strict"):
+        make_jobs(["boxclose"], ["bc"], [0], protocol, out, label_rule="nosuch")
+    paper = make_jobs(["boxclose"], ["lc-bc-reward"], [0], protocol, out, str(tiny_root))
+    strict = make_jobs(
+        ["boxclose"], ["lc-bc-reward"], [0], protocol, out, str(tiny_root), label_rule="strict"
+    )
+    assert "rule-strict" in str(strict[0].record_path) and paper[0].record_path.parent.name == (
+        "lc-bc-reward"
+    )
+    ids = ensure_relabelled("boxclose", "strict", str(tiny_root))
+    general = get_task("boxclose").dataset_id("general")
+    assert ids["general"] == general.replace("general-", "general-strict-")
+    assert read_metadata(ids["general"], tiny_root)["lcgym"]["labels"]["rule"] == "strict"
+    _, relabelled, _ = read_episodes(ids["general"], tiny_root)
+    _, source, _ = read_episodes(general, tiny_root)
+    assert [c.text for c in relabel_critiques("boxclose", source[0], rule="strict")] == (
+        relabelled[0].labels
+    )
+    assert any(a.labels != b.labels for a, b in zip(source, relabelled, strict=True))
+    (p,) = run_local(paper, workers=1)
+    (s,) = run_local(strict, workers=1)
+    assert s["label_rule"] == "strict" and p["label_rule"] == "paper"
+    assert s["datasets"]["general"]["id"] == ids["general"]
+    assert s["critic"]["file"] != p["critic"]["file"]  # the critic learns the rule's labels
+    assert ensure_relabelled("boxclose", "strict", str(tiny_root)) == ids  # found, not rewritten
+    argv = ["run", "--protocol", protocol, "--out", out, "--root", str(tiny_root)]
+    with pytest.raises(SystemExit) as exit_info:
+        bench_main([*argv, "--tasks", "boxclose", "--algos", "bc", "--label-rule", "x"])
+    assert exit_info.value.code == 2 and "no label rule 'x'" in capsys.readouterr().err

@@ -10,7 +10,7 @@ from lcgym_algos.d3rlpy_adapter import mdp_arrays, to_mdp_dataset
 
 @pytest.fixture
 def episodes(tiny_root):
-    return read_episodes("lcgym/boxclose/general-v1", tiny_root)[1]
+    return read_episodes("lcgym/boxclose/general-v2", tiny_root)[1]
 
 
 def test_episodes_counts_rewards_and_terminals_survive_the_conversion(episodes):
