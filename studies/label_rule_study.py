@@ -54,8 +54,9 @@ def load(out: Path, protocol: str, algo: str, fraction: float, rule: str) -> dic
 
 
 def run(args: argparse.Namespace, algos: list[str]) -> None:
-    jobs = make_jobs([TASK], ["bc"], range(args.seeds), args.protocol, args.out, args.root,
-                     critics=args.critics, expert_fractions=[args.expert_fraction])  # fmt: skip
+    """The missing runs; first one seed of every (learner, rule), whose runs train the four
+    critics side by side (each once: the other seeds wait for the cache, never train it)."""
+    jobs = []
     for algo in algos:
         for rule in RULES:
             jobs += make_jobs(
@@ -63,8 +64,14 @@ def run(args: argparse.Namespace, algos: list[str]) -> None:
                 {"lc_weight": WEIGHTS[algo]}, critics=args.critics,
                 expert_fractions=[args.expert_fraction], label_rule=rule,
             )  # fmt: skip
+    jobs += make_jobs([TASK], ["bc"], range(args.seeds), args.protocol, args.out, args.root,
+                      critics=args.critics, expert_fractions=[args.expert_fraction])  # fmt: skip
+    first: dict[tuple[str, str], object] = {}
+    for job in jobs:
+        first.setdefault((job.algo, job.label_rule), job)
     print(f"{len(jobs)} runs to do", flush=True)
-    run_local(jobs, args.workers)
+    run_local(list(first.values()), args.workers)
+    run_local([job for job in jobs if job not in first.values()], args.workers)
 
 
 def _pct(values: list[float]) -> str:
