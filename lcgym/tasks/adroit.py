@@ -29,7 +29,7 @@ import numpy as np
 from gymnasium import spaces
 
 from lcgym.core.critique import Critique, Guidance, LabelSchema, PhraseSlot, Stage
-from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
+from lcgym.core.task import LabelRule, Task, Transition, TransitionLabeler, register_task
 from lcgym.utils import load_checkpoint, require
 
 CHECKPOINTS = Path(__file__).parent / "checkpoints"
@@ -44,6 +44,28 @@ def _adroit_classes() -> dict[str, type]:
     from gymnasium_robotics.envs.adroit_hand.adroit_relocate import AdroitHandRelocateEnv
 
     return {"hammer": AdroitHandHammerEnv, "relocate": AdroitHandRelocateEnv}
+
+
+@functools.cache
+def joint_scale(name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(centre, half-range) of each actuator's joint-position target, from the MuJoCo model.
+
+    The env maps an action a to the target centre + a · half-range of joint i (actuator i
+    drives joint i, the observation's first ``nu`` entries), so (q − centre) / half-range is a
+    joint position in action units.
+    """
+    require("mujoco", "lcgym[adroit]")
+    import gymnasium_robotics
+    import mujoco
+
+    _adroit_classes()  # the requirement check
+    xml = Path(gymnasium_robotics.__file__).parent / f"envs/assets/adroit_hand/adroit_{name}.xml"
+    model = mujoco.MjModel.from_xml_path(str(xml))
+    joints = [int(model.jnt_qposadr[j]) for j in model.actuator_trnid[:, 0]]
+    if joints != list(range(model.nu)):
+        raise ValueError(f"{xml.name}: actuator i does not drive qpos[i] ({joints})")
+    low, high = model.actuator_ctrlrange.T
+    return (low + high) / 2.0, (high - low) / 2.0
 
 
 class AdroitTaskEnv(gym.Env):
@@ -290,6 +312,11 @@ RELOCATE_SCHEMA = LabelSchema(
 
 CLOSE = 0.14
 """<A>: good iff the RMS difference to the expert's mean action is below this."""
+FOLLOW = 0.1
+"""Rule "strict" <A>: the largest |shortfall or overshoot| of a_t against ê_t along the
+expert's commanded joint displacement (action units)."""
+OWN_ACTION = 1e-6
+"""An action within this RMS of ê_t is the expert's own (actions are stored as float32)."""
 ARM_WRIST_MISMATCH, FINGER_MISMATCH = 0.12, 0.14
 FAR_PROGRESS = 1e-3
 """Relocate "go": the palm–ball progress (m per step) that makes a far step good regardless of
@@ -326,6 +353,23 @@ class AdroitLabeler(TransitionLabeler):
 
     def close(self, t: Transition) -> bool:
         return rms(np.asarray(t.action) - np.asarray(t.expert_action)) < CLOSE
+
+    def follows(self, t: Transition) -> bool:
+        """Rule "strict": a_t commands the joints as far along the expert's commanded
+        displacement c = ê_t − q_t (q_t the joints in action units) as ê_t does, within
+        ``FOLLOW``: |(a_t − ê_t) · c / ‖c‖| < 0.1. One direction per step, so the share of
+        noisy steps that pass falls smoothly with the noise (a 26/30-D RMS threshold is a step
+        function of it)."""
+        centre, half = joint_scale(self.schema.task)
+        expert = np.asarray(t.expert_action, dtype=np.float64)
+        commanded = expert - (np.asarray(t.obs)[: len(centre)] - centre) / half
+        along = (np.asarray(t.action) - expert) @ commanded
+        return abs(float(along)) < FOLLOW * max(float(np.linalg.norm(commanded)), 1e-12)
+
+    @staticmethod
+    def own(t: Transition) -> bool:
+        """a_t is the expert's action ê_t."""
+        return rms(np.asarray(t.action) - np.asarray(t.expert_action)) < OWN_ACTION
 
     def mismatch(self, t: Transition) -> tuple[bool, bool]:
         """(arm or wrist mismatch, finger mismatch) of δ = ê_t − a_t."""
@@ -377,13 +421,16 @@ class HammerLabeler(AdroitLabeler):
             return 2
         return 3
 
+    def stalled(self, t: Transition) -> bool:
+        """A "get" step after the first 5 whose palm–hammer distance fell by at most 1e-4."""
+        if self.stage(t) != 0 or self.t <= 5:
+            return False
+        before = np.linalg.norm(t.obs[36:39] - t.obs[33:36])
+        after = np.linalg.norm(t.next_obs[36:39] - t.next_obs[33:36])
+        return bool(after - before > -1e-4)
+
     def optimal(self, t: Transition) -> bool:
-        if self.stage(t) == 0 and self.t > 5:
-            before = np.linalg.norm(t.obs[36:39] - t.obs[33:36])
-            after = np.linalg.norm(t.next_obs[36:39] - t.next_obs[33:36])
-            if after - before > -1e-4:
-                return False
-        return self.close(t)
+        return not self.stalled(t) and self.close(t)
 
     def guidance(self, t: Transition) -> list[Guidance]:
         obs, head = np.asarray(t.next_obs), np.asarray(t.info["head_pos"])
@@ -414,11 +461,14 @@ class RelocateLabeler(AdroitLabeler):
     * <T> near = palm within 6 cm of the ball; gripped = near, the ball above 4 cm and moving
       with the palm (‖Δball − Δpalm‖ < 5 mm); done = gripped and the ball within 5 cm of the
       target → move; not near → go; near, not gripped → grip; else move.
-    * <A> go: bad if the palm–ball distance fell by less than 1e-4, good if it fell by at
-      least ``FAR_PROGRESS`` (1 mm; the reference: 1e-4) with the palm still > 0.15 away, else
-      the shared rule; grip: the shared rule; move: good iff
-      the ball did not move more than 2 mm away from the target.
-    * <M> (dead band 0.01) go: toward the ball with no progress or an arm/wrist mismatch;
+    * <A> the expert's own action is good (fix: the reference's go and move overrides
+      labelled it bad, with corrections, when the palm or the ball did not progress); else
+      go: bad if the palm–ball distance fell by less than 1e-4, good if it fell by at least
+      ``FAR_PROGRESS`` (1 mm; the reference: 1e-4) with the palm still > 0.15 away, else the
+      shared rule; grip: the shared rule; move: good iff the ball did not move more than 2 mm
+      away from the target.
+    * <M> (dead band 0.01) go: toward the ball with no progress (not on the expert's own
+      action: fix, as <A>) or an arm/wrist mismatch;
       grip: toward the ball with an arm/wrist mismatch, "grasp" with a finger mismatch (the
       reference's "or not near" cannot hold there); move, before done: toward the target on
       a regression or an arm/wrist mismatch, "grasp" on a regression or a finger mismatch.
@@ -461,24 +511,29 @@ class RelocateLabeler(AdroitLabeler):
     def stage(self, t: Transition) -> int:
         return self._stage(self._geometry(t))
 
+    @staticmethod
+    def regressed(g: dict[str, Any], stage: int) -> bool:
+        """go: the palm neared the ball by less than 1e-4; carry: the ball moved > 2 mm away
+        from the target."""
+        return (stage == 0 and g["reach"] < 1e-4) or (stage == 2 and g["carry"] < -0.002)
+
     def optimal(self, t: Transition) -> bool:
+        if self.own(t):
+            return True
         g = self._geometry(t)
         stage = self._stage(g)
-        if stage == 0:
-            if g["reach"] < 1e-4:
-                return False
-            if g["palm_ball"] > 0.15 and g["reach"] >= FAR_PROGRESS:
-                return True
-        if stage == 2:
-            return g["carry"] >= -0.002
-        return self.close(t)
+        if self.regressed(g, stage):
+            return False
+        if stage == 0 and g["palm_ball"] > 0.15 and g["reach"] >= FAR_PROGRESS:
+            return True
+        return stage == 2 or self.close(t)
 
     def guidance(self, t: Transition) -> list[Guidance]:
         g = self._geometry(t)
         stage = self._stage(g)
         arm_wrist, fingers = self.mismatch(t)
         items: list[Guidance] = []
-        if stage == 0 and (g["reach"] < 1e-4 or arm_wrist):
+        if stage == 0 and ((g["reach"] < 1e-4 and not self.own(t)) or arm_wrist):
             items += axis_phrases(g["to_ball"], self.dead_band)
         elif stage == 1:
             if arm_wrist:
@@ -494,6 +549,33 @@ class RelocateLabeler(AdroitLabeler):
         return items
 
 
+class StrictHammerLabeler(HammerLabeler):
+    """Hammer, rule "strict" (a departure): <A> good iff a_t is the expert's own action, or it
+    :meth:`follows` the expert's and is not :meth:`stalled`; <T> and <M> as the paper's."""
+
+    def optimal(self, t: Transition) -> bool:
+        return self.own(t) or (self.follows(t) and not self.stalled(t))
+
+
+class StrictRelocateLabeler(RelocateLabeler):
+    """Relocate, rule "strict" (a departure): <A> good iff a_t is the expert's own action, or it
+    :meth:`follows` the expert's and the stage did not regress (go: no progress; move: the
+    ball > 2 mm further from the target); no far-away shortcut; <T> and <M> as the paper's."""
+
+    def optimal(self, t: Transition) -> bool:
+        if self.own(t):
+            return True
+        g = self._geometry(t)
+        return self.follows(t) and not self.regressed(g, self._stage(g))
+
+
+STRICT_DEPARTURE = (
+    "<A> compares a_t with the expert's action along the expert's commanded joint displacement "
+    "(|shortfall or overshoot| < 0.1 in action units) instead of a 0.14 RMS threshold over "
+    "every joint, and keeps the paper's no-progress overrides except on the expert's own "
+    "action: the paper's rule cannot rank expert, noisy and random behaviours (docs/labels.md)."
+)
+
 # ----------------------------------------------------------------- tasks
 
 _REQUIREMENTS = ("gymnasium-robotics>=1.3", "mujoco>=3.1")
@@ -503,8 +585,10 @@ def _register(
     name: str,
     description: str,
     labeler: type[AdroitLabeler],
+    strict: type[AdroitLabeler],
     observation_names: tuple[str, ...],
     act_dim: int,
+    dataset_version: int,
 ) -> Task:
     return register_task(
         Task(
@@ -522,6 +606,8 @@ def _register(
             action_high=(1.0,) * act_dim,
             expert_success_threshold=0.9,
             requirements=_REQUIREMENTS,
+            dataset_version=dataset_version,
+            label_rules=(LabelRule("strict", strict, STRICT_DEPARTURE),),
         )
     )
 
@@ -534,6 +620,7 @@ HAMMER = _register(
     "hand_dapg (mean action): 100% success over 100 held-out seeds, 39.8 steps per success "
     "(python studies/adroit_experts.py).",
     HammerLabeler,
+    StrictHammerLabeler,
     (
         *(f"hand_qpos_{i}" for i in range(26)),
         "nail_insertion",
@@ -544,6 +631,7 @@ HAMMER = _register(
         "nail_impact",
     ),
     26,
+    dataset_version=0,
 )
 
 RELOCATE = _register(
@@ -554,6 +642,7 @@ RELOCATE = _register(
     "DAPG policy of hand_dapg (mean action): 100% success over 100 held-out seeds, 49.3 steps "
     "per success (python studies/adroit_experts.py).",
     RelocateLabeler,
+    StrictRelocateLabeler,
     (
         *(f"hand_qpos_{i}" for i in range(30)),
         *(
@@ -563,4 +652,5 @@ RELOCATE = _register(
         ),
     ),
     30,
+    dataset_version=1,  # v1: the expert's own action is never bad (v0: go/move overrides)
 )

@@ -2,10 +2,12 @@
 
 import json
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
-from lcgym.core.task import Transition
+from lcgym.core.task import Transition, get_task
+from lcgym.data.collection import EVAL_SEED_OFFSET
 from lcgym.utils import MissingCheckpointError
 
 pytest.importorskip("gymnasium_robotics")
@@ -16,7 +18,10 @@ from lcgym.tasks.adroit import (
     DapgExpert,
     HammerLabeler,
     RelocateLabeler,
+    StrictHammerLabeler,
+    StrictRelocateLabeler,
     axis_phrases,
+    joint_scale,
 )
 
 
@@ -143,3 +148,86 @@ def test_a_state_from_get_env_state_restores_its_observation(name):
     # previous sub-step's (gymnasium-robotics runs no mj_forward), so they differ by < 5 mm
     np.testing.assert_allclose(restored[joints:], obs[joints:], atol=5e-3)
     env.close()
+
+
+def test_relocate_never_labels_the_experts_own_action_bad():
+    labeler = RelocateLabeler()
+    far = relocate_obs((0.30, 0, 0))
+    stuck = transition(far, far, ball_pos=np.zeros(3))  # the expert's action, no progress
+    assert labeler.stage(stuck) == 0 and labeler.optimal(stuck)
+    assert labeler.guidance(stuck) == []  # and no correction attached
+    carried = relocate_obs((0.01, 0, 0), (0.2, 0, 0.1))
+    further = relocate_obs((0.01, 0, 0), (0.21, 0, 0.1))
+    back = transition(carried, further, ball_pos=np.array([0.0, 0.0, 0.1]))
+    assert labeler.stage(back) == 2 and labeler.optimal(back)
+
+
+@pytest.mark.parametrize("name", ["hammer", "relocate"])
+def test_the_strict_rule_is_the_last_and_is_offered_by_the_env(name):
+    task = get_task(name)
+    assert task.rule_names == ("paper", "strict")
+    assert isinstance(task.labeler("strict"), StrictHammerLabeler | StrictRelocateLabeler)
+    assert task.label_rules[-1].departure
+
+
+def along_the_expert(name, obs, expert, shift):
+    """An action ê + shift · ĉ, ĉ the unit expert-commanded joint displacement at ``obs``."""
+    centre, half = joint_scale(name)
+    commanded = expert - (obs[: len(centre)] - centre) / half
+    return expert + shift * commanded / np.linalg.norm(commanded)
+
+
+@pytest.mark.parametrize("name", ["hammer", "relocate"])
+def test_strict_labels_a_step_against_the_experts_motion_bad_where_the_threshold_says_good(name):
+    strict = get_task(name).labeler("strict")
+    paper = get_task(name).labeler()
+    if name == "hammer":
+        obs = hammer_obs(palm=(0.0, 0.0, 0.05), hammer=(0.0, 0.0, 0.03))  # lift: no override
+        info = HAMMER_INFO
+    else:
+        obs, info = relocate_obs((0.03, 0, 0)), {"ball_pos": np.zeros(3)}  # grip: no override
+    expert = np.linspace(-0.5, 0.5, 26 if name == "hammer" else 30).astype(np.float32)
+    own = transition(obs, obs, expert=expert, **info)
+    assert strict.optimal(own) and paper.optimal(own)
+    back = along_the_expert(name, obs, expert.astype(np.float64), -0.5)  # RMS 0.5/√n < 0.14
+    t = transition(obs, obs, action=back, expert=expert, **info)
+    assert paper.optimal(t) and not strict.optimal(t)
+    slight = along_the_expert(name, obs, expert.astype(np.float64), 0.05)
+    assert strict.optimal(transition(obs, obs, action=slight, expert=expert, **info))
+
+
+def test_strict_keeps_the_no_progress_override_except_on_the_experts_own_action():
+    strict = get_task("relocate").labeler("strict")
+    far = relocate_obs((0.30, 0, 0))
+    expert = np.full(30, 0.2, dtype=np.float32)
+    stuck = transition(far, far, expert=expert, ball_pos=np.zeros(3))
+    assert strict.optimal(stuck)
+    near_expert = along_the_expert("relocate", far, expert.astype(np.float64), 0.05)
+    assert not strict.optimal(
+        transition(far, far, action=near_expert, expert=expert, ball_pos=np.zeros(3))
+    )
+    nearer = relocate_obs((0.29, 0, 0))
+    assert strict.optimal(
+        transition(far, nearer, action=near_expert, expert=expert, ball_pos=np.zeros(3))
+    )
+    # the paper's far-away shortcut does not apply: a random action that nears the ball is bad
+    assert not strict.optimal(
+        transition(far, nearer, action=-expert, expert=expert, ball_pos=np.zeros(3))
+    )
+
+
+@pytest.mark.parametrize("name", ["hammer", "relocate"])
+def test_the_experts_steps_are_good_under_both_rules(name):
+    task = get_task(name)
+    for rule in task.rule_names:
+        env = gym.make(task.env_id, label_rule=rule)
+        # Relocate -v0 labelled 5 of the expert's 37 steps on the first seed bad, 1 of 49 on
+        # the second (the go stage's no-progress override)
+        for seed in (EVAL_SEED_OFFSET + 12, EVAL_SEED_OFFSET + 14):
+            _, info = env.reset(seed=seed)
+            done = False
+            while not done:
+                _, _, terminated, truncated, info = env.step(info["expert_action"])
+                assert info["critique_codes"][1] == 1, (rule, seed)
+                done = terminated or truncated
+        env.close()
