@@ -1,6 +1,7 @@
 """Good-<A> share per behaviour and label rule for Hammer and Relocate (docs/labels.md).
 
     python studies/adroit_labels.py --episodes 20 [--tasks hammer,relocate]
+    python studies/adroit_labels.py --stored lcgym/relocate/general-v1,... --root data/minari
 
 An independent rollout loop: each behaviour (the expert, the expert + Gaussian noise of std
 0.05 / 0.1 / 0.3 of the action half-range, uniform random) runs ``--episodes`` episodes on
@@ -9,11 +10,16 @@ the held-out seeds ``EVAL_SEED_OFFSET + i``, once per label rule of the task
 and the <A> head of ``info["critique_codes"]`` is counted. Per rule it prints the share of
 good steps, that share within successful and within failed episodes, and the number of the
 expert's steps labelled bad.
+
+``--stored`` instead reads built datasets of one task (e.g. D_G and its ``lcgym relabel
+--rule strict`` copy) and prints the good-<A> share per recipe behaviour of each (within
+successful / failed episodes in parentheses).
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -21,6 +27,8 @@ import numpy as np
 import lcgym  # noqa: F401 (registers the envs)
 from lcgym.core.task import Task, get_task
 from lcgym.data.collection import EVAL_SEED_OFFSET
+from lcgym.data.recipe import load_recipe
+from lcgym.data.verify import read_episodes
 
 BEHAVIOURS: tuple[tuple[str, float | None], ...] = (
     ("expert", 0.0),
@@ -87,11 +95,36 @@ def report(task: Task, episodes: int) -> list[str]:
     return [*lines, "", f"expert steps labelled bad: {expert_bad}"]
 
 
+def stored(ids: list[str], root: Path) -> list[str]:
+    """Good-<A> share per recipe behaviour of each stored dataset (one task)."""
+    tasks = {i.split("/")[1] for i in ids}
+    if len(tasks) != 1:
+        raise SystemExit(f"--stored: datasets of one task, got {', '.join(sorted(tasks))}")
+    names = [b.name for b in load_recipe(tasks.pop()).behaviours]
+    shares = {}
+    for dataset_id in ids:
+        _, episodes, _ = read_episodes(dataset_id, root)
+        codes = [np.asarray(e.infos["critique_codes"])[1:, OPTIMAL_HEAD] for e in episodes]
+        runs = [(bool(e.infos["success"][-1]), c) for e, c in zip(episodes, codes, strict=True)]
+        for index, name in enumerate(names):
+            mine = [r for r, e in zip(runs, episodes, strict=True) if e.behaviour == index]
+            shares[dataset_id, name] = f"{share(mine)} ({share(mine, True)} / {share(mine, False)})"
+    lines = ["| behaviour | " + " | ".join(f"`{i}`" for i in ids) + " |"]
+    lines.append("|---|" + "---:|" * len(ids))
+    lines += [f"| {n} | " + " | ".join(shares[i, n] for i in ids) + " |" for n in names]
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--tasks", default="hammer,relocate")
+    parser.add_argument("--stored", help="comma-separated dataset ids of one task")
+    parser.add_argument("--root", default="data/minari", help="Minari datasets folder")
     args = parser.parse_args()
+    if args.stored:
+        print("\n".join(stored(args.stored.split(","), Path(args.root))))
+        return
     for name in args.tasks.split(","):
         print("\n".join(report(get_task(name), args.episodes)) + "\n")
 
