@@ -1,19 +1,30 @@
 """Policy rollouts on ``lcgym/<Task>-v0`` with held-out seeds.
 
 Evaluation seeds are ``EVAL_SEED_OFFSET + i`` (10⁹ + i), disjoint from every dataset's seeds.
-Several envs step in lockstep so the policy runs on batches.
+Several envs step in lockstep so the policy runs on batches; with ``workers`` the seeds are
+dealt to that many processes (:class:`RolloutPool`), each stepping its own envs in lockstep.
+
+A session that reads no step infos (``needs_labels`` False: every policy but DT's) is rolled out
+on the task's base env under its horizon, without the label wrapper: the wrapper only reads
+the env (its expert and labeler), so the observations, rewards and ends are the same, and a
+BlockPush episode costs ~20% less (``studies/blockpush_eval_cost.py``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing
+import pickle
 from collections import deque
+from collections.abc import Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 
+from lcgym.core.task import Task
 from lcgym.data.collection import EVAL_SEED_OFFSET
 
 
@@ -42,6 +53,12 @@ class StatelessSession:
     def observe(self, env_index: int, info: dict[str, Any]) -> None:
         """After each step of env ``env_index``: its info (label reward, critique)."""
         del env_index, info
+
+    @property
+    def needs_labels(self) -> bool:
+        """Whether the session reads step infos: a session class that overrides
+        :meth:`observe` (DT's, for its label returns) is rolled out on labelled envs."""
+        return type(self).observe is not StatelessSession.observe
 
 
 class PlanningSession(StatelessSession):
@@ -77,39 +94,51 @@ class PlanningSession(StatelessSession):
         return np.stack([self.queue[i].popleft() for i in active])
 
 
-def evaluate(
+def make_eval_env(task: Task, labels: bool = True, **env_kwargs: Any) -> gym.Env:
+    """An evaluation env: ``lcgym/<Task>-v0`` (labelled), or without labels the task's base
+    env under its horizon (the same observations, rewards and ends, less work per step)."""
+    if labels:
+        return gym.make(task.env_id, **env_kwargs)
+    return gym.wrappers.TimeLimit(task.make_base_env(**env_kwargs), task.horizon)
+
+
+def rollouts(
     learner: Any,
-    episodes: int = 50,
+    seeds: Sequence[int],
     n_envs: int = 10,
-    seed_offset: int = EVAL_SEED_OFFSET,
+    labels: bool | None = None,
     **env_kwargs: Any,
 ) -> list[EpisodeRecord]:
-    """Roll out ``learner`` for ``episodes`` seeded episodes; one record per episode."""
+    """One episode per seed in this process, ``n_envs`` envs in lockstep; records by seed.
+
+    ``labels`` None: labelled envs only if the learner's session reads labels.
+    """
     task = learner.task
-    n_envs = max(1, min(n_envs, episodes))
-    envs = [gym.make(task.env_id, **env_kwargs) for _ in range(n_envs)]
+    n_envs = max(1, min(n_envs, len(seeds)))
     session = learner.session(n_envs)
+    if labels is None:
+        labels = bool(getattr(session, "needs_labels", True))
+    envs = [make_eval_env(task, labels, **env_kwargs) for _ in range(n_envs)]
     records: list[EpisodeRecord] = []
-    next_episode = 0
+    pending = deque(seeds)
     obs = np.zeros((n_envs, task.obs_dim), dtype=np.float32)
     state: list[dict[str, Any] | None] = [None] * n_envs
 
     def start(i: int) -> None:
-        nonlocal next_episode
-        seed = seed_offset + next_episode
-        next_episode += 1
+        seed = pending.popleft()
         obs[i], _ = envs[i].reset(seed=seed)
         session.reset(i, obs[i].copy())
         state[i] = {"seed": seed, "length": 0, "return": 0.0}
 
     for i in range(n_envs):
-        if next_episode < episodes:
+        if pending:
             start(i)
     while any(s is not None for s in state):
         active = [i for i, s in enumerate(state) if s is not None]
         actions = session.act(obs, active)
         for row, i in enumerate(active):
-            obs[i], reward, terminated, truncated, info = envs[i].step(actions[row])
+            action = actions[row] if labels else task.check_action(actions[row])
+            obs[i], reward, terminated, truncated, info = envs[i].step(action)
             session.observe(i, info)
             record = state[i]
             assert record is not None
@@ -122,11 +151,103 @@ def evaluate(
                     )
                 )
                 state[i] = None
-                if next_episode < episodes:
+                if pending:
                     start(i)
     for env in envs:
         env.close()
     return sorted(records, key=lambda r: r.seed)
+
+
+def _init_worker() -> None:
+    torch.set_num_threads(1)
+
+
+def _worker_rollouts(
+    learner_bytes: bytes,
+    seeds: list[int],
+    n_envs: int,
+    labels: bool | None,
+    env_kwargs: dict[str, Any],
+) -> list[EpisodeRecord]:
+    return rollouts(pickle.loads(learner_bytes), seeds, n_envs, labels, **env_kwargs)
+
+
+class RolloutPool:
+    """``workers`` processes (spawned, one torch thread each) that roll out shares of an
+    evaluation's seeds; started at the first use and kept for the next evaluations (a run's
+    evaluations share one pool). Use as a context manager, or call :meth:`close`."""
+
+    def __init__(self, workers: int) -> None:
+        if workers < 1:
+            raise ValueError(f"evaluation workers must be at least 1, got {workers}")
+        self.workers = workers
+        self._executor: Executor | None = None
+
+    def map(
+        self,
+        learner: Any,
+        seeds: Sequence[int],
+        n_envs: int,
+        labels: bool | None,
+        env_kwargs: dict[str, Any],
+    ) -> list[EpisodeRecord]:
+        """The records of ``seeds`` (sorted by seed), dealt round-robin to the workers."""
+        shares = [list(seeds[k :: self.workers]) for k in range(self.workers)]
+        shares = [share for share in shares if share]
+        if len(shares) <= 1:
+            return rollouts(learner, seeds, n_envs, labels, **env_kwargs)
+        if self._executor is None:
+            context = multiprocessing.get_context("spawn")  # no forked torch / PyBullet state
+            self._executor = ProcessPoolExecutor(
+                self.workers, mp_context=context, initializer=_init_worker
+            )
+        payload = pickle.dumps(learner)
+        per_worker = max(1, -(-n_envs // len(shares)))  # the same envs in all, as one process
+        futures = [
+            self._executor.submit(_worker_rollouts, payload, s, per_worker, labels, env_kwargs)
+            for s in shares
+        ]
+        records = [r for future in futures for r in future.result()]
+        return sorted(records, key=lambda r: r.seed)
+
+    def close(self) -> None:
+        if self._executor is not None:
+            self._executor.shutdown()
+            self._executor = None
+
+    def __enter__(self) -> RolloutPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def evaluate(
+    learner: Any,
+    episodes: int = 50,
+    n_envs: int = 10,
+    seed_offset: int = EVAL_SEED_OFFSET,
+    workers: int | RolloutPool = 1,
+    labels: bool | None = None,
+    **env_kwargs: Any,
+) -> list[EpisodeRecord]:
+    """Roll out ``learner`` for ``episodes`` seeded episodes; one record per episode.
+
+    Args:
+        n_envs: envs stepped in lockstep (in all, shared among the workers).
+        workers: processes to spread the episodes over (1: this one), or a
+            :class:`RolloutPool` kept across evaluations.
+        labels: roll out on labelled envs (None: only if the session reads labels).
+    """
+    seeds = [seed_offset + i for i in range(episodes)]
+    if isinstance(workers, RolloutPool):
+        return workers.map(learner, seeds, n_envs, labels, env_kwargs)
+    if workers < 1:
+        raise ValueError(f"evaluation workers must be at least 1, got {workers}")
+    if workers == 1:
+        return rollouts(learner, seeds, n_envs, labels, **env_kwargs)
+    with RolloutPool(workers) as pool:
+        return pool.map(learner, seeds, n_envs, labels, env_kwargs)
 
 
 def success_rate(records: list[EpisodeRecord]) -> float:
@@ -134,11 +255,11 @@ def success_rate(records: list[EpisodeRecord]) -> float:
     return float(np.mean([r.success for r in records])) if records else float("nan")
 
 
-def make_evaluator(episodes: int = 50, n_envs: int = 10) -> Any:
+def make_evaluator(episodes: int = 50, n_envs: int = 10, workers: int | RolloutPool = 1) -> Any:
     """An ``evaluator(learner) -> {"success": ...}`` for :meth:`Learner.fit`."""
 
     def evaluator(learner: Any) -> dict[str, float]:
-        records = evaluate(learner, episodes=episodes, n_envs=n_envs)
+        records = evaluate(learner, episodes=episodes, n_envs=n_envs, workers=workers)
         return {
             "success": success_rate(records),
             "length": float(np.mean([r.length for r in records])),

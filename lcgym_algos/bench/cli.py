@@ -115,6 +115,7 @@ def _run(args: argparse.Namespace) -> int:
     seeds = _seeds(args)
     if args.workers is not None:
         check_at_least(args.workers, 1, "--workers")
+    check_at_least(args.eval_workers, 1, "--eval-workers")
     protocol = load_protocol(args.protocol)
     tasks = _names(args.tasks, [t.name for t in list_tasks()], "tasks")
     algos = _names(args.algos, available_learners(), "algos")
@@ -130,6 +131,7 @@ def _run(args: argparse.Namespace) -> int:
         critics=args.critics,
         expert_fractions=_fractions(args.expert_fractions),
         pseudo_experts=_pseudo_experts(args.pseudo_expert),
+        eval_workers=args.eval_workers,
     )
     if args.dry_run:
         print(_plan(jobs, protocol), end="")
@@ -345,6 +347,12 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--executor", choices=("local", "ray"), default="local", help="where runs run")
     p.add_argument("--workers", type=int, help="local processes (default: CPU cores)")
     p.add_argument("--ray-address", help="existing Ray cluster (default: start a local one)")
+    p.add_argument(
+        "--eval-workers",
+        type=int,
+        default=1,
+        help="processes each run's evaluations spread over (the same records; default 1)",
+    )
     add_numerics_argument(p)
     add_root_argument(p)
     p.add_argument("--out", default="runs/bench", help="bench folder (records, critics)")

@@ -60,6 +60,15 @@ class Protocol:
     budget: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     """Measured cost per learner (``[budget]``: ``s_per_run`` or ``s_per_run_estimate``,
     ``critic_s``, planned ``seeds``)."""
+    tasks: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    """Per-task settings (``[tasks.<task>]``, keys of :data:`TASK_SETTINGS`): ``episodes``,
+    the episodes of that task's evaluations before the endpoint; the endpoint's
+    ``final_episodes`` and seeds stay the protocol's."""
+
+    def episodes_for(self, task: str) -> int:
+        """Episodes of ``task``'s evaluations before the endpoint (``episodes`` unless
+        ``[tasks.<task>]`` sets its own)."""
+        return int(self.tasks.get(get_task(task).name, {}).get("episodes", self.episodes))
 
     def seconds_per_run(self, algo: str) -> float | None:
         """Wall seconds of one ``algo`` run on one core from ``[budget]`` (None: not listed)."""
@@ -101,6 +110,31 @@ class Protocol:
             raise ValueError(
                 f"protocol {self.name!r}: endpoint_evals / final_episodes need eval_every > 0"
             )
+        for task, settings in self.tasks.items():
+            self._validate_task(task, settings)
+
+    def _validate_task(self, task: str, settings: Any) -> None:
+        where = f"protocol {self.name!r}: [tasks.{task}]"
+        if get_task(task).name != task:  # UnknownTaskError names the known tasks
+            raise ValueError(f"{where}: name the task as {get_task(task).name!r}")
+        if not isinstance(settings, dict):
+            raise ValueError(f"{where} must be a table of settings, got {settings!r}")
+        unknown = sorted(set(settings) - set(TASK_SETTINGS))
+        if unknown:
+            known = ", ".join(TASK_SETTINGS)
+            raise ValueError(f"{where}: unknown setting(s) {', '.join(unknown)}; known: {known}")
+        episodes = settings.get("episodes", self.episodes)
+        if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+            raise ValueError(f"{where}: episodes must be an integer ≥ 1, got {episodes!r}")
+        if "episodes" in settings and self.final_episodes < 1:
+            raise ValueError(
+                f"{where}: episodes sets the evaluations before the endpoint only, so the "
+                "protocol needs its own final_episodes > 0 for the endpoint"
+            )
+
+
+TASK_SETTINGS = ("episodes",)
+"""The keys a protocol's ``[tasks.<task>]`` table may set."""
 
 
 def packaged_protocols() -> list[str]:
@@ -115,7 +149,7 @@ class EndpointEvaluator:
     """Evaluations of a run whose reported success is the mean of the last few.
 
     Every ``eval_every`` updates (the protocol's, or the algorithm's own) and at the last
-    update (the loop's schedule), ``episodes``
+    update (the loop's schedule), ``episodes`` (the task's: :meth:`Protocol.episodes_for`)
     held-out episodes, or ``final_episodes`` for the last ``endpoint_evals`` evaluations (the
     same seeds at each: a paired design across checkpoints and learners). The last
     evaluation's per-episode records are the record's ``episodes``; no evaluation is repeated
@@ -129,6 +163,8 @@ class EndpointEvaluator:
         eval_every: int = 0,
         n_envs: int = 10,
         last_stage_start: int = 0,
+        task: str | None = None,
+        workers: Any = 1,
     ) -> None:
         every = eval_every or protocol.eval_every
         steps = sorted({*range(every, total + 1, every), total})
@@ -142,9 +178,11 @@ class EndpointEvaluator:
                 f"last training stage (updates {last_stage_start + 1}-{total}); give this "
                 f"learner an eval_every of at most {most} in the protocol"
             )
-        self.episodes = protocol.episodes
+        self.episodes = protocol.episodes if task is None else protocol.episodes_for(task)
         self.final_episodes = protocol.final_episodes or protocol.episodes
         self.n_envs = n_envs
+        self.workers = workers
+        """Processes the rollouts spread over, or a ``RolloutPool`` the evaluations share."""
         self.last_records: list[Any] = []
 
     def __call__(self, learner: Any) -> dict[str, float]:
@@ -152,7 +190,9 @@ class EndpointEvaluator:
 
         final = learner.step >= self.endpoint_steps[0]
         episodes = self.final_episodes if final else self.episodes
-        self.last_records = evaluate(learner, episodes=episodes, n_envs=self.n_envs)
+        self.last_records = evaluate(
+            learner, episodes=episodes, n_envs=self.n_envs, workers=self.workers
+        )
         lengths = [r.length for r in self.last_records]
         return {
             "success": success_rate(self.last_records),
@@ -199,6 +239,7 @@ def load_protocol(name_or_path: str) -> Protocol:
         version=int(data.get("version", 1)),
         superseded_by=data.get("superseded_by"),
         budget=data.get("budget", {}),
+        tasks=data.get("tasks", {}),
     )
     protocol.validate()
     return protocol
@@ -219,6 +260,8 @@ class Job:
     pseudo_expert: int = 0
     """N > 0: the policy's D_E is the pseudo-expert partition of N of D_G instead of D_E (the
     paper's Table 4; :func:`ensure_pseudo_expert`); D_G and the critics unchanged."""
+    eval_workers: int = 1
+    """Processes each evaluation's episodes spread over (a run mechanic: the same records)."""
 
     @property
     def record_path(self) -> Path:
@@ -527,6 +570,7 @@ def run_job(job: Job) -> dict[str, Any]:
     from lcgym.data.verify import dataset_checksum, read_metadata
     from lcgym_algos import evaluate, load_task_data, make_evaluator, make_learner, success_rate
     from lcgym_algos.data import episode_fraction
+    from lcgym_algos.evaluation import RolloutPool
     from lcgym_algos.loop import policy_bounds
     from lcgym_algos.sampling import EXPERT_SUBSET_STREAM, stream_seed
 
@@ -551,11 +595,14 @@ def run_job(job: Job) -> dict[str, Any]:
         )
     # the evaluator first: a protocol it refuses fails before any critic trains
     evaluator: Any = None
+    pool = RolloutPool(job.eval_workers)
     if protocol.uses_endpoint:
         total, start = policy_bounds(learner, len(policy_expert), len(general))
-        evaluator = EndpointEvaluator(protocol, total, every, last_stage_start=start)
+        evaluator = EndpointEvaluator(
+            protocol, total, every, last_stage_start=start, task=job.task, workers=pool
+        )
     elif every:
-        evaluator = make_evaluator(protocol.episodes)
+        evaluator = make_evaluator(protocol.episodes, workers=pool)
     critic_info = None
     critic_config = critic_of(learner.config)
     if critic_config is not None:
@@ -573,17 +620,24 @@ def run_job(job: Job) -> dict[str, Any]:
     # a killed run resumes from its last evaluation (checkpoints next to the record)
     checkpoint_dir = job.record_path.with_suffix(".ckpt")
     resumed = (checkpoint_dir / "checkpoint.pt").exists()
-    learner.fit(
-        policy_expert, general, evaluator=evaluator, checkpoint_dir=checkpoint_dir, progress=False
-    )
-    if protocol.uses_endpoint:
-        if not evaluator.last_records:  # killed after the last update, before the record
-            evaluator.last_records = evaluate(learner, episodes=evaluator.final_episodes)
-        records, endpoint = evaluator.last_records, evaluator.endpoint(learner.history)
-        success = endpoint["success"]
-    else:
-        records, endpoint = evaluate(learner, episodes=protocol.episodes), None
-        success = success_rate(records)
+    with pool:
+        learner.fit(
+            policy_expert,
+            general,
+            evaluator=evaluator,
+            checkpoint_dir=checkpoint_dir,
+            progress=False,
+        )
+        if protocol.uses_endpoint:
+            if not evaluator.last_records:  # killed after the last update, before the record
+                evaluator.last_records = evaluate(
+                    learner, episodes=evaluator.final_episodes, workers=pool
+                )
+            records, endpoint = evaluator.last_records, evaluator.endpoint(learner.history)
+            success = endpoint["success"]
+        else:
+            records, endpoint = evaluate(learner, episodes=protocol.episodes, workers=pool), None
+            success = success_rate(records)
     base = datasets_root(job.root)
     spec = get_task(job.task)
     pseudo_expert = None
@@ -644,6 +698,7 @@ def make_jobs(
     critics: str | None = None,
     expert_fractions: Sequence[float] = (1.0,),
     pseudo_experts: Sequence[int] = (),
+    eval_workers: int = 1,
 ) -> list[Job]:
     """Seed-major job list; runs whose record exists are dropped, after checking that the
     record's config is the one the protocol gives now (:class:`StaleRecordError` if not).
@@ -653,7 +708,10 @@ def make_jobs(
     ``expert_fractions``: shares of the D_E episodes (data-scarcity runs; 1.0 = the main
     table's runs, shared with it). ``pseudo_experts``: values of N; given, the runs take the
     pseudo-expert partition of each N as D_E (:attr:`Job.pseudo_expert`) instead.
+    ``eval_workers``: processes per run's evaluations (:attr:`Job.eval_workers`).
     """
+    if eval_workers < 1:
+        raise ValueError(f"evaluation workers must be at least 1, got {eval_workers}")
     for fraction in expert_fractions:
         if not 0.0 < fraction <= 1.0:
             raise ValueError(f"expert fractions must be in (0, 1], got {fraction}")
@@ -670,7 +728,7 @@ def make_jobs(
         learner_spec(algo)  # UnknownLearnerError names the known ones (prefixed names resolve)
     frozen = tuple(sorted((extra or {}).items()))
     jobs = [
-        Job(get_task(t).name, a, s, protocol, out, root, frozen, critics, f, n)
+        Job(get_task(t).name, a, s, protocol, out, root, frozen, critics, f, n, eval_workers)
         for s in seeds
         for f, n in partitions
         for t in tasks
