@@ -114,9 +114,15 @@ class Protocol:
             self._validate_task(task, settings)
 
     def _validate_task(self, task: str, settings: Any) -> None:
+        from lcgym.core.task import UnknownTaskError
+
         where = f"protocol {self.name!r}: [tasks.{task}]"
-        if get_task(task).name != task:  # UnknownTaskError names the known tasks
-            raise ValueError(f"{where}: name the task as {get_task(task).name!r}")
+        try:
+            name = get_task(task).name
+        except UnknownTaskError as err:  # it names the known tasks
+            raise ValueError(f"{where}: {err}") from None
+        if name != task:
+            raise ValueError(f"{where}: name the task as {name!r}")
         if not isinstance(settings, dict):
             raise ValueError(f"{where} must be a table of settings, got {settings!r}")
         unknown = sorted(set(settings) - set(TASK_SETTINGS))

@@ -105,6 +105,57 @@ def test_endpoint_protocol_reports_the_mean_of_the_last_evaluations(tiny_root, t
     assert record["protocol_version"] == 1
 
 
+def test_a_task_may_take_fewer_episodes_before_the_endpoint(tiny_root, tmp_path):
+    """[tasks.<task>] episodes: that task's evaluations before the endpoint only; the endpoint
+    (final_episodes, the same seeds) and other tasks keep the protocol's, over processes too."""
+    path = tmp_path / "per-task.toml"
+    path.write_text(
+        PROTOCOL.replace('name = "test"', 'name = "per-task"').replace(
+            "eval_every = 4", "eval_every = 3\nfinal_episodes = 3\nendpoint_evals = 2"
+        )
+        + "[tasks.boxclose]\nepisodes = 1\n"
+    )
+    protocol = load_protocol(str(path))
+    assert (protocol.episodes_for("boxclose"), protocol.episodes_for("Sweep")) == (1, 2)
+    (job,) = make_jobs(
+        ["boxclose"], ["bc"], [0], str(path), str(tmp_path), str(tiny_root), eval_workers=2
+    )
+    (record,) = run_local([job], workers=1)
+    evals = [(r["step"], r["episodes"]) for r in record["history"] if "success" in r]
+    assert evals == [(3, 1.0), (6, 3.0), (8, 3.0)]
+    assert [e["seed"] for e in record["episodes"]] == [10**9, 10**9 + 1, 10**9 + 2]
+    assert load_protocol("cpu-v2").episodes_for("blockpush") < load_protocol("cpu-v2").episodes
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ("[tasks.nosuchtask]\nepisodes = 1\n", "nosuchtask"),
+        ("[tasks.BoxClose]\nepisodes = 1\n", "name the task as 'boxclose'"),
+        ("[tasks.boxclose]\nepisode = 1\n", r"unknown setting\(s\) episode; known: episodes"),
+        ("[tasks.boxclose]\nepisodes = 0\n", "episodes must be an integer ≥ 1, got 0"),
+        ("[tasks.boxclose]\nepisodes = 2.5\n", "episodes must be an integer ≥ 1, got 2.5"),
+        ("[tasks.boxclose]\nepisodes = true\n", "episodes must be an integer ≥ 1, got True"),
+        ("[tasks]\nboxclose = 3\n", "must be a table of settings, got 3"),
+    ],
+)
+def test_bad_per_task_settings_fail_on_load(tmp_path, table, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(
+        PROTOCOL.replace("eval_every = 4", "eval_every = 4\nfinal_episodes = 3") + table
+    )
+    with pytest.raises(ValueError, match=message):
+        load_protocol(str(path))
+
+
+def test_per_task_episodes_need_the_endpoints_own_episode_count(tmp_path):
+    """Without final_episodes the endpoint would take the task's episodes: refused."""
+    path = tmp_path / "bad.toml"
+    path.write_text(PROTOCOL + "[tasks.boxclose]\nepisodes = 1\n")
+    with pytest.raises(ValueError, match="needs its own final_episodes > 0"):
+        load_protocol(str(path))
+
+
 def test_staged_learners_are_reported_on_their_last_stage(tiny_data):
     """TD3+BC and EDP pretrain on D_G, then fine-tune on D_E: every endpoint evaluation of a
     packaged protocol lies in the fine-tuning stage, and one that does not is refused."""

@@ -1,0 +1,106 @@
+"""Evaluation rollouts: label-free envs, processes, the same records either way."""
+
+from typing import ClassVar
+
+import numpy as np
+import pytest
+
+from lcgym.core.task import get_task
+from lcgym.data.collection import EVAL_SEED_OFFSET
+from lcgym_algos.evaluation import RolloutPool, StatelessSession, evaluate, make_eval_env
+
+
+class GoalSeeker:
+    """A deterministic Maze policy (towards the goal, scaled by a gain): episodes of different
+    lengths, some reaching the goal, some stuck at a wall."""
+
+    def __init__(self, gain: float = 3.0, session: type = StatelessSession) -> None:
+        self.task = get_task("maze")
+        self.gain = gain
+        self.session_type = session
+
+    def session(self, n_envs: int) -> StatelessSession:
+        return self.session_type(self, n_envs)
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        return np.clip(self.gain * (obs[:, 4:6] - obs[:, 0:2]), -1.0, 1.0).astype(np.float32)
+
+
+class LabelReader(StatelessSession):
+    """A session that reads the label wrapper's info (as DT's, for its returns to go)."""
+
+    seen: ClassVar[list[float]] = []
+
+    def observe(self, env_index: int, info: dict) -> None:
+        self.seen.append(float(info["critique_reward"]))
+
+
+def steps_of(env, actions, seed):
+    obs, _ = env.reset(seed=seed)
+    rows = [obs]
+    ends = []
+    for action in actions:
+        obs, reward, terminated, truncated, _ = env.step(action)
+        rows.append(obs)
+        ends.append((float(reward), terminated, truncated))
+        if terminated or truncated:
+            break
+    return np.stack(rows), ends
+
+
+@pytest.mark.parametrize("name", ["maze", "blockpush"])
+def test_label_free_envs_step_exactly_as_the_labelled_ones(name):
+    """The same actions give bit-identical observations, rewards and ends (BlockPush: the
+    oracle's actions taken on the labelled env, then far random targets; Maze: random actions
+    up to its horizon, so the truncation is checked too)."""
+    if name == "blockpush":
+        pytest.importorskip("pybullet")
+    task = get_task(name)
+    labelled, free = make_eval_env(task, True), make_eval_env(task, False)
+    rng = np.random.default_rng(0)
+    low, high = np.array(task.action_low), np.array(task.action_high)
+    if name == "blockpush":
+        _, info = labelled.reset(seed=EVAL_SEED_OFFSET)
+        actions = []
+        for _ in range(25):
+            actions.append(info["expert_action"])
+            *_, info = labelled.step(actions[-1])
+        actions += [rng.uniform(low, high) for _ in range(3)]
+    else:
+        actions = [rng.uniform(low, high) for _ in range(task.horizon + 5)]
+    reference, reference_ends = steps_of(labelled, actions, EVAL_SEED_OFFSET)
+    observed, ends = steps_of(free, actions, EVAL_SEED_OFFSET)
+    np.testing.assert_array_equal(observed, reference)
+    assert ends == reference_ends
+    if name == "maze":
+        assert len(ends) == task.horizon and ends[-1][2]  # truncated at the horizon
+    else:
+        assert len(ends) == len(actions)
+    labelled.close()
+    free.close()
+
+
+def test_records_are_the_same_on_labelled_envs_without_labels_and_over_processes():
+    learner = GoalSeeker()
+    reference = evaluate(learner, episodes=6, n_envs=3, labels=True)
+    assert len({r.length for r in reference}) > 1  # episodes that differ: a real check
+    assert evaluate(learner, episodes=6, n_envs=3) == reference
+    with RolloutPool(2) as pool:
+        assert evaluate(learner, episodes=6, n_envs=3, workers=pool) == reference
+        assert evaluate(learner, episodes=3, n_envs=3, workers=pool) == reference[:3]
+    assert [r.seed for r in reference] == [EVAL_SEED_OFFSET + i for i in range(6)]
+
+
+def test_a_session_that_reads_step_infos_gets_labelled_envs():
+    LabelReader.seen = []
+    evaluate(GoalSeeker(session=LabelReader), episodes=1)
+    assert LabelReader.seen  # it read critique_reward at every step
+    assert not StatelessSession(GoalSeeker(), 1).needs_labels
+    assert LabelReader(GoalSeeker(), 1).needs_labels
+
+
+def test_bad_worker_counts_are_refused():
+    with pytest.raises(ValueError, match="workers must be at least 1, got 0"):
+        evaluate(GoalSeeker(), episodes=1, workers=0)
+    with pytest.raises(ValueError, match="workers must be at least 1, got -1"):
+        RolloutPool(-1)
