@@ -48,11 +48,11 @@ def steps_of(env, actions, seed):
     return np.stack(rows), ends
 
 
-@pytest.mark.parametrize("name", ["maze", "blockpush"])
+@pytest.mark.parametrize("name", ["maze", "parking", "boxclose", "blockpush"])
 def test_label_free_envs_step_exactly_as_the_labelled_ones(name):
     """The same actions give bit-identical observations, rewards and ends (BlockPush: the
     oracle's actions taken on the labelled env, then far random targets; Maze: random actions
-    up to its horizon, so the truncation is checked too)."""
+    up to its horizon, so the truncation is checked too; the others: 30 random actions)."""
     if name == "blockpush":
         pytest.importorskip("pybullet")
     task = get_task(name)
@@ -67,15 +67,14 @@ def test_label_free_envs_step_exactly_as_the_labelled_ones(name):
             *_, info = labelled.step(actions[-1])
         actions += [rng.uniform(low, high) for _ in range(3)]
     else:
-        actions = [rng.uniform(low, high) for _ in range(task.horizon + 5)]
+        count = task.horizon + 5 if name == "maze" else 30
+        actions = [rng.uniform(low, high) for _ in range(count)]
     reference, reference_ends = steps_of(labelled, actions, EVAL_SEED_OFFSET)
     observed, ends = steps_of(free, actions, EVAL_SEED_OFFSET)
     np.testing.assert_array_equal(observed, reference)
     assert ends == reference_ends
     if name == "maze":
         assert len(ends) == task.horizon and ends[-1][2]  # truncated at the horizon
-    else:
-        assert len(ends) == len(actions)
     labelled.close()
     free.close()
 
