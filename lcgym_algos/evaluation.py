@@ -99,7 +99,13 @@ def make_eval_env(task: Task, labels: bool = True, **env_kwargs: Any) -> gym.Env
     env under its horizon (the same observations, rewards and ends, less work per step)."""
     if labels:
         return gym.make(task.env_id, **env_kwargs)
-    return gym.wrappers.TimeLimit(task.make_base_env(**env_kwargs), task.horizon)
+    kwargs = dict(env_kwargs)
+    horizon = kwargs.pop("max_episode_steps", None) or task.horizon  # gym.make's own keyword
+    return gym.wrappers.TimeLimit(task.make_base_env(**kwargs), horizon)
+
+
+WRAPPER_KWARGS = frozenset({"components", "verbose", "callbacks", "label_rule"})
+"""Env kwargs of the label wrapper: given, an evaluation rolls out on labelled envs."""
 
 
 def rollouts(
@@ -111,13 +117,16 @@ def rollouts(
 ) -> list[EpisodeRecord]:
     """One episode per seed in this process, ``n_envs`` envs in lockstep; records by seed.
 
-    ``labels`` None: labelled envs only if the learner's session reads labels.
+    ``labels`` None: labelled envs only if the learner's session reads labels or
+    ``env_kwargs`` name the wrapper's (:data:`WRAPPER_KWARGS`).
     """
     task = learner.task
     n_envs = max(1, min(n_envs, len(seeds)))
     session = learner.session(n_envs)
     if labels is None:
-        labels = bool(getattr(session, "needs_labels", True))
+        labels = bool(getattr(session, "needs_labels", True)) or bool(
+            WRAPPER_KWARGS & set(env_kwargs)
+        )
     envs = [make_eval_env(task, labels, **env_kwargs) for _ in range(n_envs)]
     records: list[EpisodeRecord] = []
     pending = deque(seeds)

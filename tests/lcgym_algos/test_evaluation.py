@@ -88,6 +88,9 @@ def test_records_are_the_same_on_labelled_envs_without_labels_and_over_processes
         assert evaluate(learner, episodes=6, n_envs=3, workers=pool) == reference
         assert evaluate(learner, episodes=3, n_envs=3, workers=pool) == reference[:3]
     assert [r.seed for r in reference] == [EVAL_SEED_OFFSET + i for i in range(6)]
+    short = evaluate(learner, episodes=2, labels=True, max_episode_steps=7)
+    assert evaluate(learner, episodes=2, max_episode_steps=7) == short
+    assert max(r.length for r in short) <= 7
 
 
 def test_a_session_that_reads_step_infos_gets_labelled_envs():
