@@ -211,6 +211,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
 def _cmd_build(args: argparse.Namespace) -> int:
     from lcgym.data.card import render_card
     from lcgym.data.collection import build
+    from lcgym.data.label_quality import label_quality
     from lcgym.data.recipe import load_recipe
 
     task = _task_argument(args)
@@ -230,13 +231,53 @@ def _cmd_build(args: argparse.Namespace) -> int:
         tag=args.tag,
     )
     command = "lcgym " + " ".join(shlex.quote(a) for a in args.argv)
-    card = render_card(recipe, episodes, command, seconds=time.perf_counter() - started)
+    quality = label_quality(task)
+    card = render_card(
+        recipe,
+        episodes,
+        command,
+        seconds=time.perf_counter() - started,
+        quality=quality,
+        card_path=args.card,
+    )
     if args.card:
         Path(args.card).parent.mkdir(parents=True, exist_ok=True)
         Path(args.card).write_text(card)
     if not args.quiet:
         print(card)
     print("wrote " + ", ".join(ids.values()))
+    return 0
+
+
+def _cmd_label_quality(args: argparse.Namespace) -> int:
+    from lcgym.data.label_quality import (
+        EPISODES,
+        NOISES,
+        label_quality,
+        render_section,
+        replace_section,
+    )
+
+    task = get_task(args.task)
+    card = Path(args.card) if args.card else None
+    if card is not None and not card.is_file():
+        raise ValueError(f"--card {card}: no such card; write one with `lcgym build {task.name}`")
+    if card is not None and not card.read_text().startswith(f"# lcgym {task.title} datasets"):
+        raise ValueError(f"--card {card} is not the card of task {task.name!r}")
+    noises = NOISES
+    if args.noises is not None:
+        try:
+            noises = tuple(float(n) for n in args.noises.split(","))
+        except ValueError:
+            raise ValueError(f"--noises {args.noises!r}: give numbers, e.g. 0.05,0.3") from None
+    rules = args.rules.split(",") if args.rules else None
+    episodes = EPISODES if args.episodes is None else args.episodes
+    quality = label_quality(task, rules=rules, noises=noises, episodes=episodes)
+    section = render_section(quality, args.card)
+    print(section, end="")
+    if card is not None:
+        card.write_text(replace_section(card.read_text(), section))
+        print(f"wrote the label-quality section of {card}")
     return 0
 
 
@@ -460,6 +501,21 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--card", help="also write the dataset card (Markdown) to this path")
     p.add_argument("--quiet", action="store_true", help="no progress bars, no card on stdout")
     p.set_defaults(func=_cmd_build)
+
+    p = sub.add_parser(
+        "label-quality",
+        help="good-<A> share of expert, noisy and random behaviours per label rule (held out)",
+    )
+    p.add_argument("task", help=f"task: {task_names()}")
+    p.add_argument(
+        "--episodes", type=int, help="episodes per behaviour (default: the cards' number)"
+    )
+    p.add_argument(
+        "--noises", help="comma list of the noisy rows' noise levels (default: the cards')"
+    )
+    p.add_argument("--rules", help="comma list of label rules (default: all of the task's)")
+    p.add_argument("--card", help="rewrite the label-quality section of this dataset card")
+    p.set_defaults(func=_cmd_label_quality)
 
     p = sub.add_parser("show", help="summarise a labelled Minari dataset")
     p.add_argument("dataset", help="e.g. lcgym/boxclose/general-v1")

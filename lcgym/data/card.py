@@ -1,4 +1,5 @@
-"""Dataset cards: sizes, mixture, success per behaviour and label statistics, as Markdown."""
+"""Dataset cards: sizes, mixture, success per behaviour, label statistics and label quality
+(:mod:`lcgym.data.label_quality`), as Markdown."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import numpy as np
 from lcgym.core.task import Task, get_task
 from lcgym.data.collection import episode_index
 from lcgym.data.episodes import Episode
+from lcgym.data.label_quality import LabelQuality, render_section
 from lcgym.data.recipe import Recipe
 
 
@@ -86,10 +88,16 @@ def _successes_only(recipe: Recipe, expert: list[Episode]) -> list[str]:
 
 
 def render_card(
-    recipe: Recipe, episodes: list[Episode], command: str, seconds: float | None = None
+    recipe: Recipe,
+    episodes: list[Episode],
+    command: str,
+    seconds: float | None = None,
+    quality: LabelQuality | None = None,
+    card_path: str | None = None,
 ) -> str:
     """Markdown card of one build (D_E = expert episodes, D_G = all episodes); ``seconds``:
-    the build's wall time, stated with the machine's core count."""
+    the build's wall time, stated with the machine's core count; ``quality``: the task's
+    label-quality table (held-out rollouts), its refresh command naming ``card_path``."""
     task = get_task(recipe.task)
     expert = [e for e in episodes if e.is_expert]
     stats = {"D_E": LabelStats.of(task, expert), "D_G": LabelStats.of(task, episodes)}
@@ -160,8 +168,10 @@ def render_card(
         lines.append(
             f"| {key} | {_pct(stats['D_E'].guidance_shares.get(key, 0.0))} | {_pct(share)} |"
         )
+    lines.append("")
+    if quality is not None:
+        lines.append(render_section(quality, card_path))
     lines += [
-        "",
         "## Sample labels",
         "",
         f"- expert: {_sample(expert, True)}",

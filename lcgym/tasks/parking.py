@@ -18,7 +18,9 @@ numpy, deterministically (the squashed mean action), so neither SB3 nor torch is
 the task.
 
 Labels (§3): <T> align / go to the spot / park from the heading difference to the goal (72°)
-and the distance to it (7 m); <A> bad iff the throttle or the steer has the opposite sign to
+and the distance to it (7 m), with hysteresis: an aligned car stays aligned until it is 108°
+off the goal heading (aligned with the reversed spot), a parking car stays parking until it is
+8 m away; <A> bad iff the throttle or the steer has the opposite sign to
 the expert's at s_t; a crash replaces the label with ``A + "the car is crashed, …"``; <M> one
 throttle phrase (forward / backward / slow down) and an optional steer phrase (right / left)
 from the expert at s_{t+1}. Fixes: headings are read from the true indices (cos at 4, sin at
@@ -49,6 +51,11 @@ CHECKPOINT = Path(__file__).parent / "checkpoints" / "parking_sac.npz"
 TRAIN_SCRIPT = "scripts/train_parking_expert.py"
 ALIGN_ANGLE = 0.4 * math.pi
 REACH_RADIUS = 0.07
+ALIGN_RELEASE = math.pi - ALIGN_ANGLE
+"""An aligned car stays aligned until it is this far off the goal heading (108°): as far as an
+unaligned car must come, but measured from the reversed spot heading."""
+REACH_RELEASE = 0.08
+"""A car within REACH_RADIUS stays "reached" until it is this far (8 m) from the spot."""
 THRESHOLD = 1e-4
 MIN_SPEED = 1e-3
 """Scaled speed (5 mm/s) below which the car counts as stationary."""
@@ -291,10 +298,18 @@ PARKING_SCHEMA = LabelSchema(
 )
 
 
-def parking_stage(obs: np.ndarray) -> int:
-    """0 not aligned (> 72° from the goal heading), 1 aligned, 2 aligned within 7 m."""
-    aligned = angle_difference(heading(obs[16:18]), heading(obs[4:6])) < ALIGN_ANGLE
-    reached = float(np.linalg.norm(obs[12:14] - obs[0:2])) < REACH_RADIUS
+def parking_stage(obs: np.ndarray, previous: int | None = None) -> int:
+    """0 not aligned (≥ 72° from the goal heading), 1 aligned, 2 aligned within 7 m.
+
+    ``previous``: the stage of the state before (None: no history). Hysteresis: after stage
+    1 or 2 the car counts as aligned up to ALIGN_RELEASE (108°), after stage 2 as reached up
+    to REACH_RELEASE (8 m), so the expert's turn-in, which swings the heading past 72°, and a
+    car hovering at the 7 m radius do not flip the stage back and forth.
+    """
+    align_bound = ALIGN_RELEASE if previous in (1, 2) else ALIGN_ANGLE
+    reach_bound = REACH_RELEASE if previous == 2 else REACH_RADIUS
+    aligned = angle_difference(heading(obs[16:18]), heading(obs[4:6])) < align_bound
+    reached = float(np.linalg.norm(obs[12:14] - obs[0:2])) < reach_bound
     return 0 if not aligned else (2 if reached else 1)
 
 
@@ -328,13 +343,21 @@ def drive_phrases(obs: np.ndarray, expert: np.ndarray) -> list[Guidance]:
 class ParkingLabeler(TransitionLabeler):
     """<T> align / approach / park, <A> sign rule, crash override, <M> throttle + steer (§3).
 
-    <T> from s_{t+1}, <A> against π_E(s_t), <M> from π_E(s_{t+1}); a crash replaces the label.
+    <T> from s_{t+1} and the stage before (hysteresis, :func:`parking_stage`), <A> against
+    π_E(s_t), <M> from π_E(s_{t+1}); a crash replaces the label.
     """
 
     schema = PARKING_SCHEMA
 
+    def __init__(self) -> None:
+        self.previous: int | None = None
+
+    def reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        del info
+        self.previous = parking_stage(np.asarray(obs))
+
     def stage(self, t: Transition) -> int:
-        return parking_stage(np.asarray(t.next_obs))
+        return parking_stage(np.asarray(t.next_obs), self.previous)
 
     def optimal(self, t: Transition) -> bool:
         return same_signs(t.action, t.expert_action)
@@ -344,8 +367,11 @@ class ParkingLabeler(TransitionLabeler):
 
     def label(self, t: Transition) -> Critique:
         if t.info.get("crashed", False):
-            return self.schema.critique(self.stage(t), False, [Guidance("crash", 1)])
-        return super().label(t)
+            critique = self.schema.critique(self.stage(t), False, [Guidance("crash", 1)])
+        else:
+            critique = super().label(t)
+        self.previous = critique.stage
+        return critique
 
 
 PARKING = register_task(
@@ -371,5 +397,6 @@ PARKING = register_task(
         action_high=(1.0, 1.0),
         expert_success_threshold=0.8,
         requirements=("highway-env>=1.10",),
+        dataset_version=1,  # v1: <T> hysteresis (v0: the stage of s_{t+1} alone)
     )
 )

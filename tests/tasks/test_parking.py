@@ -2,11 +2,13 @@
 
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 from lcgym.core.task import Transition
 from lcgym.core.templates import NEGATIVE, POSITIVE
+from lcgym.data.collection import EVAL_SEED_OFFSET
 from lcgym.tasks.parking import (
     ParkingExpert,
     ParkingLabeler,
@@ -46,6 +48,50 @@ def test_angle_difference_wraps():
 )
 def test_stages_from_true_headings_and_the_7_m_radius(obs, stage):
     assert parking_stage(obs) == stage
+
+
+@pytest.mark.parametrize(
+    ("obs", "previous", "stage"),
+    [
+        (state(heading=math.pi / 2 + 1.4), 1, 1),  # 80° off: still aligned after "approach"
+        (state(heading=math.pi / 2 + 1.4), 0, 0),  # ... but not aligned yet after "align"
+        (state(heading=math.pi / 2 + 1.9), 1, 0),  # 109° off: past the 108° release
+        (state(x=0.225, y=0.14, heading=math.pi / 2), 2, 2),  # 7.5 m after "park": parking
+        (state(x=0.225, y=0.14, heading=math.pi / 2), 1, 1),  # ... not yet after "approach"
+        (state(x=0.21, y=0.14, heading=math.pi / 2), 2, 1),  # 9 m: past the 8 m release
+    ],
+)
+def test_stage_hysteresis(obs, previous, stage):
+    assert parking_stage(obs, previous) == stage
+
+
+def test_labeler_carries_the_stage_and_reset_clears_it():
+    labeler = ParkingLabeler()
+    swung, far = state(heading=math.pi / 2 + 1.4), state(heading=math.pi / 2 + 1.4)
+    action = np.array([0.3, 0.2])
+
+    def step(obs):
+        return labeler.label(Transition(obs, action, obs, action, action, {"crashed": False}))
+
+    labeler.reset(state(heading=math.pi / 2), {})
+    assert step(swung).stage == 1  # the turn-in swings past 72°: stays "approach"
+    labeler.reset(far, {})
+    assert step(far).stage == 0
+
+
+def test_expert_turn_ins_no_longer_regress_to_align():
+    """Held-out seeds whose expert episodes went approach → align under v0 (no hysteresis)."""
+    env = gym.make("lcgym/Parking-v0")
+    for seed in (17, 18, 22):
+        _, info = env.reset(seed=EVAL_SEED_OFFSET + seed)
+        stages, done = [], False
+        while not done:
+            _, _, terminated, truncated, info = env.step(info["expert_action"])
+            stages.append(int(info["critique_codes"][0]))
+            done = terminated or truncated
+        assert info["success"] and stages[-1] == 2
+        assert np.all(np.diff(stages) >= 0), (seed, stages)
+    env.close()
 
 
 def test_action_is_bad_only_on_an_opposite_sign():
