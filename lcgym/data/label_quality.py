@@ -32,8 +32,10 @@ EPISODES = 20
 SEED_OFFSET = EVAL_SEED_OFFSET
 """Episode ``i`` of every behaviour resets with env seed ``SEED_OFFSET + i``: held out from
 every dataset's seeds, and the same states for each behaviour (a paired comparison)."""
-MARGIN = 0.03
-"""Least gap of good-<A> share between neighbouring behaviours for :meth:`LabelQuality.ranked`."""
+MARGIN = 0.02
+"""Least gap of good-<A> share between neighbouring behaviours for :meth:`LabelQuality.ranked`:
+2 points, below the 3-4 points by which the sign rules of Maze and Parking separate the expert
+from noise 0.1 (a sign rule barely sees noise 0.05: < 1 point on Maze), above their seed noise."""
 BEHAVIOUR_STREAM = 0x1AB0
 """Spawn key of the behaviours' noise generators (separate from the simulator's seeds)."""
 BEGIN = "<!-- label-quality:begin -->"

@@ -3,7 +3,8 @@
 Per task: Gymnasium's env checker, the registered spec and action bounds, determinism, fixed
 info keys and dtypes, a small Minari round trip with exact relabelling, the expert's success
 threshold (``Task.expert_success_threshold``), random actions mostly labelled bad, named
-errors for bad actions, and the task's recipe, card and docs section.
+errors for bad actions, the task's recipe, card and docs section, and label quality: its last
+label rule ranks expert > noisy (by noise) > random in good-<A> share (lcgym.data.label_quality).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from gymnasium.utils.env_checker import check_env
 import lcgym
 from lcgym.core.task import InvalidActionError, Task
 from lcgym.data import Behaviour, MixtureEntry, Recipe, build, load_episodes, load_recipe
+from lcgym.data.label_quality import MARGIN, label_quality
 from lcgym.data.relabel import relabel
 from lcgym.utils import MissingDependencyError
 from tests.tasks.rollouts import expert_rollouts, random_action_codes
@@ -179,3 +181,28 @@ def test_task_has_its_recipe_card_and_docs_section(task):
         if line.startswith("## ")
     ]
     assert any(task.title in line for line in headings), "docs/labels.md needs a section"
+
+
+SUITE_ROLLOUTS: dict[str, tuple[int, int, tuple[float, ...]]] = {
+    "blockpush": (2, 8, ()),
+    "peginsert": (2, 8, ()),
+}
+"""(episodes, steps, noise levels) per behaviour where a step costs 0.1-0.5 s (BlockPush's
+absolute targets far from the effector, ManiSkill): expert > random only, as a few early steps
+do not show the noisy expert's errors (its card has the full table); every other task:
+SUITE_DEFAULT_ROLLOUTS (the cards' noise 0.05 is left out: a sign rule barely sees it)."""
+SUITE_DEFAULT_ROLLOUTS = (5, 50, (0.1, 0.3))
+CANNOT_RANK_YET = {"boxclose", "hammer", "relocate"}
+"""Tasks whose paper rule does not rank the behaviours (issue 35 / 33): expected to fail until
+each gets a strict rule, listed last in ``rule_names``."""
+
+
+def test_last_label_rule_ranks_expert_noisy_random(task, request):
+    rule = task.rule_names[-1]
+    if task.name in CANNOT_RANK_YET and rule == "paper":
+        request.applymarker(
+            pytest.mark.xfail(strict=True, reason="issue 35/33: the paper rule cannot rank")
+        )
+    episodes, steps, noises = SUITE_ROLLOUTS.get(task.name, SUITE_DEFAULT_ROLLOUTS)
+    quality = label_quality(task, rules=(rule,), noises=noises, episodes=episodes, max_steps=steps)
+    assert quality.ranked(MARGIN, rule), f"{rule!r}: " + "; ".join(quality.failures(MARGIN, rule))
