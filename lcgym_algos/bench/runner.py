@@ -638,6 +638,7 @@ def run_job(job: Job) -> dict[str, Any]:
     started = time.perf_counter()
     overrides, every = job_overrides(job, protocol)
     learner = make_learner(job.algo, task=job.task, seed=job.seed, **overrides)
+    ensure_relabelled(job.task, job.label_rule, job.root)  # once per rule: later runs find it
     expert = load_task_data(job.task, root=job.root, dataset_id=job.dataset_id("expert"))
     general = load_task_data(job.task, root=job.root, dataset_id=job.dataset_id("general"))
     partition = None
