@@ -186,23 +186,21 @@ def test_task_has_its_recipe_card_and_docs_section(task):
 SUITE_ROLLOUTS: dict[str, tuple[int, int, tuple[float, ...]]] = {
     "blockpush": (2, 8, ()),
     "peginsert": (2, 8, ()),
+    "boxclose": (15, 50, (0.1, 0.3)),
 }
 """(episodes, steps, noise levels) per behaviour where a step costs 0.1-0.5 s (BlockPush's
 absolute targets far from the effector, ManiSkill): expert > random only, as a few early steps
-do not show the noisy expert's errors (its card has the full table); every other task:
+do not show the noisy expert's errors (its card has the full table); BoxClose: 15 episodes,
+as its strict rule separates noise 0.3 from random by 3-5 points (5 episodes: 0.7); every
+other task:
 SUITE_DEFAULT_ROLLOUTS (the cards' noise 0.05 is left out: a sign rule barely sees it)."""
 SUITE_DEFAULT_ROLLOUTS = (5, 50, (0.1, 0.3))
-CANNOT_RANK_YET = {"boxclose", "hammer", "relocate"}
-"""Tasks whose paper rule does not rank the behaviours (issue 35 / 33): expected to fail until
-each gets a strict rule, listed last in ``rule_names``."""
 
 
-def test_last_label_rule_ranks_expert_noisy_random(task, request):
+def test_last_label_rule_ranks_expert_noisy_random(task):
+    """Where the paper's rule cannot rank the behaviours (Sweep, BoxClose, Hammer, Relocate),
+    the task lists a stricter rule last (docs/labels.md)."""
     rule = task.rule_names[-1]
-    if task.name in CANNOT_RANK_YET and rule == "paper":
-        request.applymarker(
-            pytest.mark.xfail(strict=True, reason="issue 35/33: the paper rule cannot rank")
-        )
     episodes, steps, noises = SUITE_ROLLOUTS.get(task.name, SUITE_DEFAULT_ROLLOUTS)
     quality = label_quality(task, rules=(rule,), noises=noises, episodes=episodes, max_steps=steps)
     assert quality.ranked(MARGIN, rule), f"{rule!r}: " + "; ".join(quality.failures(MARGIN, rule))
