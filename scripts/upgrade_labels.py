@@ -43,6 +43,11 @@ def upgrade(
     source = f"lcgym/{task.name}/general-v{from_version}"
     if from_version == task.dataset_version and out_root == root:
         raise ValueError(f"{source} is already the current version; pass --out-root")
+    if from_version < task.episodes_version:
+        raise ValueError(
+            f"{source} has other episodes than -v{task.dataset_version} (they changed in "
+            f"-v{task.episodes_version}, docs/datasets.md); rebuild with `lcgym build {task.name}`"
+        )
     recipe = load_recipe(task.name)
     recipe = recipe.scaled(scale) if scale != 1.0 else recipe
     dataset, episodes, _ = read_episodes(source, root)

@@ -201,6 +201,9 @@ class Task:
             perturbed action (None: the report falls back on the distance to a^E).
         label_rules: the task's alternative label rules (:class:`LabelRule`), beside
             ``"paper"`` (:attr:`make_labeler`); select one with :meth:`labeler`.
+        episodes_version: the first dataset version whose episodes (not only labels) differ
+            from the versions before it, e.g. because the expert changed: older datasets
+            cannot be relabelled into the current version, only rebuilt.
     """
 
     name: str
@@ -222,11 +225,16 @@ class Task:
     card_statistics: Callable[[Sequence[Any]], dict[str, float]] | None = None
     action_oracle: ActionOracle | None = None
     label_rules: tuple[LabelRule, ...] = ()
+    episodes_version: int = 0
 
     def __post_init__(self) -> None:
         n = len(self.action_names)
         if len(self.action_low) != n or len(self.action_high) != n:
             raise ValueError(f"task {self.name!r}: action bounds must have {n} entries")
+        if not 0 <= self.episodes_version <= self.dataset_version:
+            raise ValueError(
+                f"task {self.name!r}: episodes_version must be in [0, dataset_version]"
+            )
         names = [PAPER_RULE, *(r.name for r in self.label_rules)]
         if len(set(names)) != len(names):
             raise ValueError(f"task {self.name!r}: label rule names repeat: {names}")

@@ -508,6 +508,7 @@ SWEEP = register_task(
         expert_success_threshold=0.9,
         requirements=_REQUIREMENTS,
         dataset_version=2,  # v2: the expert's action clipped into the action box (v1 was not)
+        episodes_version=2,  # ... so noisy episodes differ: v1 relabelled is not v2
         critic_features=target_minus_hand,
         action_oracle=KINEMATIC_ORACLE,
     )
@@ -537,6 +538,7 @@ BOXCLOSE = register_task(
         expert_success_threshold=0.9,
         requirements=_REQUIREMENTS,
         dataset_version=2,  # v2: the expert's action clipped into the action box (v1 was not)
+        episodes_version=2,  # ... so noisy episodes differ: v1 relabelled is not v2
         critic_features=target_minus_hand,
         action_oracle=KINEMATIC_ORACLE,
     )
