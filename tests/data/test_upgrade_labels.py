@@ -63,5 +63,5 @@ def test_bad_input_is_one_error_line_and_exit_code_2(tmp_path):
 def test_versions_before_new_episodes_are_refused_not_relabelled(tmp_path):
     task = get_task("sweep")
     assert task.episodes_version == task.dataset_version == 2  # the expert's clipped action
-    with pytest.raises(ValueError, match=r"other episodes than -v2 .* lcgym build sweep"):
+    with pytest.raises(ValueError, match=r"other episodes than -v2 .* `lcgym build sweep`"):
         _script().upgrade("sweep", 1, tmp_path, tmp_path / "out")
