@@ -231,7 +231,8 @@ def _cmd_build(args: argparse.Namespace) -> int:
         tag=args.tag,
     )
     command = "lcgym " + " ".join(shlex.quote(a) for a in args.argv)
-    quality = label_quality(task)
+    # held-out rollouts of 5 behaviours: only for a card that is written or printed
+    quality = label_quality(task) if args.card or not args.quiet else None
     card = render_card(
         recipe,
         episodes,
