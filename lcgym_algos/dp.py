@@ -21,7 +21,7 @@ from torch import nn
 
 from lcgym_algos.base import GradientLearner
 from lcgym_algos.config import CritiqueConfig, LearnerConfig
-from lcgym_algos.data import TransitionData, normalized_batch
+from lcgym_algos.data import Normalizer, TransitionData, normalized_batch
 from lcgym_algos.evaluation import PlanningSession
 from lcgym_algos.fields import fraction, one_of, positive
 from lcgym_algos.init import init_weights
@@ -266,6 +266,41 @@ def sequence_index(episode: torch.Tensor, offsets: range) -> torch.Tensor:
     return torch.where(same, rows, fallback)
 
 
+class SequenceRows:
+    """Rows of each step's observation history (T_o, ending at the step) and action sequence
+    (T_p, starting at it), edge-padded within episodes (:func:`sequence_index`); the index of
+    the last dataset seen is cached by its identity."""
+
+    def __init__(self, obs_horizon: int, pred_horizon: int) -> None:
+        self.obs_offsets = range(1 - obs_horizon, 1)
+        self.action_offsets = range(pred_horizon)
+        self._cache: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+
+    def batch(
+        self,
+        data: TransitionData,
+        normalizer: Normalizer,
+        device: torch.device,
+        index: torch.Tensor,
+        fields: tuple[str, ...] = (),
+    ) -> dict[str, torch.Tensor]:
+        """Observation histories ``obs`` (B, T_o, O) and action sequences ``action``
+        (B, T_p, A) of rows ``index``, normalized; each of ``fields`` (B, T_o, ...) along the
+        history (its last entry is row ``index`` itself)."""
+        key = id(data)
+        if key not in self._cache:
+            self._cache = {
+                key: (
+                    sequence_index(data.episode, self.obs_offsets),
+                    sequence_index(data.episode, self.action_offsets),
+                )
+            }
+        obs_rows, act_rows = self._cache[key]
+        return normalized_batch(
+            data, normalizer, device, obs_rows[index], act_rows[index], fields=fields
+        )
+
+
 class DPLearner(GradientLearner):
     """Diffusion policy; with ``config.critic`` it is LC-DP (or -reward/-classifier)."""
 
@@ -282,7 +317,7 @@ class DPLearner(GradientLearner):
         self.optimizer = torch.optim.AdamW(
             self.model.parameters(), lr=self.config.lr, weight_decay=1e-6
         )
-        self._index_cache: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+        self.rows = SequenceRows(self.config.obs_horizon, self.config.pred_horizon)
         self.ema: EMA | None = None
         if self.config.ema:
             self.ema = EMA(
@@ -319,19 +354,8 @@ class DPLearner(GradientLearner):
     ) -> dict[str, torch.Tensor]:
         """:meth:`batch_tensors` of rows ``index``; each of ``fields`` (B, T_o, ...) along the
         observation history (its last entry is row ``index`` itself)."""
-        key = id(data)
-        if key not in self._index_cache:
-            self._index_cache = {
-                key: (
-                    sequence_index(data.episode, range(1 - self.config.obs_horizon, 1)),
-                    sequence_index(data.episode, range(self.config.pred_horizon)),
-                )
-            }
-        obs_rows, act_rows = self._index_cache[key]
         assert self.normalizer is not None
-        return normalized_batch(
-            data, self.normalizer, self.device, obs_rows[index], act_rows[index], fields=fields
-        )
+        return self.rows.batch(data, self.normalizer, self.device, index, fields)
 
     def denoise(
         self, batch: dict[str, torch.Tensor]
