@@ -1,11 +1,12 @@
 """BC's policies: the MLP (the former code path, unchanged) and the UNet action-chunk regressor
-(BlockPush's): fit, chunk shapes and execution, resume, LC-BC with it, config errors."""
+(BlockPush's): fit, chunk shapes and execution, resume and reload, LC-BC with it, config
+errors."""
 
 import numpy as np
 import pytest
 import torch
 
-from lcgym_algos import evaluate, learner_spec, make_learner
+from lcgym_algos import evaluate, learner_spec, load_learner, make_learner
 from lcgym_algos.bc import ChunkRegressor
 from lcgym_algos.data import Normalizer, normalized_batch
 from lcgym_algos.dp import ConditionalUnet1D
@@ -88,7 +89,7 @@ def test_unet_bc_fits_and_predicts_chunks_executed_as_dp(tiny_data):
     assert sum(calls) == -(-record.length // 2)  # a new chunk every 2 executed actions
 
 
-def test_unet_bc_resumes_bit_identically(tiny_data, tmp_path):
+def test_unet_bc_resumes_bit_identically_and_reloads(tiny_data, tmp_path):
     expert, general = tiny_data
     straight = tiny("bc", steps=8)
     straight.fit(expert, general, progress=False)
@@ -100,6 +101,10 @@ def test_unet_bc_resumes_bit_identically(tiny_data, tmp_path):
     assert resumed.step == 8
     for param, value in straight.policy.state_dict().items():
         assert torch.equal(value, resumed.policy.state_dict()[param]), param
+    loaded = load_learner(resumed.save(tmp_path / "model"))
+    assert loaded.config.policy == "unet"
+    obs = expert.obs[:5].numpy()
+    assert np.array_equal(loaded.predict(obs), resumed.predict(obs))
 
 
 def test_lc_bc_reward_with_the_unet_critiques_the_first_action(tiny_data):
