@@ -98,9 +98,9 @@ class ChunkRegressor(nn.Module):
     (B, T_o, O), flattened to the UNet's FiLM condition.
 
     The UNet is DP's noise predictor with its sequence input fixed to zeros and its diffusion
-    step to 0, so it is a deterministic function of the observations, and the only inputs the
-    architecture varies with are the condition (FiLM in every residual block) and the position
-    in the chunk (through the convolutions' zero padding). The paper names the network
+    step to 0, so it is a deterministic function of the observations: its output varies with
+    the condition (FiLM in every residual block) and, along the chunk, with the position
+    (through the convolutions' zero padding). The paper names the network
     ("Unet [256, 512, 1024]", its DP's) but not its regression setup; this is lcgym's reading,
     with the same channels, kernel, groups and step embedding as DP (so the parameter count is
     DP's at the same dims).
