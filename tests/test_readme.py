@@ -112,7 +112,7 @@ def test_the_readme_datasets_commands_and_snippet_work_as_written(tmp_path, monk
             argv.append("--quiet")
         assert main(argv) == 0, line
     out = capsys.readouterr().out
-    assert "wrote lcgym/boxclose/combined-v2" in out and "general-TA-v1" in out
+    assert "wrote lcgym/boxclose/combined-v2" in out and "general-TA-v2" in out
     assert (tmp_path / ".minari" / "datasets" / "lcgym" / "boxclose" / "general-v2").is_dir()
     (snippet,) = re.findall(r"```python\n(.*?)```", section, flags=re.S)
     namespace: dict = {}
