@@ -528,15 +528,41 @@ def shared_critic(
     (default ``expert``: the policy's D_E) with ``critic.train_on="expert"``.
     Returns (frozen critic, its file, whether it was reused, its report).
     """
-    from lcgym_algos.critics import load_critic, make_critic, save_critic
-    from lcgym_algos.critics.base import critic_data, label_texts
-    from lcgym_algos.critics.report import critic_report
+    from lcgym.data.collection import file_lock
     from lcgym_algos.data import Normalizer
-    from lcgym_algos.sampling import critic_seed, stream_seed
 
     normalizer = Normalizer.fit(general).to(device)
     train_expert = expert if train_expert is None else train_expert
     path = critic_path(job, critic_config, general, normalizer, train_expert)
+    # runs of several seeds in parallel share the critic: the first trains it, the others wait
+    with file_lock(critic_lock(path), blocking=True, what=f"training of {path.name}"):
+        return _cached_critic(
+            job, critic_config, expert, general, normalizer, train_expert, path, device, progress
+        )
+
+
+def critic_lock(path: Path) -> Path:
+    """The lock file of the critic cache entry ``path`` (held while it is trained)."""
+    return path.with_name(path.name + ".lock")
+
+
+def _cached_critic(
+    job: Job,
+    critic_config: Any,
+    expert: Any,
+    general: Any,
+    normalizer: Any,
+    train_expert: Any,
+    path: Path,
+    device: torch.device | str,
+    progress: bool,
+) -> tuple[Any, Path, bool, dict[str, Any]]:
+    """:func:`shared_critic`'s body, under the entry's lock."""
+    from lcgym_algos.critics import load_critic, make_critic, save_critic
+    from lcgym_algos.critics.base import critic_data, label_texts
+    from lcgym_algos.critics.report import critic_report
+    from lcgym_algos.sampling import critic_seed, stream_seed
+
     reused = path.exists()
     if reused:
         critic = load_critic(critic_config, job.task, path, device)

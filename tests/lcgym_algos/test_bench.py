@@ -361,6 +361,36 @@ def test_the_critic_cache_key_follows_the_data_and_the_normalizer(tiny_data, tmp
     assert critic_path(job, dataclasses.replace(config, epochs=2), general, normalizer) != path
 
 
+def test_a_shared_critic_trains_under_its_cache_entrys_lock(tiny_data, tmp_path, monkeypatch):
+    import fcntl
+
+    import lcgym_algos.critics as critics
+    from lcgym_algos.bench.runner import Job, critic_lock, shared_critic
+    from lcgym_algos.critics import RewardConfig
+
+    expert, general = tiny_data
+    job = Job("boxclose", "lc-bc-reward", 0, "cpu", str(tmp_path))
+    held = []
+    make = critics.make_critic
+
+    def spying_make_critic(*args, **kwargs):
+        (lock,) = (tmp_path / "critics").rglob("*.lock")
+        with open(lock) as handle:  # another process's attempt: refused while training runs
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                held.append(False)
+            except BlockingIOError:
+                held.append(True)
+        return make(*args, **kwargs)
+
+    monkeypatch.setattr(critics, "make_critic", spying_make_critic)
+    config = RewardConfig(kind="reward", steps=2, batch_size=8)
+    _, path, reused, _ = shared_critic(job, config, expert, general)
+    assert held and all(held) and not reused and critic_lock(path).exists()
+    _, _, reused, _ = shared_critic(job, config, expert, general)  # the lock was released
+    assert reused and all(held)
+
+
 def test_cells_whose_critic_misses_the_gate_get_a_dagger():
     from lcgym_algos.bench import summarise
 
