@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from lcgym_algos.bench import make_jobs, run_local
-from lcgym_algos.bench.report import Paired, holm
+from lcgym_algos.bench.report import Paired, render_paired
 from lcgym_algos.bench.runner import load_protocol
 
 TASK = "boxclose"
@@ -117,21 +117,7 @@ def table(args: argparse.Namespace, algos: list[str]) -> str:
             strict, paper = by_rule["strict"], by_rule["paper"]
             diffs = tuple(100 * (strict[s]["success"] - paper[s]["success"]) for s in seeds)
             rows.append(Paired(TASK, f"{algo} (strict)", f"{algo} (paper)", diffs))
-    testable = [r for r in rows if len(r.differences) >= 2]
-    adjusted = dict(zip(map(id, testable), holm([r.p_value for r in testable]), strict=True))
-    lines += [
-        "",
-        "| comparison | n | mean Δ (points) | 95% CI (paired t) | better / worse | verdict "
-        "| p (Holm) |",
-        "|---|---:|---:|---|---|---|---:|",
-    ]
-    for r in rows:
-        p = f"{adjusted[id(r)]:.3f}" if id(r) in adjusted else "–"
-        better, worse = sum(d > 0 for d in r.differences), sum(d < 0 for d in r.differences)
-        lines.append(
-            f"| {r.algo} − {r.baseline} | {len(r.differences)} | {r.mean:+.1f} | "
-            f"{r.interval_text()} | {better} / {worse} | {r.verdict} | {p} |"
-        )
+    lines += ["", render_paired(rows).rstrip("\n")]  # Holm over all of its rows
     return "\n".join(lines) + "\n"
 
 
