@@ -21,15 +21,17 @@ Expert: the PPO actor of the label generator's repository (CHYang25/LLF-Bench, M
 ``NOTICE``), converted by ``scripts/convert_maniskill_ppo.py`` to
 ``lcgym/tasks/checkpoints/peginsert_ppo.npz`` and run in numpy: the deterministic mean action
 ``actor_mean(obs)`` (43 → 256 → 256 → 256 → 8, tanh between layers, no observation
-normalisation) plus its Gaussian noise, seeded, clipped to [−1, 1] as ManiSkill's controller
-does (:class:`PpoExpert` says why it is sampled). It was trained on ManiSkill's GPU
-simulator; the recipe keeps only its successful episodes in D_E (``expert_successes_only``).
+normalisation) clipped to [−1, 1] as ManiSkill's controller does, as the label generator used
+it. It was trained on ManiSkill's GPU simulator and succeeds on only part of the seeds on the
+CPU one (:class:`PpoExpert`), so the recipe keeps only its successful episodes in D_E
+(``expert_successes_only``).
 """
 
 from __future__ import annotations
 
 import functools
 import json
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -37,7 +39,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from lcgym.core.critique import AxisSlot, Guidance, LabelSchema, PhraseSlot, Stage
+from lcgym.core.critique import AxisSlot, Critique, Guidance, LabelSchema, PhraseSlot, Stage
 from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
 from lcgym.tasks._maniskill_compat import has_render_device, neutralise_rendering
 from lcgym.utils import RenderDeviceError, load_checkpoint, require
@@ -141,22 +143,22 @@ class PegInsertTaskEnv(gym.Env):
 
 
 class PpoExpert:
-    """The LLF-Bench PPO policy in numpy: its Gaussian sampled, clipped to [−1, 1].
+    """The LLF-Bench PPO policy in numpy: its mean action, clipped to [−1, 1].
 
-    ``a = clip(μ(o) + exp(log_std) · ξ, −1, 1)`` with ``μ`` the actor MLP (43 → 256 → 256 →
-    256 → 8, tanh between layers) and ξ ~ N(0, I) drawn from the env's seeded generator
-    (``env.unwrapped.np_random``, seeded at every reset), so episodes stay reproducible. The
-    policy is sampled because its mean gets stuck at the hole on the CPU simulator: 58% vs
-    89% success over 100 held-out seeds (``python studies/peginsert_expert.py``; the label
-    generator used the mean).
+    ``a = clip(μ(o), −1, 1)`` with ``μ`` the actor MLP (43 → 256 → 256 → 256 → 8, tanh
+    between layers), as the label generator used it. ``deterministic=False`` samples the
+    trained Gaussian instead, ``clip(μ(o) + exp(log_std) · ξ, −1, 1)`` with ξ ~ N(0, I) from
+    the env's seeded generator (``env.unwrapped.np_random``); it succeeds more often on the
+    CPU simulator, where the mean tends to get stuck at the hole (docs/labels.md), but a
+    sampled π_E(s_t) is a random draw, and <A> compared every action with it (dataset v0).
 
     Args:
         checkpoint: an ``.npz`` written by ``scripts/convert_maniskill_ppo.py`` (default:
             the committed one).
-        deterministic: act with the mean ``μ(o)`` instead.
+        deterministic: act with the mean (default) or sample the Gaussian.
     """
 
-    def __init__(self, checkpoint: str | Path | None = None, deterministic: bool = False) -> None:
+    def __init__(self, checkpoint: str | Path | None = None, deterministic: bool = True) -> None:
         path = Path(checkpoint) if checkpoint is not None else CHECKPOINT
         remedy = f"convert it with `python {CONVERT_SCRIPT} <LLF-Bench>/.../ckpt_2151.pt {path}`"
         data = load_checkpoint(path, "PegInsert expert", remedy)
@@ -215,6 +217,29 @@ def quat_to_euler(q: np.ndarray) -> np.ndarray:
     return np.array([roll, pitch, yaw])
 
 
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a quaternion ``(w, x, y, z)`` (normalised first)."""
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def matrix_to_euler(r: np.ndarray) -> np.ndarray:
+    """(roll, pitch, yaw) of a rotation matrix, the convention of :func:`quat_to_euler`."""
+    return np.array(
+        [
+            np.arctan2(r[2, 1], r[2, 2]),
+            np.arcsin(np.clip(-r[2, 0], -1.0, 1.0)),
+            np.arctan2(r[1, 0], r[0, 0]),
+        ]
+    )
+
+
 def features(obs: np.ndarray) -> dict[str, Any]:
     """The label features of one observation (label-rules §6).
 
@@ -235,12 +260,103 @@ def features(obs: np.ndarray) -> dict[str, Any]:
     }
 
 
+# ----------------------------------------------------------------- kinematics
+
+PANDA_URDF = ("robots", "panda", "panda_v2.urdf")
+"""ManiSkill's Panda model (under its asset directory), the robot PegInsertionSide-v1 simulates."""
+ROBOT_BASE = np.array([-0.615, 0.0, 0.0])
+"""The Panda's base position in PegInsertionSide-v1's world (identity orientation)."""
+JOINT_DELTA = 0.1
+"""rad per unit of a normalised arm action: ``pd_joint_delta_pos`` targets qpos + 0.1 · a."""
+
+
+def _rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """URDF's fixed-axis roll-pitch-yaw rotation Rz(yaw) · Ry(pitch) · Rx(roll)."""
+    cr, sr, cp, sp, cy, sy = (f(v) for v in (roll, pitch, yaw) for f in (np.cos, np.sin))
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues' rotation by ``angle`` about the unit ``axis``."""
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+
+
+@functools.cache
+def panda_chain() -> tuple[tuple[np.ndarray, np.ndarray | None], ...]:
+    """(joint origin 4×4, revolute axis or None for a fixed joint) from the Panda's base link
+    to ``panda_hand_tcp`` (ManiSkill's TCP link), read from ManiSkill's URDF."""
+    require("mani_skill", "lcgym[maniskill]")
+    import mani_skill
+
+    path = Path(mani_skill.__file__).parent.joinpath("assets", *PANDA_URDF)
+    joints = {j.find("child").get("link"): j for j in ET.parse(path).getroot().iter("joint")}
+    chain, link = [], "panda_hand_tcp"
+    while link in joints:
+        joint = joints[link]
+        origin = joint.find("origin")
+        transform = np.eye(4)
+        transform[:3, :3] = _rpy_matrix(*(float(v) for v in origin.get("rpy", "0 0 0").split()))
+        transform[:3, 3] = [float(v) for v in origin.get("xyz", "0 0 0").split()]
+        axis = None
+        if joint.get("type") == "revolute":
+            axis = np.array([float(v) for v in joint.find("axis").get("xyz").split()])
+        chain.append((transform, axis))
+        link = joint.find("parent").get("link")
+    return tuple(reversed(chain))
+
+
+def tcp_pose(arm_qpos: np.ndarray) -> np.ndarray:
+    """The TCP's world pose (4×4) at the 7 arm joint angles (forward kinematics)."""
+    pose = np.eye(4)
+    pose[:3, 3] = ROBOT_BASE
+    angles = iter(np.asarray(arm_qpos, dtype=np.float64))
+    for origin, axis in panda_chain():
+        pose = pose @ origin
+        if axis is not None:
+            turn = np.eye(4)
+            turn[:3, :3] = _axis_rotation(axis, next(angles))
+            pose = pose @ turn
+    return pose
+
+
+def _pose(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = quat_to_matrix(quaternion), position
+    return pose
+
+
+def commanded_poses(obs: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(tcp, peg) world poses (4×4) that ``action`` commands from ``obs``: the TCP's at the
+    arm's joint target qpos + ``JOINT_DELTA`` · a, the peg carried rigidly with it."""
+    obs = np.asarray(obs, dtype=np.float64)
+    target = obs[:7] + JOINT_DELTA * np.clip(np.asarray(action, np.float64)[:7], -1.0, 1.0)
+    tcp, peg = _pose(obs[TCP][:3], obs[TCP][3:]), _pose(obs[PEG][:3], obs[PEG][3:])
+    commanded = tcp_pose(target)
+    return commanded, commanded @ np.linalg.inv(tcp) @ peg
+
+
 # ----------------------------------------------------------------- labels
 
 EPS = 1e-4
-EXPERT_CLOSE = 0.1
-"""<A>: an action within this RMS of π_E(s_t) is good (the PPO policy's own std is 0.10–0.27
-per dimension)."""
+EXPERT_CLOSE = 0.05
+"""<A>: an action within this RMS of π_E(s_t) is good (v0: 0.1, which passed every step of an
+expert with noise of std 0.05, whose RMS distance is 0.05 on average)."""
+ALIGN_EXIT = 0.15
+"""<T>: an aligned peg stays aligned until θ reaches this (rad; it becomes aligned below 0.1)."""
+HOLE_EXIT = 2.25
+"""<T>: a peg at the hole stays there until ‖v_hp‖ reaches this many L (it arrives below 2L)."""
+TRANSLATION_DEAD_BAND = 0.01
+"""<M>: a translation item needs the expert's commanded move along its axis to reach this (m)."""
+ROTATION_DEAD_BAND = 0.01
+"""<M>: a rotation item needs the expert's commanded turn about its axis to reach this (rad)."""
+FLAGS = ("reached", "gripped", "aligned", "at_hole", "inserted")
 
 
 def _reasons(subject: str, verb: str, rest: str) -> tuple[str, ...]:
@@ -360,47 +476,70 @@ class PegInsertLabeler(TransitionLabeler):
       "reach"; lcgym reads the grasp from ManiSkill's contact test instead. At ManiSkill's
       success (the peg's head within 1.5 cm of the hole's centre) the peg's centre is about
       its half length + 1.5 cm from the hole, beyond L + ε, so without the success clause
-      no successful episode ended on "inserted".
+      no successful episode ended on "inserted". Hysteresis (the flags of the previous step
+      are the labeler's episode state, advanced by :meth:`label`): a gripped peg stays
+      gripped while a_grip < 0 and either the contact test or "reached" holds (each
+      flickers alone while the peg is held), an aligned one aligned until θ ≥
+      ``ALIGN_EXIT``, one at the hole there until ‖v_hp‖ ≥ ``HOLE_EXIT`` · L: the expert's
+      peg wobbles across the entry thresholds, which made its stage go back and forth.
     * Stages: reach (not reached), grip (reached, not gripped), approach_align (not aligned,
       not at hole), align (not aligned, at hole), approach (aligned, not at hole), insert
       (aligned, at hole, not inserted), inserted.
     * <A> bad iff: reach ‖v_tp‖ grew; grip ‖v_tp‖₁ > ‖v_tp‖₀ − ε; approach_align θ grew and
       ‖v_hp‖₁ > ‖v_hp‖₀ − ε; align θ₁ > θ₀ − ε; approach and insert ‖v_hp‖₁ > ‖v_hp‖₀ − ε;
       inserted never. Deviation (as Adroit's rule and BlockPush's expert clause): a step is
-      also good when its action is within RMS ``EXPERT_CLOSE`` of π_E(s_t). The progress
-      rules alone label 23% of the expert's own steps bad (``studies/label_checks.py``): while
+      also good when its action is within RMS ``EXPERT_CLOSE`` of π_E(s_t), the policy's
+      mean action. The progress rules alone label part of the expert's own steps bad: while
       it pushes at the hole θ does not fall every step, and the peg wiggles on its way in.
-    * <M> "close the gripper" in grip; translation on the axes where |v| grew (v_tp in reach
-      and grip, v_hp in approach_align, approach and insert), rotation on the axes where |ρ|
-      grew (approach_align, align). Degree from the per-step change |Δv_i| (|Δρ_i| in rad) with
-      the 0.01 / 0.03 buckets. Fix: the direction is the remaining error's (+v_tp for the
-      gripper, −v_hp for the peg, +ρ), not the sign of Δv: in the hole stages Δv_hp is the
-      peg's own displacement, so the reference named the direction it had just moved wrongly.
+    * <M> "close the gripper" in grip; translation items for the tcp (reach, grip) or the
+      peg (approach_align, approach, insert), rotation items for the peg (approach_align,
+      align), toward where the expert's action at s_{t+1} commands it: the arm's joint
+      target q₁ + 0.1 · π_E(s_{t+1}) through the Panda's forward kinematics, the peg carried
+      rigidly by the tcp. Axis i is named iff the step moved away from that commanded pose
+      along it (|r_i| grew, r = commanded − actual: position in the world frame, Euler
+      angles of R_peg⁻¹ · R_commanded in the peg's frame) and |r_i| at s_{t+1} is at least
+      the dead band; direction sign(r_i), degree |r_i| (0.01 / 0.03). The reference named
+      the axes where the peg's or tcp's error to its goal grew, pointing straight at the
+      goal; the expert does not move straight (it lifts and turns the peg while carrying
+      it) and jitters, so those items pointed against its next move (see docs/labels.md).
     """
 
     schema = PEGINSERT_SCHEMA
 
-    @staticmethod
-    def flags(
-        obs: np.ndarray, action: np.ndarray, grasped: bool, success: bool = False
-    ) -> dict[str, bool]:
-        f = features(obs)
+    def __init__(self) -> None:
+        self.held = dict.fromkeys(FLAGS, False)
+
+    def reset(self, obs: np.ndarray, info: dict[str, Any]) -> None:
+        del obs, info
+        self.held = dict.fromkeys(FLAGS, False)
+
+    def flags(self, t: Transition) -> dict[str, bool]:
+        """The flags at s_{t+1}, given the previous step's (:attr:`held`)."""
+        f = features(t.next_obs)
+        held = self.held
         reached = float(np.linalg.norm(f["v_tp"])) < f["L"] and abs(float(f["v_tp"][2])) < 0.02
-        gripped = reached and float(action[-1]) < 0 and grasped
+        grasped = bool(t.info["peg_grasped"])
+        held_on = (reached and grasped) or (held["gripped"] and (reached or grasped))
+        gripped = float(t.action[-1]) < 0 and held_on
         distance = float(np.linalg.norm(f["v_hp"]))
-        aligned = gripped and f["theta"] < 0.1
-        at_hole = gripped and distance < 2 * f["L"]
+        aligned = gripped and f["theta"] < (ALIGN_EXIT if held["aligned"] else 0.1)
+        at_hole = gripped and distance < (HOLE_EXIT if held["at_hole"] else 2.0) * f["L"]
         return {
             "reached": reached,
             "gripped": gripped,
             "aligned": aligned,
             "at_hole": at_hole,
-            "inserted": success or (aligned and at_hole and distance < f["L"] + EPS),
+            "inserted": bool(t.info["success"])
+            or (aligned and at_hole and distance < f["L"] + EPS),
         }
 
+    def label(self, t: Transition) -> Critique:
+        critique = super().label(t)
+        self.held = self.flags(t)
+        return critique
+
     def stage(self, t: Transition) -> int:
-        info = t.info
-        flags = self.flags(t.next_obs, t.action, bool(info["peg_grasped"]), bool(info["success"]))
+        flags = self.flags(t)
         if flags["inserted"]:
             return 6
         if flags["aligned"]:
@@ -430,28 +569,38 @@ class PegInsertLabeler(TransitionLabeler):
         return True
 
     def guidance(self, t: Transition) -> list[Guidance]:
-        before, after = features(t.obs), features(t.next_obs)
         stage = self.stage(t)
-        items: list[Guidance] = []
-        if stage == 1:
-            items.append(Guidance("gripper", 1))
-        if stage in (0, 1):
-            items += _grown("xyz", before["v_tp"], after["v_tp"], after["v_tp"])
-        if stage in (2, 4, 5):
-            items += _grown("xyz", before["v_hp"], after["v_hp"], -after["v_hp"])
+        items = [Guidance("gripper", 1)] if stage == 1 else []
+        if stage == 6:
+            return items
+        tcp, peg = commanded_poses(t.next_obs, t.next_expert_action)
+        body, target = (TCP, tcp) if stage in (0, 1) else (PEG, peg)
+        if stage != 3:
+            items += _grown(
+                "xyz",
+                target[:3, 3] - t.obs[body][:3],
+                target[:3, 3] - t.next_obs[body][:3],
+                TRANSLATION_DEAD_BAND,
+            )
         if stage in (2, 3):
-            items += _grown(("roll", "pitch", "yaw"), before["rho"], after["rho"], after["rho"])
+            turn0 = quat_to_matrix(t.obs[PEG][3:]).T @ peg[:3, :3]
+            turn1 = quat_to_matrix(t.next_obs[PEG][3:]).T @ peg[:3, :3]
+            items += _grown(
+                ("roll", "pitch", "yaw"),
+                matrix_to_euler(turn0),
+                matrix_to_euler(turn1),
+                ROTATION_DEAD_BAND,
+            )
         return items
 
 
-def _grown(
-    names: Any, before: np.ndarray, after: np.ndarray, correction: np.ndarray
-) -> list[Guidance]:
-    """One item per axis whose error |v_i| grew: the ``correction``'s sign, degree |Δv_i|."""
+def _grown(names: Any, before: np.ndarray, after: np.ndarray, dead_band: float) -> list[Guidance]:
+    """One item per axis whose residual |r_i| to the commanded pose grew and is at least
+    ``dead_band``: the residual's sign, degree |r_i| at s_{t+1}."""
     return [
-        Guidance(name, 1 if c >= 0 else 2, abs(float(a - b)))
-        for name, b, a, c in zip(names, before, after, correction, strict=True)
-        if abs(float(a)) > abs(float(b))
+        Guidance(name, 1 if a >= 0 else 2, abs(float(a)))
+        for name, b, a in zip(names, before, after, strict=True)
+        if abs(float(a)) > abs(float(b)) and abs(float(a)) >= dead_band
     ]
 
 
@@ -485,7 +634,10 @@ PEGINSERT = register_task(
         action_names=(*(f"joint_{i}_delta" for i in range(7)), "gripper"),
         action_low=(-1.0,) * ACT_DIM,
         action_high=(1.0,) * ACT_DIM,
-        expert_success_threshold=0.8,
+        expert_success_threshold=0.5,
         requirements=("mani-skill>=3.0",),
+        # v1: the expert's mean action (v0 sampled it and <A> compared with the draw), <M>
+        # toward the expert's commanded move, <T> hysteresis (docs/labels.md)
+        dataset_version=1,
     )
 )

@@ -1,16 +1,19 @@
 """PegInsert: the CPU render shim, the PPO expert in numpy and the label rules (label-rules §6)."""
 
+import dataclasses
 import json
 import subprocess
 import sys
 import types
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 from lcgym.core.critique import Guidance
 from lcgym.core.task import Transition
+from lcgym.data.collection import EVAL_SEED_OFFSET
 from lcgym.utils import MissingCheckpointError, RenderDeviceError
 
 pytest.importorskip("mani_skill")
@@ -18,15 +21,23 @@ pytest.importorskip("mani_skill")
 from lcgym.tasks import _maniskill_compat as compat
 from lcgym.tasks.peginsert import (
     CHECKPOINT,
+    JOINT_DELTA,
     PEGINSERT_SCHEMA,
+    TRANSLATION_DEAD_BAND,
     PegInsertLabeler,
     PegInsertTaskEnv,
     PpoExpert,
+    commanded_poses,
     features,
+    quat_to_matrix,
+    tcp_pose,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
+EPISODE_SEED = EVAL_SEED_OFFSET + 11
+"""A held-out seed whose mean-action episode succeeds and whose stage went back under the v0
+rules (docs/labels.md)."""
 
 
 def test_the_shim_replaces_the_render_classes_only_without_a_device(monkeypatch):
@@ -191,16 +202,87 @@ def test_stages_follow_reach_grip_and_the_hole():
     assert labeler.stage(transition(near, near, grip=-1.0, grasped=True, success=True)) == 6
 
 
-def test_hole_guidance_points_toward_the_hole_not_along_the_peg_s_last_move():
+def test_forward_kinematics_reproduce_maniskill_s_tcp_and_joint_delta_controller():
+    env = PegInsertTaskEnv()
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        pose = tcp_pose(obs[:7])
+        np.testing.assert_allclose(pose[:3, 3], obs[18:21], atol=1e-5)
+        np.testing.assert_allclose(pose[:3, :3], quat_to_matrix(obs[21:25]), atol=1e-5)
+        obs, *_ = env.step(rng.uniform(-1, 1, 8).astype(np.float32))
+    arm = env.scene.agent.controller.controllers["arm"].config
+    assert (arm.lower, arm.upper) == (-JOINT_DELTA, JOINT_DELTA)
+    assert arm.use_delta and not arm.use_target  # the target is qpos + delta
+    env.close()
+
+
+def test_guidance_names_the_axes_where_the_step_left_the_expert_s_commanded_move():
+    env = PegInsertTaskEnv()
+    obs, _ = env.reset(seed=3)
+    expert = np.zeros(8, dtype=np.float32)
+    expert[1] = 1.0  # the shoulder: a move of centimetres
+    move = commanded_poses(obs, expert)[0][:3, 3] - obs[18:21]
+    moved, *_ = env.step(expert)
+    env.close()
+    big = np.abs(move) >= TRANSLATION_DEAD_BAND
+    assert big.any() and np.all(np.sign(moved[18:21] - obs[18:21])[big] == np.sign(move)[big])
+
+    def items(before: np.ndarray) -> dict[str, int]:
+        t = transition(before, obs, expert=expert)
+        critique = PegInsertLabeler().label(t)
+        assert critique.stage == 0  # reaching: the tcp's items
+        return {g.slot: g.value for g in critique.guidance}
+
+    away, toward = obs.copy(), obs.copy()
+    away[18:21] += 0.01 * np.sign(move)  # the step went 1 cm against the command per axis
+    toward[18:21] -= 0.01 * np.sign(move)
+    expected = {a: 1 if m > 0 else 2 for a, m, b in zip("xyz", move, big, strict=True) if b}
+    assert items(away) == expected and items(toward) == {}
+
+
+def test_stage_hysteresis_holds_a_wobbling_peg_at_the_hole_and_aligned():
+    def at(theta, distance=0.15, grasped=True):
+        peg = (0.3 - distance, 0.2, 0.1)
+        turned = np.array([np.cos(theta / 2), 0.0, 0.0, np.sin(theta / 2)])
+        obs = peg_obs(tcp=peg, peg=peg, q_peg=turned)
+        return transition(obs, obs, grip=-1.0, grasped=grasped)
+
     labeler = PegInsertLabeler()
-    before = peg_obs(tcp=(0.0, 0.0, 0.02), peg=(0.0, 0.0, 0.02))
-    after = peg_obs(tcp=(-0.01, 0.0, 0.02), peg=(-0.01, 0.0, 0.02))  # moved away from the hole
-    t = transition(before, after, grip=-1.0, grasped=True)
-    critique = labeler.label(t)
-    assert critique.stage == 4 and not critique.optimal
-    items = {g.slot: g.value for g in critique.guidance}
-    assert items == {"x": 1}  # +x ("to the left") toward the hole at x = 0.3
-    assert critique.guidance[0].magnitude == pytest.approx(0.01)
+    stages = [labeler.label(at(theta)).stage for theta in (0.05, 0.12, 0.2, 0.12, 0.05)]
+    assert stages == [5, 5, 3, 3, 5]  # enters below 0.1 rad, leaves at ALIGN_EXIT = 0.15
+    assert PegInsertLabeler().stage(at(0.12)) == 3
+    wide = 2.1 * features(at(0.0).obs)["L"]  # between 2L (arrive) and HOLE_EXIT · L (leave)
+    assert labeler.label(at(0.05, wide)).stage == 5
+    assert PegInsertLabeler().stage(at(0.05, wide)) == 4
+    assert labeler.label(at(0.05, grasped=False)).stage == 5  # the contact test flickered
+    assert PegInsertLabeler().stage(at(0.05, grasped=False)) == 1
+
+
+def test_an_action_close_to_the_expert_s_is_good_whatever_the_progress():
+    labeler = PegInsertLabeler()
+    before, after = peg_obs(tcp=(0.3, 0.0, 0.02)), peg_obs(tcp=(0.4, 0.0, 0.02))
+    expert = np.full(8, 0.5, dtype=np.float32)
+    expert[-1] = 1.0
+    near, far = expert + 0.04, expert + 0.06  # RMS 0.04 and 0.06 from π_E(s_t)
+    near_t, far_t = transition(before, after, expert=expert), transition(before, after)
+    assert labeler.optimal(dataclasses.replace(near_t, action=near))
+    assert not labeler.optimal(dataclasses.replace(far_t, action=far, expert_action=expert))
+
+
+def test_the_mean_expert_s_episode_is_all_good_and_its_stages_never_go_back():
+    env = gym.make("lcgym/PegInsert-v0")
+    _, info = env.reset(seed=EPISODE_SEED)
+    codes, done = [], False
+    while not done:
+        _, _, terminated, truncated, info = env.step(info["expert_action"])
+        codes.append(PEGINSERT_SCHEMA.parse(info["critique"]))
+        done = terminated or truncated
+    env.close()
+    codes = np.array(codes)
+    progress = np.array([s.progress for s in PEGINSERT_SCHEMA.stages])[codes[:, 0]]
+    assert terminated and codes[-1, 0] == 6 and np.all(codes[:, 1] == 1)
+    assert np.all(np.diff(progress) >= 0)
 
 
 def test_the_expert_s_own_action_is_good_and_the_last_stage_has_no_reason():
