@@ -1,24 +1,36 @@
 """BlockPush: the oracle over seeded episodes (success, partial success, each order's share
-and success, actions and control steps per episode) and the env's speed, raw and labelled.
+and success, actions and control steps per episode), the env's speed, raw and labelled, and
+the labels per behaviour.
 
     python studies/blockpush_oracle.py --episodes 100
+    python studies/blockpush_oracle.py --labels 10 [--rule paper]
 
 Seeds are ``EVAL_SEED_OFFSET + i`` (disjoint from every dataset's seeds). Speed: steps/s of
 the oracle's actions and of uniformly random actions (which cross the workspace and run up
 to 20 control steps each), one process, one thread.
+
+``--labels N``: N episodes of each behaviour (the noisy oracle at 0.05 / 0.10 / 0.30 of the
+half-range, uniform random; ``--labels-oracle`` episodes of the oracle), each acting through a
+labelled env; the good-<A> share is read back from the critique text (``LabelSchema.parse``),
+not from the labeler.
+Per behaviour: good <A> over all steps, success, episodes with at least one block in, and
+episodes whose <T> stage ever goes backwards (with the stage pairs).
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import itertools
 import time
 
 import gymnasium as gym
 import numpy as np
 
 import lcgym
-from lcgym.data.collection import EVAL_SEED_OFFSET
+from lcgym.core.task import PAPER_RULE
+from lcgym.data.behaviours import Behaviour
+from lcgym.data.collection import BEHAVIOUR_STREAM, EVAL_SEED_OFFSET
 from lcgym.tasks.blockpush import BlockPushExpert, BlockPushTaskEnv
 
 
@@ -88,11 +100,62 @@ def speed(seconds: float) -> None:
             env.close()
 
 
+BEHAVIOURS = (
+    Behaviour("oracle", "expert"),
+    *(Behaviour(f"noisy-{noise:.2f}", "noisy", noise=noise) for noise in (0.05, 0.1, 0.3)),
+    Behaviour("random", "random"),
+)
+
+
+def labels(episodes: int, oracle_episodes: int, rule: str) -> None:
+    """Good-<A> share, success and stage regressions per behaviour (module docstring)."""
+    task = lcgym.get_task("blockpush")
+    env = gym.make(task.env_id, label_rule=rule)
+    low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
+    print(f"labels ({rule!r} rule)")
+    for behaviour in BEHAVIOURS:
+        n = oracle_episodes if behaviour.is_expert else episodes
+        good = steps = successes = partial = 0
+        regressions: collections.Counter[tuple[int, int]] = collections.Counter()
+        regressed = 0
+        for i in range(n):
+            rng = np.random.default_rng([i, BEHAVIOUR_STREAM])
+            _, info = env.reset(seed=EVAL_SEED_OFFSET + i)
+            stages, done = [], False
+            while not done:
+                action = behaviour.act(info["expert_action"], low, high, rng)
+                _, _, terminated, truncated, info = env.step(action)
+                stage, optimal = task.schema.parse(info["critique"])[:2]
+                stages.append(int(stage))
+                good, steps = good + int(optimal == 1), steps + 1
+                done = terminated or truncated
+            successes += bool(info["success"])
+            partial += info["blocks_in_targets"] >= 1
+            backwards = [(a, b) for a, b in itertools.pairwise(stages) if b < a]
+            regressions.update(backwards)
+            regressed += bool(backwards)
+        names = [s.name for s in task.schema.stages]
+        pairs = ", ".join(f"{names[a]} → {names[b]} ×{k}" for (a, b), k in regressions.items())
+        print(
+            f"  {behaviour.name:10s} {n:3d} episodes, {steps:6d} steps: good <A> "
+            f"{good / steps:6.1%}, success {successes / n:4.0%}, ≥ 1 block in "
+            f"{partial / n:4.0%}; stage regressions in {regressed} of {n} episodes"
+            + (f" ({pairs})" if pairs else "")
+        )
+    env.close()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seconds", type=float, default=20.0, help="per speed measurement")
+    parser.add_argument("--labels", type=int, default=0, help="episodes per behaviour (only)")
+    parser.add_argument("--labels-oracle", type=int, default=30, help="oracle episodes")
+    parser.add_argument("--rule", default=PAPER_RULE, help="label rule of --labels")
     args = parser.parse_args()
+    if args.labels:
+        labels(args.labels, args.labels_oracle, args.rule)
+        return
     oracle(args.episodes)
     speed(args.seconds)
 
