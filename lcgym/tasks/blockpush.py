@@ -427,6 +427,8 @@ PHASES = (
     "orient_block_left",
     "orient_block_right",
 )
+RETREAT = ("return_to_first_preblock", "return_to_origin")
+"""The phases that leave the first block for the second (none of them pushes)."""
 ORDERS = ((0, 0, 1, 1), (0, 1, 1, 0), (1, 0, 0, 1), (1, 1, 0, 0))
 """(first block, first target, second block, second target) of each of the four orders."""
 
@@ -455,8 +457,9 @@ class BlockPushExpert:
         switch_tolerance: float = 0.04,
         orient_threshold: float = 0.2,
         flat_enough: float = 0.03,
+        reach_tolerance: float = 0.01,
     ) -> None:
-        self.switch_tolerance = switch_tolerance
+        self.switch_tolerance, self.reach_tolerance = switch_tolerance, reach_tolerance
         self.orient_threshold, self.flat_enough = orient_threshold, flat_enough
         self.order = ORDERS[0]
         self.reset(None, None)
@@ -485,7 +488,11 @@ class BlockPushExpert:
         b, t = self.current
         block, target = blocks(obs)[b], targets(obs)[t]
         block_yaw = float(obs[2 if b == 0 else 5])
-        ee = obs[8:10]
+        ee, effector = obs[8:10], obs[6:8]
+
+        def reached(point: np.ndarray) -> bool:
+            return bool(np.max(np.abs(point - effector)) < self.reach_tolerance)
+
         if self.origin is None:
             self.origin = ee.copy()
         direction = _unit(target - block)
@@ -497,21 +504,22 @@ class BlockPushExpert:
             step = behind[0.05] - ee
             if self.first_preblock is None:
                 self.first_preblock = behind[0.05].copy()
-            if np.linalg.norm(step) < 0.001:
+            if reached(behind[0.05]):
                 self.phase = 3
         if self.phase == 1:
-            step = (self.first_preblock if self.first_preblock is not None else self.origin) - ee
-            if np.linalg.norm(step) < 0.001:
+            waypoint = self.first_preblock if self.first_preblock is not None else self.origin
+            step = waypoint - ee
+            if reached(waypoint):
                 self.phase = 2
         if self.phase == 2:
             step = self.origin - ee
-            if np.linalg.norm(step) < 0.001:
+            if reached(self.origin):
                 self.phase = 0
         if self.phase == 3:
             step = behind[0.03] - ee
             if start != 0:  # the original keeps 0.3 when it got here from phase 0 this call
                 speed = 0.35
-            if np.linalg.norm(step) < 0.001:
+            if reached(behind[0.03]):
                 self.phase = 4
             if error > self.orient_threshold:
                 self.phase = 5
@@ -619,9 +627,10 @@ class BlockPushLabeler(TransitionLabeler):
 
     def stage(self, t: Transition) -> int:
         obs = np.asarray(t.next_obs)
-        b, tt, _ = self._plan(t)
+        b, tt, phase = self._plan(t)
         occupied = occupied_targets(obs)
         near = float(np.linalg.norm(blocks(obs)[b] - obs[6:8])) < NEAR
+        near = near and PHASES[phase] not in RETREAT
         if occupied == 0:
             return 1 if near else 0
         if occupied >= 2:

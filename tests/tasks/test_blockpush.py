@@ -198,3 +198,43 @@ def test_the_card_counts_each_order_from_the_plan_at_reset():
         "episodes with order block2 → target, block → target2": 0.0,
         "episodes with order block2 → target2, block → target": 0.25,
     }
+
+
+def test_a_noisy_oracle_reaches_its_phases_from_the_measured_effector(env):
+    # v1's oracle waited for its commanded target to be within 1 mm of the pre-block point,
+    # which noise moves: every noisy episode stayed in "move_to_pre_block"
+    expert, rng, half_range = BlockPushExpert(), np.random.default_rng(0), (env.high - env.low) / 2
+    env.reset(seed=1)
+    expert.reset(env, 1)
+    seen = set()
+    for _ in range(30):
+        env.step(expert(env) + rng.normal(0, 0.05, 2) * half_range)
+        seen.add(PHASES[expert.phase])
+    assert seen - {"move_to_pre_block"}  # it reached the pre-block point and went on
+
+
+def test_retreating_past_the_second_block_is_not_pushing_it():
+    labeler = BlockPushLabeler()
+    one_in = obs_with(block=(0.28, 0.2), block2=(0.5, -0.3), effector=(0.5, -0.33))
+    for phase in ("return_to_first_preblock", "return_to_origin"):
+        plan = (1, 1, PHASES.index(phase))
+        assert labeler.stage(transition(one_in, one_in, plan=plan)) == 2
+    plan = (1, 1, PHASES.index("move_to_pre_block"))
+    assert labeler.stage(transition(one_in, one_in, plan=plan)) == 3
+
+
+@pytest.mark.parametrize("index", [5, 20])  # held-out seeds that regressed with v1's <T>
+def test_oracle_episodes_never_go_back_a_stage(index):
+    import gymnasium as gym
+
+    from lcgym.data.collection import EVAL_SEED_OFFSET
+
+    env = gym.make("lcgym/BlockPush-v0")
+    _, info = env.reset(seed=EVAL_SEED_OFFSET + index)
+    stages, done = [], False
+    while not done:
+        _, _, terminated, truncated, info = env.step(info["expert_action"])
+        stages.append(int(info["critique_codes"][0]))
+        done = terminated or truncated
+    env.close()
+    assert info["success"] and stages == sorted(stages)
