@@ -9,12 +9,12 @@ Seeds are ``EVAL_SEED_OFFSET + i`` (disjoint from every dataset's seeds). Speed:
 the oracle's actions and of uniformly random actions (which cross the workspace and run up
 to 20 control steps each), one process, one thread.
 
-``--labels N``: N episodes of each behaviour (the noisy oracle at 0.05 / 0.10 / 0.30 of the
-half-range, uniform random; ``--labels-oracle`` episodes of the oracle), each acting through a
-labelled env; the good-<A> share is read back from the critique text (``LabelSchema.parse``),
-not from the labeler.
-Per behaviour: good <A> over all steps, success, episodes with at least one block in, and
-episodes whose <T> stage ever goes backwards (with the stage pairs).
+``--labels N``: N episodes of each behaviour (the noisy oracle at ``--noise`` levels, default
+0.02 / 0.05 / 0.10 / 0.30 of the half-range, uniform random; ``--labels-oracle`` episodes of
+the oracle), each acting through a labelled env; the good-<A> share is read back from the
+critique text (``LabelSchema.parse``), not from the labeler. Per behaviour: good <A> over all
+steps, success, episodes with at least one block in, and episodes whose <T> stage ever goes
+backwards (with the stage pairs).
 """
 
 from __future__ import annotations
@@ -100,20 +100,19 @@ def speed(seconds: float) -> None:
             env.close()
 
 
-BEHAVIOURS = (
-    Behaviour("oracle", "expert"),
-    *(Behaviour(f"noisy-{noise:.2f}", "noisy", noise=noise) for noise in (0.05, 0.1, 0.3)),
-    Behaviour("random", "random"),
-)
+def behaviours(noises: list[float]) -> list[Behaviour]:
+    """The oracle, the noisy oracle at each noise level, uniform random."""
+    noisy = [Behaviour(f"noisy-{noise:.2f}", "noisy", noise=noise) for noise in noises]
+    return [Behaviour("oracle", "expert"), *noisy, Behaviour("random", "random")]
 
 
-def labels(episodes: int, oracle_episodes: int, rule: str) -> None:
+def labels(episodes: int, oracle_episodes: int, noises: list[float], rule: str) -> None:
     """Good-<A> share, success and stage regressions per behaviour (module docstring)."""
     task = lcgym.get_task("blockpush")
     env = gym.make(task.env_id, label_rule=rule)
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
     print(f"labels ({rule!r} rule)")
-    for behaviour in BEHAVIOURS:
+    for behaviour in behaviours(noises):
         n = oracle_episodes if behaviour.is_expert else episodes
         good = steps = successes = partial = 0
         regressions: collections.Counter[tuple[int, int]] = collections.Counter()
@@ -151,10 +150,13 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0, help="per speed measurement")
     parser.add_argument("--labels", type=int, default=0, help="episodes per behaviour (only)")
     parser.add_argument("--labels-oracle", type=int, default=30, help="oracle episodes")
+    parser.add_argument(
+        "--noise", type=float, nargs="+", default=[0.02, 0.05, 0.1, 0.3], help="noisy oracles"
+    )
     parser.add_argument("--rule", default=PAPER_RULE, help="label rule of --labels")
     args = parser.parse_args()
     if args.labels:
-        labels(args.labels, args.labels_oracle, args.rule)
+        labels(args.labels, args.labels_oracle, args.noise, args.rule)
         return
     oracle(args.episodes)
     speed(args.seconds)

@@ -37,7 +37,9 @@ block (2.5 cm radius) when the block's yaw error exceeds 0.2 rad until it is bel
 after the first block is in (0.04) return to the first pre-block point and the start point,
 then do the second. Steps capped at 0.03 (moving), 0.035 (pushing), 0.015 (orienting). It
 plans from the commanded effector target, as the original; its absolute target is that
-target plus its step.
+target plus its step. A waypoint counts as reached when the *measured* effector is within
+the controller's 1 cm of it on both axes (the original: the commanded target within 1 mm,
+which a noisy execution moves off every step, so no noisy episode ever left its first phase).
 """
 
 from __future__ import annotations
@@ -587,6 +589,13 @@ PROGRESS_MARGIN = 0.001
 workspace's edge jitters by micrometres, which the reference's strict ``<`` read as progress."""
 
 
+ON_PLAN = 0.035
+"""The oracle's largest step (0.35 m/s while pushing, at 10 Hz): <A> credits the stage's
+progress only to a step that ends this close to the oracle's target. A uniformly random target
+lands nearer the block than the effector was about half the time, so progress alone cannot
+tell random pushing from the oracle's (docs/labels.md)."""
+
+
 def _closer(points: tuple[np.ndarray, np.ndarray], goal_before: Any, goal_after: Any) -> bool:
     """Whether a point's distance to a goal fell by more than :data:`PROGRESS_MARGIN`."""
     after = np.linalg.norm(goal_after - points[1])
@@ -596,16 +605,17 @@ def _closer(points: tuple[np.ndarray, np.ndarray], goal_before: Any, goal_after:
 class BlockPushLabeler(TransitionLabeler):
     """<T> from occupied targets and the oracle's current block, <A> progress, <M> axes (§5).
 
-    * <T>: N targets occupied; near = effector within 0.06 of the current block. N = 0:
-      "push first" if near, else "reach first"; N = 1: "push second" if near and the current
-      block is not yet in its target, else "reach second"; N = 2: "push second" (the
-      reference kept the previous stage index there).
-    * <A> bad iff no relevant distance fell by more than 1 mm (standing still, or jittering
-      in place, is bad; the reference had no margin): reach first — the
-      effector to either block; push first — the current block to either target; reach
-      second — the effector to the oracle's waypoint (first pre-block point / start point
-      while retreating) or to the current block; push second — the current block to its
-      target.
+    * <T>: N targets occupied; near = effector within 0.06 of the current block while the
+      oracle is not retreating (:data:`RETREAT`). N = 0: "push first" if near, else "reach
+      first"; N = 1: "push second" if near and the current block is not yet in its target,
+      else "reach second"; N = 2: "push second" (the reference kept the previous stage
+      index there).
+    * <A> good iff the effector closed in on π_E(s_t) (by more than 1 mm, or to within
+      ``reach_tolerance``), or the step ends within :data:`ON_PLAN` of π_E(s_t) and made the
+      stage's progress (a distance fell by more than 1 mm; the reference had no margin):
+      reach first — the effector to the current block; push first and push second — the
+      current block to its target; reach second — the effector to the oracle's waypoint
+      (first pre-block point / start point while retreating) or to the current block.
     * <M> the reference's r = π_E(s_t) − p₁ (the expert's target at s_t minus the effector
       after the step); axis i is mentioned iff |r_i| ≥ ``axis_dead_band`` (the controller's
       1 cm tolerance), direction from sign(r_i). The reference mentioned an axis whenever the
@@ -657,13 +667,14 @@ class BlockPushLabeler(TransitionLabeler):
         return _closer(block, targets(before)[tt], targets(after)[tt])
 
     def optimal(self, t: Transition) -> bool:
-        """Progress, or the effector closed in on the expert's target at s_t (as Sweep and
-        BoxClose: nearer than before by more than 1 mm, or within ``reach_tolerance``)."""
+        """The effector closed in on the expert's target at s_t (as Sweep and BoxClose: nearer
+        than before by more than 1 mm, or within ``reach_tolerance``), or progress on a step
+        that ends within :data:`ON_PLAN` of that target."""
         target = np.asarray(t.expert_action, dtype=np.float64)
         after = float(np.linalg.norm(target - t.next_obs[6:8]))
         before = float(np.linalg.norm(target - t.obs[6:8]))
         towards = after < before - PROGRESS_MARGIN or after < self.reach_tolerance
-        return towards or self.progress(t)
+        return towards or (after < ON_PLAN and self.progress(t))
 
     def guidance(self, t: Transition) -> list[Guidance]:
         expert = np.asarray(t.expert_action, dtype=np.float64)
@@ -722,6 +733,9 @@ BLOCKPUSH = register_task(
         requirements=("pybullet>=3.2",),
         critic_features=effector_step,
         card_statistics=order_shares,
-        dataset_version=1,  # v1: <A> progress needs a 1 mm margin (v0 had none)
+        # v1: <A> progress needs a 1 mm margin (v0 had none). v2: the oracle's phases end on
+        # the measured effector (noisy executions progress), <T> never "push" while the
+        # oracle retreats, <A> progress only within ON_PLAN of the oracle's target.
+        dataset_version=2,
     )
 )

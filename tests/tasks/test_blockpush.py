@@ -156,10 +156,10 @@ def test_retreat_phases_are_judged_against_the_oracles_waypoints():
     back = obs_with(block=(0.28, 0.2), effector=(0.3, 0.0))
     waypoints = (0.3, 0.1, 0.3, -0.4)  # first pre-block point, start point
     phase = PHASES.index("return_to_first_preblock")
-    far = (0.9, 0.9)  # an expert target the step does not approach
-    assert not labeler.optimal(transition(one_in, back, (1, 1, phase), far, far, waypoints))
+    beside = (0.32, 0.025)  # as far from the step's end as from its start, within ON_PLAN
+    assert not labeler.optimal(transition(one_in, back, (1, 1, phase), beside, beside, waypoints))
     phase = PHASES.index("return_to_origin")
-    assert labeler.optimal(transition(one_in, back, (1, 1, phase), far, far, waypoints))
+    assert labeler.optimal(transition(one_in, back, (1, 1, phase), beside, beside, waypoints))
 
 
 def test_axes_point_back_to_the_experts_target_beyond_the_controllers_tolerance():
@@ -238,3 +238,19 @@ def test_oracle_episodes_never_go_back_a_stage(index):
         done = terminated or truncated
     env.close()
     assert info["success"] and stages == sorted(stages)
+
+
+def test_progress_off_the_oracles_plan_is_bad():
+    labeler = BlockPushLabeler()
+    start = obs_with(effector=(0.6, -0.45))  # the current block 0 is at (0.3, -0.2)
+    # a random jump across the workspace that ends nearer the block than it started (v1: good)
+    jump = obs_with(effector=(0.3, 0.1))
+    assert not labeler.optimal(transition(start, jump, expert=(0.58, -0.43)))
+    # the same progress from a step that stays within one oracle step of its target: good
+    close = obs_with(effector=(0.56, -0.43))
+    assert labeler.optimal(transition(start, close, expert=(0.58, -0.41)))
+    # a push that moves the block to its target off the plan (the pusher 5 cm away): bad
+    before = obs_with(effector=(0.3, -0.25))
+    pushed = obs_with(block=(0.3, -0.17), effector=(0.35, -0.22))
+    assert not labeler.optimal(transition(before, pushed, expert=(0.3, -0.2)))
+    assert labeler.optimal(transition(before, pushed, expert=(0.33, -0.2)))
