@@ -156,10 +156,10 @@ def test_retreat_phases_are_judged_against_the_oracles_waypoints():
     back = obs_with(block=(0.28, 0.2), effector=(0.3, 0.0))
     waypoints = (0.3, 0.1, 0.3, -0.4)  # first pre-block point, start point
     phase = PHASES.index("return_to_first_preblock")
-    far = (0.9, 0.9)  # an expert target the step does not approach
-    assert not labeler.optimal(transition(one_in, back, (1, 1, phase), far, far, waypoints))
+    beside = (0.32, 0.025)  # as far from the step's end as from its start, within ON_PLAN
+    assert not labeler.optimal(transition(one_in, back, (1, 1, phase), beside, beside, waypoints))
     phase = PHASES.index("return_to_origin")
-    assert labeler.optimal(transition(one_in, back, (1, 1, phase), far, far, waypoints))
+    assert labeler.optimal(transition(one_in, back, (1, 1, phase), beside, beside, waypoints))
 
 
 def test_axes_point_back_to_the_experts_target_beyond_the_controllers_tolerance():
@@ -198,3 +198,59 @@ def test_the_card_counts_each_order_from_the_plan_at_reset():
         "episodes with order block2 → target, block → target2": 0.0,
         "episodes with order block2 → target2, block → target": 0.25,
     }
+
+
+def test_a_noisy_oracle_reaches_its_phases_from_the_measured_effector(env):
+    # v1's oracle waited for its commanded target to be within 1 mm of the pre-block point,
+    # which noise moves: every noisy episode stayed in "move_to_pre_block"
+    expert, rng, half_range = BlockPushExpert(), np.random.default_rng(0), (env.high - env.low) / 2
+    env.reset(seed=1)
+    expert.reset(env, 1)
+    seen = set()
+    for _ in range(30):
+        env.step(expert(env) + rng.normal(0, 0.05, 2) * half_range)
+        seen.add(PHASES[expert.phase])
+    assert seen - {"move_to_pre_block"}  # it reached the pre-block point and went on
+
+
+def test_retreating_past_the_second_block_is_not_pushing_it():
+    labeler = BlockPushLabeler()
+    one_in = obs_with(block=(0.28, 0.2), block2=(0.5, -0.3), effector=(0.5, -0.33))
+    for phase in ("return_to_first_preblock", "return_to_origin"):
+        plan = (1, 1, PHASES.index(phase))
+        assert labeler.stage(transition(one_in, one_in, plan=plan)) == 2
+    plan = (1, 1, PHASES.index("move_to_pre_block"))
+    assert labeler.stage(transition(one_in, one_in, plan=plan)) == 3
+
+
+@pytest.mark.parametrize("index", [5, 20])  # held-out seeds that regressed with v1's <T>
+def test_oracle_episodes_never_go_back_a_stage(index):
+    import gymnasium as gym
+
+    from lcgym.data.collection import EVAL_SEED_OFFSET
+
+    env = gym.make("lcgym/BlockPush-v0")
+    _, info = env.reset(seed=EVAL_SEED_OFFSET + index)
+    stages, done = [], False
+    while not done:
+        _, _, terminated, truncated, info = env.step(info["expert_action"])
+        stages.append(int(info["critique_codes"][0]))
+        done = terminated or truncated
+    env.close()
+    assert info["success"] and stages == sorted(stages)
+
+
+def test_progress_off_the_oracles_plan_is_bad():
+    labeler = BlockPushLabeler()
+    start = obs_with(effector=(0.6, -0.45))  # the current block 0 is at (0.3, -0.2)
+    # a random jump across the workspace that ends nearer the block than it started (v1: good)
+    jump = obs_with(effector=(0.3, 0.1))
+    assert not labeler.optimal(transition(start, jump, expert=(0.58, -0.43)))
+    # the same progress from a step that stays within one oracle step of its target: good
+    close = obs_with(effector=(0.56, -0.43))
+    assert labeler.optimal(transition(start, close, expert=(0.58, -0.41)))
+    # a push that moves the block to its target off the plan (the pusher 5 cm away): bad
+    before = obs_with(effector=(0.3, -0.25))
+    pushed = obs_with(block=(0.3, -0.17), effector=(0.35, -0.22))
+    assert not labeler.optimal(transition(before, pushed, expert=(0.3, -0.2)))
+    assert labeler.optimal(transition(before, pushed, expert=(0.33, -0.2)))
