@@ -737,5 +737,6 @@ BLOCKPUSH = register_task(
         # the measured effector (noisy executions progress), <T> never "push" while the
         # oracle retreats, <A> progress only within ON_PLAN of the oracle's target.
         dataset_version=2,
+        episodes_version=2,  # the oracle's phases changed, so its episodes did
     )
 )

@@ -639,5 +639,6 @@ PEGINSERT = register_task(
         # v1: the expert's mean action (v0 sampled it and <A> compared with the draw), <M>
         # toward the expert's commanded move, <T> hysteresis (docs/labels.md)
         dataset_version=1,
+        episodes_version=1,  # the expert acts with its mean, so its episodes changed
     )
 )
