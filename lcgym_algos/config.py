@@ -242,24 +242,53 @@ def _typed(key: str, kind: Any, value: Any) -> Any:
 
 
 def config_changes(
-    saved: Any, current: Any, prefix: str = "", ignore: frozenset[str] = frozenset()
+    saved: Any,
+    current: Any,
+    prefix: str = "",
+    ignore: frozenset[str] = frozenset(),
+    defaults: Any = None,
 ) -> list[str]:
     """Fields whose value differs between a saved config (a record's, a checkpoint's) and the
-    current one, as ``field: saved -> current``. Not changes: fields on one side only (added
-    or retired since it was saved), the ``ignore`` fields, and sequences the current config
-    leaves empty for the learner to fill in from the data (the saved one holds the filled
-    value)."""
+    current one, as ``field: saved -> current``. A field the saved config lacks (added since
+    it was saved) ran as its default in ``defaults`` (a mapping shaped like ``current``), so
+    it is a change when the current value is not that default; without ``defaults`` fields on
+    one side only are not changes, nor are retired fields, the ``ignore`` fields, and sequences
+    the current config leaves empty for the learner to fill in from the data (the saved one
+    holds the filled value)."""
     if isinstance(saved, dict) and isinstance(current, dict):
-        return [
+        nested = defaults if isinstance(defaults, dict) else {}
+        changes = [
             change
             for key in sorted((saved.keys() & current.keys()) - ignore)
-            for change in config_changes(saved[key], current[key], f"{prefix}{key}.", ignore)
+            for change in config_changes(
+                saved[key], current[key], f"{prefix}{key}.", ignore, nested.get(key)
+            )
         ]
+        for key in sorted((current.keys() - saved.keys() - ignore) & nested.keys()):
+            if config_changes(nested[key], current[key]):
+                changes.append(f"{prefix}{key}: (absent, default {nested[key]!r}) -> "
+                               f"{current[key]!r}")  # fmt: skip
+        return sorted(changes)
     if isinstance(current, list | tuple) and not current and isinstance(saved, list):
         return []
     if saved != current and not _same_value(saved, current):
         return [f"{prefix.rstrip('.')}: {saved!r} -> {current!r}"]
     return []
+
+
+def default_record(name: str) -> dict[str, Any]:
+    """The :func:`config_record` of learner ``name``'s dataclass defaults (its critic's too):
+    what a field added after a record was saved did for that record."""
+    return config_record(_dataclass_defaults(learner_spec(name).make_config()), RunSettings())
+
+
+def _dataclass_defaults(config: LearnerConfig) -> LearnerConfig:
+    """``config``'s class with every field at its default, its critic's too."""
+    base = type(config)()
+    critic = critic_of(config)
+    if critic is not None:
+        base.critic = type(critic)()  # type: ignore[attr-defined]
+    return base
 
 
 def _same_value(a: Any, b: Any) -> bool:
@@ -309,10 +338,7 @@ def resolve_config(
             f"{type(config).__name__} declares run settings {sorted(clash)} as its own fields; "
             "they belong to RunSettings"
         )
-    base = type(config)()
-    critic = critic_of(config)
-    if critic is not None:
-        base.critic = type(critic)()  # type: ignore[attr-defined]
+    base = _dataclass_defaults(config)
     defaults, preset = _values(base), _values(config)
     sources = {
         path: "default" if defaults.get(path) == v else "preset" for path, v in preset.items()

@@ -40,7 +40,7 @@ import numpy as np
 from gymnasium import spaces
 
 from lcgym.core.critique import AxisSlot, Critique, Guidance, LabelSchema, PhraseSlot, Stage
-from lcgym.core.task import Task, Transition, TransitionLabeler, register_task
+from lcgym.core.task import LabelRule, Task, Transition, TransitionLabeler, register_task
 from lcgym.tasks._maniskill_compat import has_render_device, neutralise_rendering
 from lcgym.utils import RenderDeviceError, load_checkpoint, require
 
@@ -356,6 +356,11 @@ TRANSLATION_DEAD_BAND = 0.01
 """<M>: a translation item needs the expert's commanded move along its axis to reach this (m)."""
 ROTATION_DEAD_BAND = 0.01
 """<M>: a rotation item needs the expert's commanded turn about its axis to reach this (rad)."""
+FOLLOW = 0.1
+"""Rule "strict" <A>: the largest |shortfall or overshoot| of the arm's command against the
+expert's along the expert's commanded joint move, as a share of that move's length."""
+OWN_ACTION = 1e-6
+"""An action within this RMS of π_E(s_t) is the expert's own (actions are stored as float32)."""
 FLAGS = ("reached", "gripped", "aligned", "at_hole", "inserted")
 
 
@@ -549,9 +554,10 @@ class PegInsertLabeler(TransitionLabeler):
         return 1 if flags["reached"] else 0
 
     def optimal(self, t: Transition) -> bool:
-        gap = np.asarray(t.action, np.float64) - np.asarray(t.expert_action, np.float64)
-        if float(np.sqrt(np.mean(gap**2))) < EXPERT_CLOSE:
-            return True
+        return _rms_gap(t) < EXPERT_CLOSE or self.progressed(t)
+
+    def progressed(self, t: Transition) -> bool:
+        """The stage's progress test of :meth:`optimal` (no deviation clause)."""
         before, after = features(t.obs), features(t.next_obs)
         tp0, tp1 = np.linalg.norm(before["v_tp"]), np.linalg.norm(after["v_tp"])
         hp0, hp1 = np.linalg.norm(before["v_hp"]), np.linalg.norm(after["v_hp"])
@@ -594,6 +600,46 @@ class PegInsertLabeler(TransitionLabeler):
         return items
 
 
+class StrictPegInsertLabeler(PegInsertLabeler):
+    """Rule "strict" (a departure): <A> good iff a_t is the expert's own action, or it
+    :meth:`follows` the expert's and makes the stage's progress; <T> and <M> as the paper's.
+    The paper's deviation clause (RMS < 0.05 over 8 dimensions) is a step function of the
+    noise and its progress tests pass on most noisy steps, so the expert with noise 0.1,
+    which the mean expert's stuck pushes at the hole do not hold back, ranked above the
+    expert with noise 0.05 (docs/labels.md)."""
+
+    def optimal(self, t: Transition) -> bool:
+        return _rms_gap(t) < OWN_ACTION or (self.follows(t) and self.progressed(t))
+
+    @staticmethod
+    def follows(t: Transition) -> bool:
+        """The arm commands as far along the expert's joint move c = π_E(s_t)[:7] (actions
+        are joint deltas) as the expert does, within ``FOLLOW`` · ‖c‖, and the gripper the
+        same way (closing or opening). One direction per step, so the share of noisy steps
+        that pass falls smoothly with the noise."""
+        action = np.asarray(t.action, np.float64)
+        expert = np.asarray(t.expert_action, np.float64)
+        move = expert[:-1]
+        along = float((action[:-1] - move) @ move)
+        same_grip = (action[-1] < 0) == (expert[-1] < 0)
+        return same_grip and abs(along) < FOLLOW * max(float(move @ move), 1e-12)
+
+
+STRICT_DEPARTURE = (
+    "<A> compares the arm's command with the expert's along the expert's joint move "
+    "(|shortfall or overshoot| < 0.1 of its length) and the gripper's direction with the "
+    "expert's, and keeps the paper's progress tests except on the expert's own action, instead "
+    "of an RMS 0.05 threshold that overrides them: the paper's rule ranks the expert with noise "
+    "0.1 above the expert with noise 0.05 (docs/labels.md)"
+)
+
+
+def _rms_gap(t: Transition) -> float:
+    """RMS(a_t − π_E(s_t))."""
+    gap = np.asarray(t.action, np.float64) - np.asarray(t.expert_action, np.float64)
+    return float(np.sqrt(np.mean(gap**2)))
+
+
 def _grown(names: Any, before: np.ndarray, after: np.ndarray, dead_band: float) -> list[Guidance]:
     """One item per axis whose residual |r_i| to the commanded pose grew and is at least
     ``dead_band``: the residual's sign, degree |r_i| at s_{t+1}."""
@@ -628,6 +674,7 @@ PEGINSERT = register_task(
         make_base_env=PegInsertTaskEnv,
         make_expert=PpoExpert,
         make_labeler=PegInsertLabeler,
+        label_rules=(LabelRule("strict", StrictPegInsertLabeler, STRICT_DEPARTURE),),
         schema=PEGINSERT_SCHEMA,
         horizon=HORIZON,
         observation_names=OBSERVATION_NAMES,

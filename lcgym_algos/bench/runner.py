@@ -31,7 +31,13 @@ import torch
 from lcgym.core.task import get_task
 from lcgym.numerics import NUMERICS_VARIABLES, apply_numerics, machine_info
 from lcgym.utils import file_sha256
-from lcgym_algos.config import config_changes, config_record, critic_of, resolve_config
+from lcgym_algos.config import (
+    config_changes,
+    config_record,
+    critic_of,
+    default_record,
+    resolve_config,
+)
 
 PACKAGES = ("lcgym", "torch", "numpy", "gymnasium", "metaworld", "mujoco", "minari", "transformers")
 
@@ -624,7 +630,9 @@ def check_records(jobs: Iterable[Job]) -> None:
     stale = []
     for job in jobs:
         recorded = json.loads(job.record_path.read_text()).get("config", {})
-        changes = config_changes(recorded, job_config(job), ignore=RUN_MECHANICS)
+        changes = config_changes(
+            recorded, job_config(job), ignore=RUN_MECHANICS, defaults=default_record(job.algo)
+        )
         if changes:
             stale.append(f"{job.record_path} ({'; '.join(changes)})")
     if stale:

@@ -672,14 +672,27 @@ def test_a_record_trained_with_another_config_is_refused_not_skipped(tmp_path, c
     path.write_text(PROTOCOL)
     (job,) = make_jobs(["boxclose"], ["bc"], [0], str(path), str(out))
     recorded = job_config(job)
-    recorded.pop("hidden")  # a field added to the config after the record was written
+    assert recorded["policy"] == "mlp"  # a field added after the record, at its default
+    recorded.pop("policy")
     recorded["checkpoint_every"] = 0  # run mechanics: not a change of what was learned
     # a record from before bc lost its critique settings (run settings flat, as now)
     recorded.update(critic=None, lc_weight=0.0, recompute_expert_loss=False, lc_group=16)
     job.record_path.parent.mkdir(parents=True)
     job.record_path.write_text(json.dumps({"config": recorded}))
     assert make_jobs(["boxclose"], ["bc"], [0], str(path), str(out)) == []
-    path.write_text(PROTOCOL.replace("steps = 8\nhidden = [16]\n[algos.lc", "steps = 9\n[algos.lc"))
+    recorded.pop("hidden")  # added after the record, but the protocol sets it: [16] ≠ default
+    job.record_path.write_text(json.dumps({"config": recorded}))
+    with pytest.raises(
+        StaleRecordError, match=r"hidden: \(absent, default \(256, 256\)\) -> \(16,\)"
+    ):
+        make_jobs(["boxclose"], ["bc"], [0], str(path), str(out))
+    recorded["hidden"] = [16]
+    job.record_path.write_text(json.dumps({"config": recorded}))
+    path.write_text(
+        PROTOCOL.replace(
+            "steps = 8\nhidden = [16]\n[algos.lc", "steps = 9\nhidden = [16]\n[algos.lc"
+        )
+    )
     with pytest.raises(StaleRecordError, match=r"seed0\.json \(steps: 8 -> 9\)"):
         make_jobs(["boxclose"], ["bc"], [0], str(path), str(out))
     argv = ["run", "--tasks", "boxclose", "--algos", "bc", "--num-seeds", "1", "--dry-run"]

@@ -27,6 +27,7 @@ from lcgym.tasks.peginsert import (
     PegInsertLabeler,
     PegInsertTaskEnv,
     PpoExpert,
+    StrictPegInsertLabeler,
     commanded_poses,
     features,
     quat_to_matrix,
@@ -268,6 +269,27 @@ def test_an_action_close_to_the_expert_s_is_good_whatever_the_progress():
     near_t, far_t = transition(before, after, expert=expert), transition(before, after)
     assert labeler.optimal(dataclasses.replace(near_t, action=near))
     assert not labeler.optimal(dataclasses.replace(far_t, action=far, expert_action=expert))
+
+
+def test_strict_rule_follows_the_expert_s_joint_move_and_keeps_the_progress_tests():
+    strict = StrictPegInsertLabeler()
+    before, closer = peg_obs(tcp=(0.3, 0.0, 0.02)), peg_obs(tcp=(0.25, 0.0, 0.02))
+    expert = np.zeros(8, dtype=np.float32)
+    expert[:2], expert[-1] = (0.6, 0.8), 1.0  # a joint move of length 1, gripper open
+    across = expert + np.array([0.8, -0.6, 0, 0, 0, 0, 0, 0], dtype=np.float32)  # ⟂ the move
+    reach = transition(before, closer, expert=expert)
+    assert strict.optimal(dataclasses.replace(reach, action=across))  # RMS 0.35, on the move
+    for bad in (expert * np.float32(1.2), -expert):  # overshoot by 0.2, reversed
+        bad[-1] = 1.0
+        assert not strict.optimal(dataclasses.replace(reach, action=bad))
+    shut = across.copy()
+    shut[-1] = -0.1
+    assert not strict.optimal(dataclasses.replace(reach, action=shut))  # closes, expert opens
+    away = transition(before, peg_obs(tcp=(0.35, 0.0, 0.02)), expert=expert)
+    assert not strict.optimal(dataclasses.replace(away, action=across))  # no progress
+    assert strict.optimal(dataclasses.replace(away, action=expert.copy()))  # the expert's own
+    assert PegInsertLabeler().optimal(dataclasses.replace(away, action=expert + 0.04))
+    assert not strict.optimal(dataclasses.replace(away, action=expert + 0.04))
 
 
 def test_the_mean_expert_s_episode_is_all_good_and_its_stages_never_go_back():

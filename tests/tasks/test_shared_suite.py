@@ -184,22 +184,22 @@ def test_task_has_its_recipe_card_and_docs_section(task):
 
 
 SUITE_ROLLOUTS: dict[str, tuple[int, int, tuple[float, ...]]] = {
-    "blockpush": (2, 8, ()),
-    "peginsert": (2, 8, ()),
+    "blockpush": (3, 40, (0.1, 0.3)),
+    "peginsert": (3, 30, (0.1, 0.3)),
     "boxclose": (15, 50, (0.1, 0.3)),
 }
-"""(episodes, steps, noise levels) per behaviour where a step costs 0.1-0.5 s (BlockPush's
-absolute targets far from the effector, ManiSkill): expert > random only, as a few early steps
-do not show the noisy expert's errors (its card has the full table); BoxClose: 15 episodes,
-as its strict rule separates noise 0.3 from random by 3-5 points (5 episodes: 0.7); every
-other task:
-SUITE_DEFAULT_ROLLOUTS (the cards' noise 0.05 is left out: a sign rule barely sees it)."""
+"""(episodes, steps, noise levels) per behaviour where it differs from SUITE_DEFAULT_ROLLOUTS:
+BlockPush and PegInsert, whose steps cost 0.05-0.5 s, the first 30-40 steps of 3 episodes
+(noise 0.3 against random by 4-8 points there, 20-40 s; their cards have the full table);
+BoxClose: 15 episodes, as its strict rule separates noise 0.3 from random by 3-5 points (5
+episodes: 0.7); every other task: SUITE_DEFAULT_ROLLOUTS (the cards' noise 0.05 is left out:
+a sign rule barely sees it)."""
 SUITE_DEFAULT_ROLLOUTS = (5, 50, (0.1, 0.3))
 
 
 def test_last_label_rule_ranks_expert_noisy_random(task):
-    """Where the paper's rule cannot rank the behaviours (Sweep, BoxClose, Hammer, Relocate),
-    the task lists a stricter rule last (docs/labels.md)."""
+    """Where the paper's rule cannot rank the behaviours (Sweep, BoxClose, Hammer, Relocate,
+    PegInsert), the task lists a stricter rule last (docs/labels.md)."""
     rule = task.rule_names[-1]
     episodes, steps, noises = SUITE_ROLLOUTS.get(task.name, SUITE_DEFAULT_ROLLOUTS)
     quality = label_quality(task, rules=(rule,), noises=noises, episodes=episodes, max_steps=steps)
