@@ -10,19 +10,27 @@ import numpy as np
 import lcgym  # noqa: F401
 
 
-def expert_rollouts(env_id: str, seeds: Iterable[int]) -> tuple[list[bool], list[int]]:
-    """The expert's success per episode and its <A> code per step (acting from the info)."""
+def expert_episode(env_id: str, seed: int) -> tuple[np.ndarray, bool]:
+    """One expert episode (acting from the info): its critique codes (steps, n_heads) and
+    whether it succeeded."""
     env = gym.make(env_id)
+    _, info = env.reset(seed=seed)
+    codes, done = [], False
+    while not done:
+        _, _, terminated, truncated, info = env.step(info["expert_action"])
+        codes.append(info["critique_codes"])
+        done = terminated or truncated
+    env.close()
+    return np.array(codes), bool(info["success"])
+
+
+def expert_rollouts(env_id: str, seeds: Iterable[int]) -> tuple[list[bool], list[int]]:
+    """The expert's success per episode and its <A> code per step."""
     successes, good = [], []
     for seed in seeds:
-        _, info = env.reset(seed=seed)
-        done = False
-        while not done:
-            _, _, terminated, truncated, info = env.step(info["expert_action"])
-            good.append(int(info["critique_codes"][1]))
-            done = terminated or truncated
-        successes.append(bool(info["success"]))
-    env.close()
+        codes, success = expert_episode(env_id, seed)
+        good += [int(c) for c in codes[:, 1]]
+        successes.append(success)
     return successes, good
 
 

@@ -225,19 +225,11 @@ def test_retreating_past_the_second_block_is_not_pushing_it():
 
 @pytest.mark.parametrize("index", [5, 20])  # held-out seeds that regressed with v1's <T>
 def test_oracle_episodes_never_go_back_a_stage(index):
-    import gymnasium as gym
-
     from lcgym.data.collection import EVAL_SEED_OFFSET
+    from tests.tasks.rollouts import expert_episode
 
-    env = gym.make("lcgym/BlockPush-v0")
-    _, info = env.reset(seed=EVAL_SEED_OFFSET + index)
-    stages, done = [], False
-    while not done:
-        _, _, terminated, truncated, info = env.step(info["expert_action"])
-        stages.append(int(info["critique_codes"][0]))
-        done = terminated or truncated
-    env.close()
-    assert info["success"] and stages == sorted(stages)
+    codes, success = expert_episode("lcgym/BlockPush-v0", EVAL_SEED_OFFSET + index)
+    assert success and list(codes[:, 0]) == sorted(codes[:, 0])
 
 
 def test_progress_off_the_oracles_plan_is_bad():

@@ -2,7 +2,6 @@
 
 import math
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -19,6 +18,7 @@ from lcgym.tasks.parking import (
     same_signs,
 )
 from lcgym.utils import MissingCheckpointError
+from tests.tasks.rollouts import expert_episode
 
 pytest.importorskip("highway_env")
 
@@ -81,17 +81,11 @@ def test_labeler_carries_the_stage_and_reset_clears_it():
 
 def test_expert_turn_ins_no_longer_regress_to_align():
     """Held-out seeds whose expert episodes went approach → align under v0 (no hysteresis)."""
-    env = gym.make("lcgym/Parking-v0")
     for seed in (17, 18, 22):
-        _, info = env.reset(seed=EVAL_SEED_OFFSET + seed)
-        stages, done = [], False
-        while not done:
-            _, _, terminated, truncated, info = env.step(info["expert_action"])
-            stages.append(int(info["critique_codes"][0]))
-            done = terminated or truncated
-        assert info["success"] and stages[-1] == 2
+        codes, success = expert_episode("lcgym/Parking-v0", EVAL_SEED_OFFSET + seed)
+        stages = codes[:, 0]
+        assert success and stages[-1] == 2
         assert np.all(np.diff(stages) >= 0), (seed, stages)
-    env.close()
 
 
 def test_action_is_bad_only_on_an_opposite_sign():

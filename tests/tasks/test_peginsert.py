@@ -7,7 +7,6 @@ import sys
 import types
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -15,6 +14,7 @@ from lcgym.core.critique import Guidance
 from lcgym.core.task import Transition
 from lcgym.data.collection import EVAL_SEED_OFFSET
 from lcgym.utils import MissingCheckpointError, RenderDeviceError
+from tests.tasks.rollouts import expert_episode
 
 pytest.importorskip("mani_skill")
 
@@ -293,17 +293,9 @@ def test_strict_rule_follows_the_expert_s_joint_move_and_keeps_the_progress_test
 
 
 def test_the_mean_expert_s_episode_is_all_good_and_its_stages_never_go_back():
-    env = gym.make("lcgym/PegInsert-v0")
-    _, info = env.reset(seed=EPISODE_SEED)
-    codes, done = [], False
-    while not done:
-        _, _, terminated, truncated, info = env.step(info["expert_action"])
-        codes.append(PEGINSERT_SCHEMA.parse(info["critique"]))
-        done = terminated or truncated
-    env.close()
-    codes = np.array(codes)
+    codes, success = expert_episode("lcgym/PegInsert-v0", EPISODE_SEED)
     progress = np.array([s.progress for s in PEGINSERT_SCHEMA.stages])[codes[:, 0]]
-    assert terminated and codes[-1, 0] == 6 and np.all(codes[:, 1] == 1)
+    assert success and codes[-1, 0] == 6 and np.all(codes[:, 1] == 1)
     assert np.all(np.diff(progress) >= 0)
 
 
