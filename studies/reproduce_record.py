@@ -31,17 +31,13 @@ import torch
 
 from lcgym.core.task import get_task
 from lcgym_algos.bench.report import machine_key
-from lcgym_algos.bench.runner import Job, job_config, run_job
-from lcgym_algos.config import config_changes, flatten
+from lcgym_algos.bench.runner import Job, job_config, run_job, same_run
+from lcgym_algos.config import flatten
 
 
 def _plain(value: Any) -> Any:
     """JSON's view of a value (tuples become lists), so a config compares as it was stored."""
     return json.loads(json.dumps(value))
-
-
-def _history(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    return [{k: v for k, v in row.items() if k != "time"} for row in rows]
 
 
 def record_job(ref: dict[str, Any], out: str, root: str, critics: str | None) -> Job:
@@ -61,18 +57,6 @@ def record_job(ref: dict[str, Any], out: str, root: str, critics: str | None) ->
     planned, recorded = flatten(_plain(job_config(job))), flatten(_plain(ref["config"]))
     extra = {k: v for k, v in recorded.items() if k in planned and planned[k] != v}
     return dataclasses.replace(job, extra=tuple(sorted(extra.items())))
-
-
-def compare(new: dict[str, Any], ref: dict[str, Any]) -> dict[str, bool]:
-    """Which fields of a fresh record equal the committed one."""
-    return {
-        "episodes": new["episodes"] == ref["episodes"],
-        "success": new["success"] == ref["success"],
-        "history": _history(new["history"]) == _history(ref["history"]),
-        # as stored: a field on one side only (added, or retired like bc's critique settings)
-        # is no difference
-        "config": not config_changes(ref["config"], new["config"]),
-    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -99,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         if job.extra:
             print("departures from the protocol: " + ", ".join(f"{k}={v!r}" for k, v in job.extra))
         new = run_job(job)
-    checks = compare(new, ref)
+    checks = same_run(new, ref)
     for kind, entry in ref["datasets"].items():
         local = new["datasets"][kind]
         print(f"{entry['id']}: record {entry['sha256'][:12]}, local {local['sha256'][:12]}")

@@ -616,6 +616,22 @@ def job_config(job: Job) -> dict[str, Any]:
     return config_record(config, run)
 
 
+def same_run(new: dict[str, Any], ref: dict[str, Any]) -> dict[str, bool]:
+    """Which parts of two records of one job agree: the evaluated episodes, the success, the
+    history (its wall-clock ``time`` column aside) and the config (as stored: a field on one
+    side only, added or retired, is no difference)."""
+    return {
+        "episodes": new["episodes"] == ref["episodes"],
+        "success": new["success"] == ref["success"],
+        "history": _untimed(new["history"]) == _untimed(ref["history"]),
+        "config": not config_changes(ref["config"], new["config"]),
+    }
+
+
+def _untimed(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{k: v for k, v in row.items() if k != "time"} for row in rows]
+
+
 class StaleRecordError(ValueError):
     """A run's record was trained with a config other than the one its protocol gives now."""
 

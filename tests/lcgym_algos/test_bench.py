@@ -9,7 +9,7 @@ import torch
 from lcgym.core.task import get_task
 from lcgym_algos.bench import load_protocol, load_records, make_jobs, plot, render, run_local
 from lcgym_algos.bench.cli import main as bench_main
-from lcgym_algos.bench.runner import run_ray
+from lcgym_algos.bench.runner import run_ray, same_run
 from lcgym_algos.loop import policy_bounds
 
 PROTOCOL = """
@@ -308,10 +308,19 @@ def test_two_tiny_jobs_on_a_local_ray_instance(tiny_root, tmp_path, protocol_fil
     jobs = make_jobs(
         ["boxclose"], ["bc"], range(2), str(protocol_file), out, str(tiny_root), {"device": "cpu"}
     )
-    records = run_ray(jobs)
+    records = run_ray(jobs)  # two worker processes, one CPU each
     assert sorted(r["seed"] for r in records) == [0, 1]
     assert len(list((tmp_path / "ray").rglob("seed*.json"))) == 2
     assert json.loads(next((tmp_path / "ray").rglob("seed0.json")).read_text())["algo"] == "bc"
+    serial = make_jobs(
+        ["boxclose"], ["bc"], [1], str(protocol_file), str(tmp_path / "serial"), str(tiny_root),
+        {"device": "cpu"},
+    )  # fmt: skip
+    (alone,) = run_local(serial, workers=1)
+    (remote,) = [r for r in records if r["seed"] == 1]
+    assert same_run(alone, remote) == dict.fromkeys(
+        ("episodes", "success", "history", "config"), True
+    )
 
 
 def test_the_bench_accepts_maze_and_parking(tmp_path, protocol_file):
