@@ -604,9 +604,8 @@ class StrictPegInsertLabeler(PegInsertLabeler):
     """Rule "strict" (a departure): <A> good iff a_t is the expert's own action, or it
     :meth:`follows` the expert's and makes the stage's progress; <T> and <M> as the paper's.
     The paper's deviation clause (RMS < 0.05 over 8 dimensions) is a step function of the
-    noise and its progress tests pass on most noisy steps, so the expert with noise 0.1,
-    which the mean expert's stuck pushes at the hole do not hold back, ranked above the
-    expert with noise 0.05 (docs/labels.md)."""
+    noise, and its progress tests alone pass nearly half of a random policy's steps
+    (docs/labels.md)."""
 
     def optimal(self, t: Transition) -> bool:
         return _rms_gap(t) < OWN_ACTION or (self.follows(t) and self.progressed(t))
@@ -629,8 +628,8 @@ STRICT_DEPARTURE = (
     "<A> compares the arm's command with the expert's along the expert's joint move "
     "(|shortfall or overshoot| < 0.1 of its length) and the gripper's direction with the "
     "expert's, and keeps the paper's progress tests except on the expert's own action, instead "
-    "of an RMS 0.05 threshold that overrides them: the paper's rule ranks the expert with noise "
-    "0.1 above the expert with noise 0.05 (docs/labels.md)"
+    "of an RMS 0.05 threshold that overrides them: under the paper's rule nearly half of a "
+    "random policy's steps are good, on the progress tests alone (docs/labels.md)"
 )
 
 

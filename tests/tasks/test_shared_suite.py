@@ -198,8 +198,9 @@ SUITE_DEFAULT_ROLLOUTS = (5, 50, (0.1, 0.3))
 
 
 def test_last_label_rule_ranks_expert_noisy_random(task):
-    """Where the paper's rule cannot rank the behaviours (Sweep, BoxClose, Hammer, Relocate,
-    PegInsert), the task lists a stricter rule last (docs/labels.md)."""
+    """Where the paper's rule cannot rank the behaviours (Sweep, BoxClose, Hammer, Relocate) or
+    labels random steps good half the time (PegInsert), the task lists a stricter rule last
+    (docs/labels.md)."""
     rule = task.rule_names[-1]
     episodes, steps, noises = SUITE_ROLLOUTS.get(task.name, SUITE_DEFAULT_ROLLOUTS)
     quality = label_quality(task, rules=(rule,), noises=noises, episodes=episodes, max_steps=steps)
