@@ -4,7 +4,9 @@
         --root data/minari --critics docs/results/bench/critics --write docs/results/lambda.md
 
 ``--expert-fraction F`` runs the grid on a share F of the D_E episodes (the data-scarcity setting,
-paired with the scarcity runs of the critic-free learner at the same F).
+paired with the scarcity runs of the critic-free learner at the same F); ``--pseudo-expert N`` on
+the pseudo-expert partition of N of D_G instead (the paper's Table 4 setting, paired with the
+critic-free learner's runs of ``lcgym bench run --pseudo-expert N`` in ``--bench``).
 
 Each weight's runs go to ``<out>/lc_weight=<w>/`` (one JSON record per run, resumable, as
 ``lcgym-bench run``); critics come from the shared ``--critics`` folder, so every weight of a
@@ -27,7 +29,8 @@ from pathlib import Path
 import scipy.stats
 
 from lcgym_algos.bench import load_records, make_jobs, run_local
-from lcgym_algos.bench.report import Paired, holm, load_scarcity_records
+from lcgym_algos.bench.report import Paired, holm, load_mixed_records, load_scarcity_records
+from lcgym_algos.bench.runner import ensure_pseudo_expert
 from lcgym_algos.registry import learner_spec
 
 GRID = (1.0, 1e-1, 1e-2, 1e-3, 1e-4)
@@ -42,21 +45,34 @@ def run_key(record: dict) -> tuple[str, str, int, float]:
     return record["task"], record["algo"], record["seed"], record["config"]["lc_weight"]
 
 
-def at_fraction(folder: Path, protocol: str, fraction: float) -> list[dict]:
-    """The records under ``folder`` trained on a share ``fraction`` of the D_E episodes."""
+def at_partition(folder: Path, protocol: str, fraction: float, pseudo: int = 0) -> list[dict]:
+    """The records under ``folder`` trained on a share ``fraction`` of the D_E episodes, or
+    (``pseudo`` = N > 0) on the pseudo-expert partition of N."""
+    if pseudo:
+        runs = load_mixed_records(folder, protocol)
+        return [r for r in runs if r["pseudo_expert"]["n"] == pseudo]
     if fraction == 1.0:
         return load_records(folder, protocol)
     return [r for r in load_scarcity_records(folder, protocol) if r["expert_fraction"] == fraction]
 
 
 def collect(
-    out: Path, bench: Path, protocol: str, grid: tuple[float, ...], fraction: float = 1.0
+    out: Path,
+    bench: Path,
+    protocol: str,
+    grid: tuple[float, ...],
+    fraction: float = 1.0,
+    pseudo: int = 0,
 ) -> list[dict]:
-    """Every record on the grid at ``fraction``, once per run: the grid's own folders plus
-    matching main-benchmark (or scarcity) runs."""
-    records = [r for w in grid for r in at_fraction(weight_dir(out, w), protocol, fraction)]
+    """Every record on the grid at the partition, once per run: the grid's own folders plus
+    matching main-benchmark (or scarcity, or pseudo-expert) runs."""
+    records = [
+        r for w in grid for r in at_partition(weight_dir(out, w), protocol, fraction, pseudo)
+    ]
     records += [
-        r for r in at_fraction(bench, protocol, fraction) if r["config"].get("lc_weight") in grid
+        r
+        for r in at_partition(bench, protocol, fraction, pseudo)
+        if r["config"].get("lc_weight") in grid
     ]
     return list({run_key(r): r for r in records}.values())
 
@@ -81,12 +97,12 @@ def share_table(records: list[dict]) -> str:
 
 
 def paired_baseline(
-    records: list[dict], bench: Path, protocol: str, fraction: float = 1.0
+    records: list[dict], bench: Path, protocol: str, fraction: float = 1.0, pseudo: int = 0
 ) -> list[dict]:
-    """The critic-free learner's records of the same (task, seed, D_E share), relabelled as
+    """The critic-free learner's records of the same (task, seed, D_E partition), relabelled as
     λ = 0."""
     wanted = {(r["task"], r["algo"], r["seed"]) for r in records}
-    runs = at_fraction(bench, protocol, fraction)
+    runs = at_partition(bench, protocol, fraction, pseudo)
     base = {(r["task"], r["algo"], r["seed"]): r for r in runs}
     paired = []
     for task, algo, seed in sorted(wanted):
@@ -197,14 +213,23 @@ def main() -> None:
     parser.add_argument(
         "--expert-fraction", type=float, default=1.0, help="share of the D_E episodes (default 1)"
     )
+    parser.add_argument(
+        "--pseudo-expert",
+        type=int,
+        default=0,
+        help="N: D_E is the pseudo-expert partition of N of D_G (built under --root if missing)",
+    )
     parser.add_argument("--table-only", action="store_true")
     parser.add_argument("--write", type=Path, help="also write the Markdown table here")
     args = parser.parse_args()
     grid = tuple(float(w) for w in args.weights.split(","))
     tasks, algos = args.tasks.split(","), args.algos.split(",")
+    fraction, pseudo = args.expert_fraction, args.pseudo_expert
     if not args.table_only:
-        fraction = args.expert_fraction
-        done = {run_key(r) for r in collect(args.out, args.bench, args.protocol, grid, fraction)}
+        done = collect(args.out, args.bench, args.protocol, grid, fraction, pseudo)
+        done = {run_key(r) for r in done}
+        for task in tasks if pseudo else ():
+            ensure_pseudo_expert(task, pseudo, args.root)  # once, before the runs share it
         for weight in grid:
             jobs = make_jobs(
                 tasks,
@@ -216,16 +241,17 @@ def main() -> None:
                 {"lc_weight": weight},
                 critics=args.critics,
                 expert_fractions=(fraction,),
+                pseudo_experts=(pseudo,) if pseudo else (),
             )
             jobs = [j for j in jobs if (j.task, j.algo, j.seed, weight) not in done]
             print(f"λ = {weight:g}: {len(jobs)} runs to do", flush=True)
             run_local(jobs, args.workers)
     records = [
         r
-        for r in collect(args.out, args.bench, args.protocol, grid, args.expert_fraction)
+        for r in collect(args.out, args.bench, args.protocol, grid, fraction, pseudo)
         if r["task"] in tasks and r["algo"] in algos
     ]
-    baseline = paired_baseline(records, args.bench, args.protocol, args.expert_fraction)
+    baseline = paired_baseline(records, args.bench, args.protocol, fraction, pseudo)
     text = "\n".join(
         [
             table(baseline + records, (0.0, *grid)),
