@@ -641,14 +641,19 @@ RUN_MECHANICS = frozenset({"checkpoint_every", "log_every"})
 
 
 def check_records(jobs: Iterable[Job]) -> None:
-    """Refuse records whose config differs from the job's (e.g. after a protocol change);
-    one line names each stale record and its changed fields."""
+    """Refuse records whose config differs from the job's (e.g. after a protocol change) or
+    that trained on other datasets (an older version); one line names each stale record and
+    its changed fields."""
     stale = []
     for job in jobs:
-        recorded = json.loads(job.record_path.read_text()).get("config", {})
+        record = json.loads(job.record_path.read_text())
         changes = config_changes(
-            recorded, job_config(job), ignore=RUN_MECHANICS, defaults=default_record(job.algo)
+            record.get("config", {}),
+            job_config(job),
+            ignore=RUN_MECHANICS,
+            defaults=default_record(job.algo),
         )
+        changes += dataset_changes(record, job)
         if changes:
             stale.append(f"{job.record_path} ({'; '.join(changes)})")
     if stale:
@@ -659,6 +664,25 @@ def check_records(jobs: Iterable[Job]) -> None:
             f"gives now: {shown}{more}; move them to an archive folder to rerun them, "
             "or use another --out"
         )
+
+
+def dataset_changes(record: dict[str, Any], job: Job) -> list[str]:
+    """``datasets.<kind>: <recorded id> -> <the job's id>`` for each dataset a record names
+    that is not the job's now (e.g. ``general-v1`` after the task's datasets became ``-v2``).
+    Records from before the field name none."""
+    from lcgym.data import pseudo_expert_id
+
+    wanted = {kind: job.dataset_id(kind) for kind in ("expert", "general")}
+    recorded = {kind: entry["id"] for kind, entry in (record.get("datasets") or {}).items()}
+    if job.pseudo_expert:
+        wanted["pseudo_expert"] = pseudo_expert_id(wanted["general"], job.pseudo_expert)
+        if record.get("pseudo_expert"):
+            recorded["pseudo_expert"] = record["pseudo_expert"]["id"]
+    return [
+        f"datasets.{kind}: {recorded[kind]} -> {wanted[kind]}"
+        for kind in wanted
+        if kind in recorded and recorded[kind] != wanted[kind]
+    ]
 
 
 SHOWN_STALE = 5

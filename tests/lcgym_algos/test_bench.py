@@ -711,6 +711,32 @@ def test_a_record_trained_with_another_config_is_refused_not_skipped(tmp_path, c
     assert exit_.value.code == 2 and err.count("\n") == 1 and "steps: 8 -> 9" in err
 
 
+def test_a_record_trained_on_another_dataset_version_is_refused_not_skipped(tmp_path):
+    """A record names its datasets: one from an older version (or another partition) is stale,
+    however equal its config."""
+    from lcgym_algos.bench.runner import StaleRecordError, job_config
+
+    path, out = tmp_path / "test.toml", tmp_path / "bench"
+    path.write_text(PROTOCOL)
+    (job,) = make_jobs(["boxclose"], ["bc"], [0], str(path), str(out), pseudo_experts=[5])
+    current = {kind: {"id": job.dataset_id(kind)} for kind in ("expert", "general")}
+    partition = {"id": job.dataset_id("general").replace("general", "pseudo-expert-n5")}
+    record = {"config": job_config(job), "datasets": current, "pseudo_expert": partition}
+    job.record_path.parent.mkdir(parents=True)
+    job.record_path.write_text(json.dumps(record))
+    argv = (["boxclose"], ["bc"], [0], str(path), str(out))
+    assert make_jobs(*argv, pseudo_experts=[5]) == []
+    old = current["general"]["id"].rsplit("-v", 1)[0] + "-v0"
+    record["datasets"] = {**current, "general": {"id": old}}
+    job.record_path.write_text(json.dumps(record))
+    with pytest.raises(StaleRecordError, match=rf"datasets\.general: {old} -> "):
+        make_jobs(*argv, pseudo_experts=[5])
+    record.update(datasets=current, pseudo_expert={"id": "lcgym/boxclose/pseudo-expert-n5-v0"})
+    job.record_path.write_text(json.dumps(record))
+    with pytest.raises(StaleRecordError, match=r"datasets\.pseudo_expert: .*-n5-v0 -> "):
+        make_jobs(*argv, pseudo_experts=[5])
+
+
 def test_pages_of_a_superseded_protocol_carry_a_banner(tmp_path, capsys):
     """``cpu`` names ``cpu-v2`` as its successor: its written table says so on top."""
     from pathlib import Path

@@ -1,0 +1,176 @@
+"""The paper's ablations (Table 5 left, the captioner tables) as paired runs against the full
+critic, in the regime where the critique matters (issue 34 §3).
+
+    python studies/ablation_study.py --root data/minari --out docs/results/ablations \
+        --critics runs/critics --algos lc-bc-classifier --variants shuffled --seeds 5 --run
+    python studies/ablation_study.py --out docs/results/ablations --algos lc-bc-classifier  # table
+
+Each variant is one setting of the critic's ablation fields (``critic.components``,
+``critic.shuffle_labels``, ``critic.train_on``, ``critic.finetune``; docs/algorithms.md), run
+on BoxClose at a share ``--expert-fraction`` of D_E (10%: BC is weak there) at the learner's
+``WEIGHTS`` λ, the weight of label_rule_study.py. The unablated runs and BC of the same seeds
+are read from ``--base`` (the label-rule study's paper-rule records, same protocol, datasets,
+D_E share and λ): the policy seed fixes the D_E subset, the initial weights and the batch
+order, and the critic trains from its own stream, so a variant, the full critic and BC of one
+seed form a paired design. Each variant's records lie in ``<out>/<variant>/records/``.
+
+The table: success per (learner, variant) (mean ± population std over seeds, ddof = 0), the
+critic's held-out report (<A> balanced accuracy, gradient cosine at σ = 0.1) from its record,
+and the paired differences variant − full critic and variant − BC (95% paired-t interval,
+ddof = 1; Holm over all rows).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lcgym_algos.bench import make_jobs, run_local
+from lcgym_algos.bench.report import Paired, render_paired
+from lcgym_algos.bench.runner import load_protocol
+
+TASK = "boxclose"
+WEIGHTS = {"lc-bc-reward": 0.1, "lc-bc-classifier": 0.1, "lc-bc": 0.1}
+"""λ per learner: the label-rule study's (docs/results/label_quality.md), where issue 34 §2
+found the critique to matter; the base records are at these weights."""
+
+COMPONENTS = ("T", "A", "M", "TA", "TM", "AM")
+VARIANTS: dict[str, dict[str, Any]] = {
+    "shuffled": {"critic.shuffle_labels": True},
+    "expert-only": {"critic.train_on": "expert"},
+    **{f"parts-{c}": {"critic.components": c} for c in COMPONENTS},
+    "projector-only": {"critic.finetune": "projector"},
+    "off-the-shelf": {"critic.finetune": "none"},
+}
+"""Variant name → critic overrides (each the paper's control or ablation; docs/algorithms.md,
+"The paper's ablations as critic fields")."""
+
+
+def records(folder: Path, protocol: str, algo: str, fraction: float) -> dict[int, dict]:
+    """seed → record of one learner under ``folder`` at the D_E share ``fraction``."""
+    base = folder / "records" / load_protocol(protocol).name / TASK / algo / f"expert{fraction:g}"
+    runs = [json.loads(p.read_text()) for p in sorted(base.glob("seed*.json"))]
+    return {r["seed"]: r for r in runs}
+
+
+def run(args: argparse.Namespace, algos: list[str], variants: list[str]) -> None:
+    """The missing runs; first one seed of every (learner, variant), so that two workers train
+    two different critics side by side (the other seeds then reuse the cache)."""
+    jobs = []
+    for algo in algos:
+        for name in variants:
+            jobs += make_jobs(
+                [TASK], [algo], range(args.seeds), args.protocol, str(args.out / name),
+                args.root, {"lc_weight": WEIGHTS[algo], **VARIANTS[name]},
+                critics=args.critics, expert_fractions=[args.expert_fraction],
+            )  # fmt: skip
+    first: dict[tuple[str, str], object] = {}
+    for job in jobs:
+        first.setdefault((job.algo, job.out), job)
+    print(f"{len(jobs)} runs to do", flush=True)
+    run_local(list(first.values()), args.workers)
+    run_local([job for job in jobs if job not in first.values()], args.workers)
+
+
+def _pct(values: list[float]) -> str:
+    return f"{100 * np.mean(values):.1f} ± {100 * np.std(values):.1f}" if values else "–"
+
+
+def _gate(record: dict) -> dict:
+    report = (record.get("critic") or {}).get("report") or {}
+    return {**report.get("held_out", {}), **report.get("gate", {})}
+
+
+def _row(algo: str, name: str, runs: dict[int, dict]) -> str:
+    gate = _gate(next(iter(runs.values()))) if runs else {}
+    cells = " | ".join(
+        f"{gate[k]:.3f}" if k in gate else "–" for k in ("a_balanced_accuracy", "cosine")
+    )
+    successes = [r["success"] for r in runs.values()]
+    return f"| {algo} | {name} | {len(runs)} | {_pct(successes)} | {cells} |"
+
+
+def _paired(a: dict[int, dict], b: dict[int, dict], method: str, baseline: str) -> list[Paired]:
+    seeds = sorted(set(a) & set(b))
+    diffs = tuple(100 * (a[s]["success"] - b[s]["success"]) for s in seeds)
+    return [Paired(TASK, method, baseline, diffs)] if seeds else []
+
+
+def table(args: argparse.Namespace, algos: list[str], variants: list[str]) -> str:
+    """Markdown: success and critic report per (learner, variant), then the paired rows."""
+    bc = records(args.base, args.protocol, "bc", args.expert_fraction)
+    lines = [
+        f"BoxClose at {100 * args.expert_fraction:g}% of D_E, protocol {args.protocol}; "
+        f"BC {_pct([r['success'] for r in bc.values()])} (n={len(bc)}).",
+        "",
+        "| learner | critic | n | success (%) | <A> bal. acc. | cos @0.1 |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    rows: list[Paired] = []
+    for algo in algos:
+        full = records(args.base, args.protocol, algo, args.expert_fraction)
+        lines.append(_row(algo, "full", full))
+        rows += _paired(full, bc, f"{algo} (full)", "bc")
+        for name in variants:
+            runs = records(args.out / name, args.protocol, algo, args.expert_fraction)
+            if not runs:
+                continue
+            lines.append(_row(algo, name, runs))
+            rows += _paired(runs, full, f"{algo} ({name})", f"{algo} (full)")
+            rows += _paired(runs, bc, f"{algo} ({name})", "bc")
+    lines += ["", render_paired(rows).rstrip("\n")]  # Holm over all of its rows
+    return "\n".join(lines) + "\n"
+
+
+def wall_times(args: argparse.Namespace, algos: list[str], variants: list[str]) -> str:
+    """Measured seconds of the variants' runs (a critic trains inside its first run)."""
+    seconds: dict[str, list[float]] = defaultdict(list)
+    for algo in algos:
+        for name in variants:
+            runs = records(args.out / name, args.protocol, algo, args.expert_fraction)
+            seconds[f"{algo} ({name})"] += [r["wall_time_s"] for r in runs.values()]
+    total = sum(sum(v) for v in seconds.values())
+    parts = ", ".join(f"{k} {sum(v):.0f} s / {len(v)} runs" for k, v in seconds.items() if v)
+    return f"Wall time: {total / 3600:.2f} core-hours ({parts}).\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--protocol", default="cpu-v2")
+    parser.add_argument("--root", help="Minari datasets folder")
+    parser.add_argument("--out", type=Path, default=Path("docs/results/ablations"))
+    parser.add_argument(
+        "--base",
+        type=Path,
+        default=Path("docs/results/label_quality"),
+        help="folder of the unablated runs and BC (the label-rule study's)",
+    )
+    parser.add_argument("--critics", help="shared critic cache (default <out>/<variant>/critics)")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--expert-fraction", type=float, default=0.1)
+    parser.add_argument("--algos", default="lc-bc-classifier", help="comma list of LC learners")
+    parser.add_argument("--variants", default=",".join(VARIANTS), help="comma list")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--run", action="store_true", help="train the missing runs first")
+    args = parser.parse_args()
+    algos = [a for a in args.algos.split(",") if a]
+    variants = [v for v in args.variants.split(",") if v]
+    for given, known, what in ((algos, WEIGHTS, "algos"), (variants, VARIANTS, "variants")):
+        unknown = sorted(set(given) - set(known))
+        if unknown:
+            parser.error(f"--{what}: unknown {', '.join(unknown)}; known: {', '.join(known)}")
+    if args.run:
+        try:
+            run(args, algos, variants)
+        except ValueError as error:  # a variant the learner's critic has no such field for
+            parser.error(str(error))
+    print(table(args, algos, variants) + "\n" + wall_times(args, algos, variants), end="")
+
+
+if __name__ == "__main__":
+    main()
