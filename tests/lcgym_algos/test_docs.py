@@ -72,3 +72,17 @@ def test_reading_tables_says_which_std_the_tables_print():
     page = (DOC.parent / "results" / "reading_tables.md").read_text()
     assert "**population** standard deviation" in page and "`ddof=0`" in page
     assert "**sample** std of the differences (`ddof=1`)" in page
+
+
+def test_the_label_rule_study_page_shows_what_its_command_prints_from_the_records():
+    """docs/results/label_quality.md quotes the study's tables; a new or changed record fails
+    here until the page is regenerated."""
+    import subprocess
+    import sys
+
+    root = DOC.parents[1]
+    command = [sys.executable, "studies/label_rule_study.py", "--out", "docs/results/label_quality"]
+    command += ["--algos", "lc-bc-reward,lc-bc-classifier,lc-bc"]
+    printed = subprocess.run(command, cwd=root, capture_output=True, text=True, check=True).stdout
+    page = (root / "docs" / "results" / "label_quality.md").read_text()
+    assert printed.count("\n") > 20 and printed in page
