@@ -3,6 +3,8 @@
 import re
 from pathlib import Path
 
+import pytest
+
 import lcgym_algos.registry as registry
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "algorithms.md"
@@ -74,15 +76,23 @@ def test_reading_tables_says_which_std_the_tables_print():
     assert "**sample** std of the differences (`ddof=1`)" in page
 
 
-def test_the_label_rule_study_page_shows_what_its_command_prints_from_the_records():
-    """docs/results/label_quality.md quotes the study's tables; a new or changed record fails
-    here until the page is regenerated."""
+STUDY_PAGES = {
+    "label_quality.md": ["studies/label_rule_study.py", "--out", "docs/results/label_quality",
+                         "--algos", "lc-bc-reward,lc-bc-classifier,lc-bc"],
+    "ablations.md": ["studies/ablation_study.py", "--out", "docs/results/ablations",
+                     "--algos", "lc-bc-classifier", "--variants", "shuffled,expert-only"],
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("page", sorted(STUDY_PAGES))
+def test_a_study_page_shows_what_its_command_prints_from_the_records(page):
+    """The result pages quote their study's tables; a new or changed record fails here until
+    the page is regenerated."""
     import subprocess
     import sys
 
     root = DOC.parents[1]
-    command = [sys.executable, "studies/label_rule_study.py", "--out", "docs/results/label_quality"]
-    command += ["--algos", "lc-bc-reward,lc-bc-classifier,lc-bc"]
+    command = [sys.executable, *STUDY_PAGES[page]]
     printed = subprocess.run(command, cwd=root, capture_output=True, text=True, check=True).stdout
-    page = (root / "docs" / "results" / "label_quality.md").read_text()
-    assert printed.count("\n") > 20 and printed in page
+    text = (root / "docs" / "results" / page).read_text()
+    assert printed.count("\n") > 8 and printed in text
