@@ -28,11 +28,9 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from lcgym_algos.bench import make_jobs, run_local
-from lcgym_algos.bench.report import Paired, render_paired
-from lcgym_algos.bench.runner import load_protocol
+from lcgym_algos.bench import make_jobs
+from lcgym_algos.bench.report import Paired, critic_scores, render_paired, success_cell
+from lcgym_algos.bench.runner import load_protocol, run_critics_first
 
 TASK = "boxclose"
 WEIGHTS = {"lc-bc-reward": 0.1, "lc-bc-classifier": 0.1, "lc-bc": 0.1}
@@ -69,30 +67,16 @@ def run(args: argparse.Namespace, algos: list[str], variants: list[str]) -> None
                 args.root, {"lc_weight": WEIGHTS[algo], **VARIANTS[name]},
                 critics=args.critics, expert_fractions=[args.expert_fraction],
             )  # fmt: skip
-    first: dict[tuple[str, str], object] = {}
-    for job in jobs:
-        first.setdefault((job.algo, job.out), job)
     print(f"{len(jobs)} runs to do", flush=True)
-    run_local(list(first.values()), args.workers)
-    run_local([job for job in jobs if job not in first.values()], args.workers)
-
-
-def _pct(values: list[float]) -> str:
-    return f"{100 * np.mean(values):.1f} ± {100 * np.std(values):.1f}" if values else "–"
-
-
-def _gate(record: dict) -> dict:
-    report = (record.get("critic") or {}).get("report") or {}
-    return {**report.get("held_out", {}), **report.get("gate", {})}
+    run_critics_first(jobs, args.workers)
 
 
 def _row(algo: str, name: str, runs: dict[int, dict]) -> str:
-    gate = _gate(next(iter(runs.values()))) if runs else {}
+    gate = critic_scores(next(iter(runs.values()))) if runs else {}
     cells = " | ".join(
         f"{gate[k]:.3f}" if k in gate else "–" for k in ("a_balanced_accuracy", "cosine")
     )
-    successes = [r["success"] for r in runs.values()]
-    return f"| {algo} | {name} | {len(runs)} | {_pct(successes)} | {cells} |"
+    return f"| {algo} | {name} | {len(runs)} | {success_cell(runs.values())} | {cells} |"
 
 
 def _paired(a: dict[int, dict], b: dict[int, dict], method: str, baseline: str) -> list[Paired]:
@@ -106,7 +90,7 @@ def table(args: argparse.Namespace, algos: list[str], variants: list[str]) -> st
     bc = records(args.base, args.protocol, "bc", args.expert_fraction)
     lines = [
         f"BoxClose at {100 * args.expert_fraction:g}% of D_E, protocol {args.protocol}; "
-        f"BC {_pct([r['success'] for r in bc.values()])} (n={len(bc)}).",
+        f"BC {success_cell(bc.values())} (n={len(bc)}).",
         "",
         "| learner | critic | n | success (%) | <A> bal. acc. | cos @0.1 |",
         "|---|---|---:|---:|---:|---:|",

@@ -26,11 +26,9 @@ import json
 from collections import defaultdict
 from pathlib import Path
 
-import numpy as np
-
-from lcgym_algos.bench import make_jobs, run_local
-from lcgym_algos.bench.report import Paired, render_paired
-from lcgym_algos.bench.runner import load_protocol
+from lcgym_algos.bench import make_jobs
+from lcgym_algos.bench.report import Paired, critic_scores, render_paired, success_cell
+from lcgym_algos.bench.runner import load_protocol, run_critics_first
 
 TASK = "boxclose"
 RULES = ("paper", "strict")
@@ -66,28 +64,15 @@ def run(args: argparse.Namespace, algos: list[str]) -> None:
             )  # fmt: skip
     jobs += make_jobs([TASK], ["bc"], range(args.seeds), args.protocol, args.out, args.root,
                       critics=args.critics, expert_fractions=[args.expert_fraction])  # fmt: skip
-    first: dict[tuple[str, str], object] = {}
-    for job in jobs:
-        first.setdefault((job.algo, job.label_rule), job)
     print(f"{len(jobs)} runs to do", flush=True)
-    run_local(list(first.values()), args.workers)
-    run_local([job for job in jobs if job not in first.values()], args.workers)
-
-
-def _pct(values: list[float]) -> str:
-    return f"{100 * np.mean(values):.1f} ± {100 * np.std(values):.1f}" if values else "–"
-
-
-def _gate(record: dict) -> dict:
-    report = (record.get("critic") or {}).get("report") or {}
-    return {**report.get("held_out", {}), **report.get("gate", {})}
+    run_critics_first(jobs, args.workers)
 
 
 def table(args: argparse.Namespace, algos: list[str]) -> str:
     bc = load(args.out, args.protocol, "bc", args.expert_fraction, "paper")
     lines = [
         f"BoxClose at {100 * args.expert_fraction:g}% of D_E, protocol {args.protocol}; "
-        f"BC {_pct([r['success'] for r in bc.values()])} (n={len(bc)}).",
+        f"BC {success_cell(bc.values())} (n={len(bc)}).",
         "",
         "| learner | λ | rule | n | success (%) | held-out <A> base rate | <A> bal. acc. "
         "| cos @0.1 |",
@@ -98,10 +83,10 @@ def table(args: argparse.Namespace, algos: list[str]) -> str:
         by_rule = {rule: load(args.out, args.protocol, algo, args.expert_fraction, rule)
                    for rule in RULES}  # fmt: skip
         for rule, runs in by_rule.items():
-            gate = _gate(next(iter(runs.values()))) if runs else {}
+            gate = critic_scores(next(iter(runs.values()))) if runs else {}
             lines.append(
                 f"| {algo} | {WEIGHTS[algo]:g} | {rule} | {len(runs)} | "
-                f"{_pct([r['success'] for r in runs.values()])} | "
+                f"{success_cell(runs.values())} | "
                 + " | ".join(
                     f"{gate[k]:.3f}" if k in gate else "–"
                     for k in ("a_base_rate", "a_balanced_accuracy", "cosine")

@@ -15,6 +15,7 @@ import dataclasses
 import json
 import tomllib
 from collections import defaultdict
+from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -67,6 +68,20 @@ def critic_below_gate(record: dict) -> bool:
     critic = record.get("critic") or {}
     gate = (critic.get("report") or {}).get("gate")
     return gate is not None and not gate.get("passed", False)
+
+
+def critic_scores(record: dict) -> dict[str, Any]:
+    """The record's critic report, flat: its held-out scores and its gate's (``{}`` without a
+    report)."""
+    report = (record.get("critic") or {}).get("report") or {}
+    return {**report.get("held_out", {}), **report.get("gate", {})}
+
+
+def success_cell(records: Iterable[dict]) -> str:
+    """``"mean ± std"`` of the records' success in percent (population std, ddof = 0); ``–``
+    for none."""
+    values = [100 * r["success"] for r in records]
+    return f"{np.mean(values):.1f} ± {np.std(values):.1f}" if values else "–"
 
 
 def load_records(out: str | Path, protocol: str) -> list[dict]:

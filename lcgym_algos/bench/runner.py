@@ -911,6 +911,19 @@ def run_local(jobs: Sequence[Job], workers: int | None = None) -> list[dict[str,
     return results
 
 
+def run_critics_first(jobs: Sequence[Job], workers: int | None = None) -> list[dict[str, Any]]:
+    """:func:`run_local`, first one job per (learner, bench folder, label rule), then the
+    rest: where those groups train different critics, the workers train them side by side,
+    and the later jobs reuse the cache (a second job of one critic would wait on its lock)."""
+    first: dict[tuple[str, str, str], Job] = {}
+    for job in jobs:
+        first.setdefault((job.algo, job.out, job.label_rule), job)
+    leading = list(first.values())
+    return run_local(leading, workers) + run_local(
+        [job for job in jobs if job not in leading], workers
+    )
+
+
 def run_ray(jobs: Sequence[Job], address: str | None = None) -> list[dict[str, Any]]:
     """Run jobs as Ray tasks (``pip install 'lcgym[ray]'``), one CPU each."""
     from lcgym.utils import require

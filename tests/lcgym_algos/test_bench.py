@@ -862,3 +862,24 @@ def test_label_rule_runs_train_on_relabelled_datasets_with_their_own_critics(
     with pytest.raises(SystemExit) as exit_info:
         bench_main([*argv, "--tasks", "boxclose", "--algos", "bc", "--label-rule", "x"])
     assert exit_info.value.code == 2 and "no label rule 'x'" in capsys.readouterr().err
+
+
+def test_runs_of_different_critics_go_first_then_the_rest(tmp_path, monkeypatch):
+    """One job per (learner, bench folder, label rule) leads, so parallel workers train
+    different critics; the rest follow in their order."""
+    import lcgym_algos.bench.runner as runner
+
+    path = tmp_path / "test.toml"
+    path.write_text(PROTOCOL)
+    jobs = []
+    for folder in ("a", "b"):
+        jobs += make_jobs(["boxclose"], ["bc", "lc-bc-reward"], [0, 1, 2], str(path),
+                          str(tmp_path / folder))  # fmt: skip
+    batches = []
+    monkeypatch.setattr(runner, "run_local", lambda batch, workers: batches.append(batch) or [])
+    runner.run_critics_first(jobs, 2)
+    leading, rest = batches
+    assert [(j.out[-1], j.algo, j.seed) for j in leading] == [
+        ("a", "bc", 0), ("a", "lc-bc-reward", 0), ("b", "bc", 0), ("b", "lc-bc-reward", 0)
+    ]  # fmt: skip
+    assert sorted(leading + rest, key=jobs.index) == jobs and len(rest) == 8
