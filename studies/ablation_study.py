@@ -29,7 +29,13 @@ from pathlib import Path
 from typing import Any
 
 from lcgym_algos.bench import make_jobs
-from lcgym_algos.bench.report import Paired, critic_scores, render_paired, success_cell
+from lcgym_algos.bench.report import (
+    Paired,
+    critic_scores,
+    render_paired,
+    success_cell,
+    wall_time_line,
+)
 from lcgym_algos.bench.runner import load_protocol, run_critics_first
 
 TASK = "boxclose"
@@ -118,9 +124,7 @@ def wall_times(args: argparse.Namespace, algos: list[str], variants: list[str]) 
         for name in variants:
             runs = records(args.out / name, args.protocol, algo, args.expert_fraction)
             seconds[f"{algo} ({name})"] += [r["wall_time_s"] for r in runs.values()]
-    total = sum(sum(v) for v in seconds.values())
-    parts = ", ".join(f"{k} {sum(v):.0f} s / {len(v)} runs" for k, v in seconds.items() if v)
-    return f"Wall time: {total / 3600:.2f} core-hours ({parts}).\n"
+    return wall_time_line(seconds)
 
 
 def main() -> None:

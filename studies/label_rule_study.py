@@ -27,7 +27,13 @@ from collections import defaultdict
 from pathlib import Path
 
 from lcgym_algos.bench import make_jobs
-from lcgym_algos.bench.report import Paired, critic_scores, render_paired, success_cell
+from lcgym_algos.bench.report import (
+    Paired,
+    critic_scores,
+    render_paired,
+    success_cell,
+    wall_time_line,
+)
 from lcgym_algos.bench.runner import load_protocol, run_critics_first
 
 TASK = "boxclose"
@@ -114,9 +120,7 @@ def wall_times(args: argparse.Namespace, algos: list[str]) -> str:
         for rule in RULES if algo != "bc" else ("paper",):
             for r in load(args.out, args.protocol, algo, args.expert_fraction, rule).values():
                 seconds[f"{algo} ({rule})"].append(r["wall_time_s"])
-    total = sum(sum(v) for v in seconds.values())
-    parts = ", ".join(f"{k} {sum(v):.0f} s / {len(v)} runs" for k, v in seconds.items())
-    return f"Wall time: {total / 3600:.2f} core-hours ({parts}).\n"
+    return wall_time_line(seconds)
 
 
 def main() -> None:

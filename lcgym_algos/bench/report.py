@@ -84,6 +84,14 @@ def success_cell(records: Iterable[dict]) -> str:
     return f"{np.mean(values):.1f} ± {np.std(values):.1f}" if values else "–"
 
 
+def wall_time_line(seconds: dict[str, list[float]]) -> str:
+    """``Wall time: H core-hours (group S s / N runs, ...)`` of the records' ``wall_time_s``
+    per group (groups without runs left out)."""
+    total = sum(sum(v) for v in seconds.values())
+    parts = ", ".join(f"{k} {sum(v):.0f} s / {len(v)} runs" for k, v in seconds.items() if v)
+    return f"Wall time: {total / 3600:.2f} core-hours ({parts}).\n"
+
+
 def load_records(out: str | Path, protocol: str) -> list[dict]:
     """Every record of a protocol (a packaged name or a protocol TOML) under ``out``."""
     from lcgym_algos.bench.runner import load_protocol
