@@ -9,7 +9,8 @@ the cosine between the two gradients and the share of batches where the hinge
 [L(π) − L(π_E)]_+ is active. The critic is loaded from ``--critics`` when the benchmark already
 trained it (same file the benchmark would use), otherwise trained here. ``--weights`` measures
 each λ on its own run (default: the protocol's λ); ``--expert-fraction F`` trains on the share
-F of the D_E episodes that the benchmark's data-scarcity run of seed 0 uses.
+F of the D_E episodes that the benchmark's data-scarcity run of seed 0 uses, ``--pseudo-expert
+N`` on the pseudo-expert partition of N of D_G (``lcgym bench run --pseudo-expert N`` builds it).
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from pathlib import Path
 
 import torch
 
+from lcgym.core.task import get_task
+from lcgym.data import pseudo_expert_id
 from lcgym_algos import load_task_data, make_learner
 from lcgym_algos.bench.runner import Job, critic_path, load_protocol
 from lcgym_algos.critics import load_critic
@@ -65,10 +68,14 @@ def run(task: str, algo: str, weight: float | None, args: argparse.Namespace) ->
     if weight is not None:
         overrides["lc_weight"] = weight
     learner = make_learner(algo, task=task, seed=0, device="cpu", **overrides)
-    expert = load_task_data(task, "expert", args.root)
     general = load_task_data(task, "general", args.root)
-    subset = stream_seed(0, EXPERT_SUBSET_STREAM)  # as the benchmark's scarcity run of seed 0
-    expert = episode_fraction(expert, args.expert_fraction, subset)
+    if args.pseudo_expert:
+        partition = pseudo_expert_id(get_task(task).dataset_id("general"), args.pseudo_expert)
+        expert = load_task_data(task, root=args.root, dataset_id=partition)
+    else:
+        expert = load_task_data(task, "expert", args.root)
+        subset = stream_seed(0, EXPERT_SUBSET_STREAM)  # as the benchmark's scarcity run of seed 0
+        expert = episode_fraction(expert, args.expert_fraction, subset)
     job = Job(task, algo, 0, args.protocol, "unused", args.root, (), args.critics)
     critic_file = critic_path(job, learner.config.critic)
     if critic_file.exists():
@@ -103,6 +110,9 @@ def main() -> None:
     parser.add_argument("--weights", help="λ values, one run each (default: the protocol's λ)")
     parser.add_argument(
         "--expert-fraction", type=float, default=1.0, help="share of the D_E episodes (default 1)"
+    )
+    parser.add_argument(
+        "--pseudo-expert", type=int, default=0, help="N: D_E is the pseudo-expert partition of N"
     )
     parser.add_argument("--write", type=Path)
     args = parser.parse_args()
