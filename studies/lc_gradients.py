@@ -3,14 +3,15 @@
     python studies/lc_gradients.py --tasks boxclose,sweep --algos lc-bc-reward,lc-bc-classifier \
         --root data/minari --critics docs/results/bench/critics
 
-Trains each (task, algo) under the CPU protocol with seed 0 and, every ``--every`` updates,
-measures on 8 fixed D_E batches the policy-gradient norms ‖∇L_BC‖ and ‖λ ∇L_LC‖, their ratio,
-the cosine between the two gradients and the share of batches where the hinge
-[L(π) − L(π_E)]_+ is active. The critic is loaded from ``--critics`` when the benchmark already
-trained it (same file the benchmark would use), otherwise trained here. ``--weights`` measures
-each λ on its own run (default: the protocol's λ); ``--expert-fraction F`` trains on the share
-F of the D_E episodes that the benchmark's data-scarcity run of seed 0 uses, ``--pseudo-expert
-N`` on the pseudo-expert partition of N of D_G (``lcgym bench run --pseudo-expert N`` builds it).
+Trains each (task, algo) under the CPU protocol with seed 0 (the benchmark's run: one fit, its
+schedule intact) and, before it and every ``--every`` updates, measures on 8 fixed D_E batches
+the policy-gradient norms ‖∇L_BC‖ and ‖λ ∇L_LC‖, their ratio, the cosine between the two
+gradients and the share of batches where the hinge [L(π) − L(π_E)]_+ is active. The critic is
+loaded from ``--critics`` when the benchmark already trained it (same file the benchmark would
+use), otherwise trained here. ``--weights`` measures each λ on its own run (default: the
+protocol's λ); ``--expert-fraction F`` trains on the share F of the D_E episodes that the
+benchmark's data-scarcity run of seed 0 uses, ``--pseudo-expert N`` on the pseudo-expert
+partition of N of D_G (``lcgym bench run --pseudo-expert N`` builds it).
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ from lcgym_algos import load_task_data, make_learner
 from lcgym_algos.bench.runner import Job, critic_path, load_protocol
 from lcgym_algos.critics import load_critic
 from lcgym_algos.data import episode_fraction
-from lcgym_algos.loop import expert_batches
-from lcgym_algos.sampling import EXPERT_SUBSET_STREAM, stream_seed
+from lcgym_algos.loop import PolicyFit
+from lcgym_algos.sampling import EXPERT_SUBSET_STREAM, BatchSampler, stream_seed
 
 
 def policy_grad(learner, loss: torch.Tensor) -> torch.Tensor:
@@ -61,12 +62,31 @@ def measure(learner, batches: list[dict]) -> dict[str, float]:
     }
 
 
+PROBE_STREAM = 97
+"""Seed of the fixed D_E batches' own generator (the run's generator is not touched, so the
+measured run is the benchmark's run of seed 0)."""
+
+
+def fixed_batches(learner, expert, count: int = 8) -> list[dict]:
+    """``count`` D_E batches drawn from their own generator."""
+    sampler = BatchSampler(
+        len(expert), learner.config.batch_size, torch.Generator().manual_seed(PROBE_STREAM)
+    )
+    batches = []
+    for _ in range(count):
+        index = sampler.next()
+        batches.append({"index": index, **learner.batch_tensors(expert, index, "expert")})
+    return batches
+
+
 def run(task: str, algo: str, weight: float | None, args: argparse.Namespace) -> list[str]:
-    """Rows of one (task, algo, λ) run: gradient statistics every ``args.every`` updates."""
+    """Rows of one (task, algo, λ) run: gradient statistics before training and every
+    ``args.every`` updates of one uninterrupted run (its warm-up and cosine schedule intact)."""
     protocol = load_protocol(args.protocol)
     overrides = protocol.overrides(algo) | ({"steps": args.steps} if args.steps else {})
     if weight is not None:
         overrides["lc_weight"] = weight
+    overrides["eval_every"] = args.every
     learner = make_learner(algo, task=task, seed=0, device="cpu", **overrides)
     general = load_task_data(task, "general", args.root)
     if args.pseudo_expert:
@@ -80,14 +100,12 @@ def run(task: str, algo: str, weight: float | None, args: argparse.Namespace) ->
     critic_file = critic_path(job, learner.config.critic)
     if critic_file.exists():
         learner.critic = load_critic(learner.config.critic, task, critic_file, learner.device)
-    learner.fit(expert, general, steps=1, progress=False)
-    stream = expert_batches(learner, expert)
-    fixed = [next(stream) for _ in range(8)]
+    learner.fit(expert, general, steps=0, progress=False)  # networks (and critic), no update
+    PolicyFit(learner, expert, general, None).prepare()  # the critique term, for update 0
+    fixed = fixed_batches(learner, expert)
     rows = []
-    total = int(learner.run.steps)
-    for step in range(0, total + 1, args.every):
-        if step > learner.step:
-            learner.fit(expert, general, steps=step, progress=False)
+
+    def probe(learner) -> dict[str, float]:
         stats = measure(learner, fixed)
         rows.append(
             f"| {task} | {algo} | {learner.config.lc_weight:g} | {learner.step} | "
@@ -95,6 +113,10 @@ def run(task: str, algo: str, weight: float | None, args: argparse.Namespace) ->
             f"{stats['cosine']:+.2f} | {100 * stats['active']:.0f}% |"
         )
         print(rows[-1], flush=True)
+        return {}
+
+    probe(learner)
+    learner.fit(expert, general, evaluator=probe, progress=False)
     return rows
 
 
