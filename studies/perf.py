@@ -443,7 +443,7 @@ def loop(task: str, root: str, steps: int, rounds: int) -> list[str]:
                     return
 
     def fit() -> None:
-        ours.fit(expert, general, steps=ours.step + steps, progress=False)
+        ours.fit(expert, general, steps=steps, progress=False)  # `steps` more updates
 
     t_min = t_ours = 0.0
     for _ in range(rounds):
