@@ -81,6 +81,11 @@ STUDY_PAGES = {
                          "--algos", "lc-bc-reward,lc-bc-classifier,lc-bc"],
     "ablations.md": ["studies/ablation_study.py", "--out", "docs/results/ablations",
                      "--algos", "lc-bc-classifier", "--variants", "shuffled,expert-only"],
+    "lambda_mixed.md": ["studies/lambda_grid.py", "--table-only", "--protocol", "cpu-v2",
+                        "--tasks", "boxclose", "--algos", "lc-bc-classifier,lc-bc-reward",
+                        "--weights", "0.0001,0.001,0.01,0.1", "--pseudo-expert", "10",
+                        "--out", "docs/results/lambda_mixed",
+                        "--bench", "docs/results/lambda_mixed/base"],
 }  # fmt: skip
 
 
