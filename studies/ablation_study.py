@@ -31,7 +31,7 @@ from typing import Any
 from lcgym_algos.bench import make_jobs
 from lcgym_algos.bench.report import (
     Paired,
-    critic_scores,
+    critic_cells,
     render_paired,
     success_cell,
     wall_time_line,
@@ -78,10 +78,7 @@ def run(args: argparse.Namespace, algos: list[str], variants: list[str]) -> None
 
 
 def _row(algo: str, name: str, runs: dict[int, dict]) -> str:
-    gate = critic_scores(next(iter(runs.values()))) if runs else {}
-    cells = " | ".join(
-        f"{gate[k]:.3f}" if k in gate else "–" for k in ("a_balanced_accuracy", "cosine")
-    )
+    cells = critic_cells(runs.values(), ("a_balanced_accuracy", "cosine"))
     return f"| {algo} | {name} | {len(runs)} | {success_cell(runs.values())} | {cells} |"
 
 

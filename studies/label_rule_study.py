@@ -29,7 +29,7 @@ from pathlib import Path
 from lcgym_algos.bench import make_jobs
 from lcgym_algos.bench.report import (
     Paired,
-    critic_scores,
+    critic_cells,
     render_paired,
     success_cell,
     wall_time_line,
@@ -89,15 +89,10 @@ def table(args: argparse.Namespace, algos: list[str]) -> str:
         by_rule = {rule: load(args.out, args.protocol, algo, args.expert_fraction, rule)
                    for rule in RULES}  # fmt: skip
         for rule, runs in by_rule.items():
-            gate = critic_scores(next(iter(runs.values()))) if runs else {}
+            cells = critic_cells(runs.values(), ("a_base_rate", "a_balanced_accuracy", "cosine"))
             lines.append(
                 f"| {algo} | {WEIGHTS[algo]:g} | {rule} | {len(runs)} | "
-                f"{success_cell(runs.values())} | "
-                + " | ".join(
-                    f"{gate[k]:.3f}" if k in gate else "–"
-                    for k in ("a_base_rate", "a_balanced_accuracy", "cosine")
-                )
-                + " |"
+                f"{success_cell(runs.values())} | {cells} |"
             )
             seeds = sorted(set(runs) & set(bc))
             if seeds:

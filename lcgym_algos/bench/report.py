@@ -70,11 +70,14 @@ def critic_below_gate(record: dict) -> bool:
     return gate is not None and not gate.get("passed", False)
 
 
-def critic_scores(record: dict) -> dict[str, Any]:
-    """The record's critic report, flat: its held-out scores and its gate's (``{}`` without a
-    report)."""
-    report = (record.get("critic") or {}).get("report") or {}
-    return {**report.get("held_out", {}), **report.get("gate", {})}
+def critic_cells(records: Iterable[dict], keys: Iterable[str]) -> str:
+    """The first record's critic report (its held-out scores and its gate's) as Markdown cells
+    of ``keys``, three decimals, ``–`` where a score (or the report, or a record) is missing;
+    the runs of one cell share one critic."""
+    first = next(iter(records), {})
+    report = (first.get("critic") or {}).get("report") or {}
+    scores = {**report.get("held_out", {}), **report.get("gate", {})}
+    return " | ".join(f"{scores[k]:.3f}" if k in scores else "–" for k in keys)
 
 
 def success_cell(records: Iterable[dict]) -> str:
