@@ -108,17 +108,44 @@ WRAPPER_KWARGS = frozenset({"components", "verbose", "callbacks", "label_rule"})
 """Env kwargs of the label wrapper: given, an evaluation rolls out on labelled envs."""
 
 
+class EnvCache:
+    """Evaluation envs kept from one evaluation to the next (a run's evaluations step the same
+    envs). Building an env is not free (a MetaWorld env parses its MuJoCo XML, ~0.25 s; 10 per
+    evaluation), and every episode starts from ``reset(seed=...)``, so which env ran which
+    episodes before does not change a record (the same holds within one evaluation, where an
+    env runs several episodes). Only envs made without ``env_kwargs`` are kept."""
+
+    def __init__(self) -> None:
+        self._envs: dict[tuple[str, bool], list[gym.Env]] = {}
+
+    def get(self, task: Task, labels: bool, n_envs: int) -> list[gym.Env]:
+        """``n_envs`` envs of ``task`` (labelled or base), made where fewer are kept."""
+        envs = self._envs.setdefault((task.name, labels), [])
+        while len(envs) < n_envs:
+            envs.append(make_eval_env(task, labels))
+        return envs[:n_envs]
+
+    def close(self) -> None:
+        for envs in self._envs.values():
+            for env in envs:
+                env.close()
+        self._envs.clear()
+
+
 def rollouts(
     learner: Any,
     seeds: Sequence[int],
     n_envs: int = 10,
     labels: bool | None = None,
+    *,
+    cache: EnvCache | None = None,
     **env_kwargs: Any,
 ) -> list[EpisodeRecord]:
     """One episode per seed in this process, ``n_envs`` envs in lockstep; records by seed.
 
     ``labels`` None: labelled envs only if the learner's session reads labels or
-    ``env_kwargs`` name the wrapper's (:data:`WRAPPER_KWARGS`).
+    ``env_kwargs`` name the wrapper's (:data:`WRAPPER_KWARGS`). ``cache``: take the envs from
+    it and leave them open (without ``env_kwargs``), else make and close them here.
     """
     task = learner.task
     n_envs = max(1, min(n_envs, len(seeds)))
@@ -127,7 +154,12 @@ def rollouts(
         labels = bool(getattr(session, "needs_labels", True)) or bool(
             WRAPPER_KWARGS & set(env_kwargs)
         )
-    envs = [make_eval_env(task, labels, **env_kwargs) for _ in range(n_envs)]
+    if cache is not None and env_kwargs:
+        cache = None
+    if cache is not None:
+        envs = cache.get(task, labels, n_envs)
+    else:
+        envs = [make_eval_env(task, labels, **env_kwargs) for _ in range(n_envs)]
     records: list[EpisodeRecord] = []
     pending = deque(seeds)
     obs = np.zeros((n_envs, task.obs_dim), dtype=np.float32)
@@ -162,9 +194,14 @@ def rollouts(
                 state[i] = None
                 if pending:
                     start(i)
-    for env in envs:
-        env.close()
+    if cache is None:
+        for env in envs:
+            env.close()
     return sorted(records, key=lambda r: r.seed)
+
+
+_WORKER_ENVS = EnvCache()
+"""A pool worker's envs, kept for the pool's later evaluations (the process ends with it)."""
 
 
 def _init_worker() -> None:
@@ -178,19 +215,22 @@ def _worker_rollouts(
     labels: bool | None,
     env_kwargs: dict[str, Any],
 ) -> list[EpisodeRecord]:
-    return rollouts(pickle.loads(learner_bytes), seeds, n_envs, labels, **env_kwargs)
+    learner = pickle.loads(learner_bytes)
+    return rollouts(learner, seeds, n_envs, labels, cache=_WORKER_ENVS, **env_kwargs)
 
 
 class RolloutPool:
     """``workers`` processes (spawned, one torch thread each) that roll out shares of an
     evaluation's seeds; started at the first use and kept for the next evaluations (a run's
-    evaluations share one pool). Use as a context manager, or call :meth:`close`."""
+    evaluations share one pool), each with its envs kept between evaluations (:class:`EnvCache`;
+    with one worker, in this process). Use as a context manager, or call :meth:`close`."""
 
     def __init__(self, workers: int) -> None:
         if workers < 1:
             raise ValueError(f"evaluation workers must be at least 1, got {workers}")
         self.workers = workers
         self._executor: Executor | None = None
+        self._envs = EnvCache()
 
     def map(
         self,
@@ -204,7 +244,7 @@ class RolloutPool:
         shares = [list(seeds[k :: self.workers]) for k in range(self.workers)]
         shares = [share for share in shares if share]
         if len(shares) <= 1:
-            return rollouts(learner, seeds, n_envs, labels, **env_kwargs)
+            return rollouts(learner, seeds, n_envs, labels, cache=self._envs, **env_kwargs)
         if self._executor is None:
             context = multiprocessing.get_context("spawn")  # no forked torch / PyBullet state
             self._executor = ProcessPoolExecutor(
@@ -220,6 +260,7 @@ class RolloutPool:
         return sorted(records, key=lambda r: r.seed)
 
     def close(self) -> None:
+        self._envs.close()
         if self._executor is not None:
             self._executor.shutdown()
             self._executor = None

@@ -93,6 +93,55 @@ def test_records_are_the_same_on_labelled_envs_without_labels_and_over_processes
     assert max(r.length for r in short) <= 7
 
 
+class LinearPolicy:
+    """A deterministic policy of any task: a fixed random linear map of the observation,
+    squashed into the action box; it keeps every observation batch it is asked about."""
+
+    def __init__(self, name: str, seed: int) -> None:
+        self.task = get_task(name)
+        rng = np.random.default_rng(seed)
+        self.weights = rng.normal(size=(self.task.obs_dim, self.task.act_dim))
+        self.low, self.high = np.array(self.task.action_low), np.array(self.task.action_high)
+        self.seen: list[np.ndarray] = []
+
+    def session(self, n_envs: int) -> StatelessSession:
+        return StatelessSession(self, n_envs)
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        self.seen.append(obs.copy())
+        unit = (np.tanh(obs @ self.weights) + 1.0) / 2.0
+        return (self.low + unit * (self.high - self.low)).astype(np.float32)
+
+
+@pytest.mark.parametrize("name", ["maze", "parking", "boxclose"])
+def test_a_pool_keeps_its_envs_and_the_records_stay_those_of_fresh_envs(name, monkeypatch):
+    """Evaluations of two policies (a, b, a; base and labelled envs) on the envs a pool keeps
+    give the records and the very observations of the same evaluations on fresh envs, and the
+    pool made its envs once."""
+    import lcgym_algos.evaluation as evaluation
+
+    def run(workers=1):
+        policies = [LinearPolicy(name, 0), LinearPolicy(name, 1)]
+        records = [
+            evaluate(p, episodes=4, n_envs=2, labels=labels, workers=workers)
+            for p in (policies[0], policies[1], policies[0])
+            for labels in (False, True)
+        ]
+        return records, np.concatenate([np.concatenate(p.seen) for p in policies])
+
+    fresh, fresh_seen = run()
+    made = []
+    make = evaluation.make_eval_env
+    monkeypatch.setattr(
+        evaluation, "make_eval_env", lambda task, labels: made.append(labels) or make(task, labels)
+    )
+    with RolloutPool(1) as pool:
+        kept, kept_seen = run(pool)
+    assert kept == fresh
+    np.testing.assert_array_equal(kept_seen, fresh_seen)
+    assert sorted(made) == [False, False, True, True]
+
+
 def test_a_session_that_reads_step_infos_gets_labelled_envs():
     LabelReader.seen = []
     evaluate(GoalSeeker(session=LabelReader), episodes=1)

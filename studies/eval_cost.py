@@ -1,0 +1,197 @@
+"""What an evaluation episode costs against the simulator's own cost (issue 37 §2).
+
+Per task, the bench's evaluation (``lcgym_algos.evaluate``: envs in lockstep, the policy on
+the batch, the base env under its horizon for a session that reads no labels) is timed on
+fresh envs (as every evaluation was before :class:`EnvCache`) and on the envs a
+:class:`RolloutPool` keeps (as a bench run's evaluations now are), and its actions are recorded; the same episodes are then replayed action for action on a bare
+base env (``task.make_base_env()``, one env, no policy, no wrapper): the simulator's own cost
+for the same steps. The replay must reproduce every episode's length and success (checked),
+so both sides step the same states.
+
+Then a run's evaluations both ways, interleaved in rounds: ``--evaluations`` evaluations of
+``--episodes`` episodes on fresh envs each time (as before :class:`EnvCache`) and on the envs
+one :class:`RolloutPool` keeps (as a bench run now does); CPU seconds per evaluation and
+whether the records agree.
+
+Policies: uniform random actions in the task's action box on every task (no data needed;
+its episodes mostly run to the horizon), and BC trained ``--updates`` updates on the task's
+D_E where its datasets are under ``--root``. CPU seconds are this process's
+(``time.process_time``, one torch thread): what the work costs on an idle core.
+
+    python studies/eval_cost.py --tasks boxclose,maze --episodes 20 --root data/minari
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+import lcgym  # noqa: F401  (registers the tasks)
+from lcgym.core.task import Task, get_task, list_tasks
+from lcgym.data.collection import EVAL_SEED_OFFSET
+from lcgym_algos.evaluation import EpisodeRecord, RolloutPool, StatelessSession, evaluate
+
+
+class Recorder:
+    """A learner stand-in for :func:`evaluate`: ``policy``'s actions, kept per episode."""
+
+    def __init__(self, task: Task, policy: Any) -> None:
+        self.task, self.policy = task, policy
+        self.actions: dict[int, list[np.ndarray]] = {}
+
+    def session(self, n_envs: int) -> RecordingSession:
+        return RecordingSession(self, n_envs)
+
+
+class RecordingSession(StatelessSession):
+    """Stateless: the policy's actions, appended to the episode each env is on (seeds are
+    started in order, so the k-th reset is the k-th seed)."""
+
+    def __init__(self, learner: Recorder, n_envs: int) -> None:
+        super().__init__(learner, n_envs)
+        self.started, self.episode = 0, [0] * n_envs
+
+    def reset(self, env_index: int, obs: np.ndarray) -> None:
+        self.episode[env_index] = self.started
+        self.learner.actions[self.started] = []
+        self.started += 1
+
+    def act(self, obs: np.ndarray, active: list[int]) -> np.ndarray:
+        actions = np.asarray(self.learner.policy(obs[active]), dtype=np.float32)
+        for row, i in enumerate(active):
+            self.learner.actions[self.episode[i]].append(actions[row].copy())
+        return actions
+
+
+def random_policy(task: Task, seed: int = 0) -> Any:
+    """Uniform random actions in the task's action box (seeded generator)."""
+    rng = np.random.default_rng(seed)
+    low, high = np.asarray(task.action_low), np.asarray(task.action_high)
+    return lambda obs: rng.uniform(low, high, size=(len(obs), task.act_dim))
+
+
+def bc_policy(task: Task, root: str, updates: int) -> Any | None:
+    """BC (the task's recipe) after ``updates`` updates on D_E; None without its datasets."""
+    from lcgym_algos.api import make_learner
+    from lcgym_algos.data import load_task_data
+
+    try:
+        expert = load_task_data(task.name, "expert", root)
+        general = load_task_data(task.name, "general", root)
+    except FileNotFoundError:
+        return None
+    learner = make_learner("bc", task=task.name, device="cpu", log_every=10**9)
+    learner.fit(expert, general, steps=updates, progress=False)
+    return learner.predict
+
+
+def replay(task: Task, actions: dict[int, list[np.ndarray]]) -> tuple[float, list[EpisodeRecord]]:
+    """CPU seconds of stepping the recorded episodes on one bare base env, and their records."""
+    env = task.make_base_env()
+    records = []
+    start = time.process_time()
+    for k in sorted(actions):
+        env.reset(seed=EVAL_SEED_OFFSET + k)
+        ret, info = 0.0, {}
+        for action in actions[k]:
+            _, reward, _, _, info = env.step(task.check_action(action))
+            ret += float(reward)
+        records.append(
+            EpisodeRecord(EVAL_SEED_OFFSET + k, bool(info["success"]), len(actions[k]), ret)
+        )
+    seconds = time.process_time() - start
+    env.close()
+    return seconds, records
+
+
+def measure(task: Task, name: str, policy: Any, episodes: int, n_envs: int) -> str:
+    """One table row: the evaluation on fresh envs and on a pool's kept envs (after one
+    untimed evaluation made them) vs the replay, CPU seconds per 100 episodes."""
+    recorder = Recorder(task, policy())
+    start = time.process_time()
+    records = evaluate(recorder, episodes=episodes, n_envs=n_envs)
+    fresh_s = time.process_time() - start
+    with RolloutPool(1) as pool:
+        evaluate(Recorder(task, policy()), episodes=episodes, n_envs=n_envs, workers=pool)
+        start = time.process_time()
+        kept = evaluate(Recorder(task, policy()), episodes=episodes, n_envs=n_envs, workers=pool)
+        kept_s = time.process_time() - start
+    raw_s, replayed = replay(task, recorder.actions)
+    same = [(r.success, r.length) for r in records] == [(r.success, r.length) for r in replayed]
+    same = same and kept == records
+    steps = sum(r.length for r in records)
+    per100 = 100 / episodes
+    return (
+        f"| {task.name} | {name} | {episodes} | {steps / episodes:.1f} | "
+        f"{np.mean([r.success for r in records]):.0%} | {steps / raw_s:.0f} | "
+        f"{raw_s * per100:.1f} | {fresh_s * per100:.1f} | {kept_s * per100:.1f} | "
+        f"{fresh_s / raw_s:.2f} | {kept_s / raw_s:.2f} | {'yes' if same else 'NO'} |"
+    )
+
+
+def kept_vs_fresh(task: Task, name: str, policy: Any, episodes: int, evaluations: int) -> str:
+    """One row: CPU s per evaluation on fresh envs vs on a pool's kept envs (``policy()``: a
+    new policy per evaluation; fresh first), and whether every evaluation's records agree."""
+    start = time.process_time()
+    fresh = [evaluate(Recorder(task, policy()), episodes) for _ in range(evaluations)]
+    fresh_s = (time.process_time() - start) / evaluations
+    start = time.process_time()
+    with RolloutPool(1) as pool:
+        kept = [
+            evaluate(Recorder(task, policy()), episodes, workers=pool) for _ in range(evaluations)
+        ]
+    kept_s = (time.process_time() - start) / evaluations
+    return (
+        f"| {task.name} | {name} | {evaluations} x {episodes} | {fresh_s:.2f} | {kept_s:.2f} | "
+        f"{kept_s / fresh_s:.2f} | {'yes' if kept == fresh else 'NO'} |"
+    )
+
+
+KEPT_HEADER = (
+    "| task | policy | evaluations x episodes | fresh envs CPU s / evaluation | kept envs | "
+    "kept / fresh | records identical |\n|---|---|---|---:|---:|---:|---|"
+)
+
+HEADER = (
+    "| task | policy | episodes | steps / episode | success | raw env steps / CPU s | "
+    "CPU s / 100 ep.: raw | evaluation, fresh envs | kept envs | fresh ÷ raw | kept ÷ raw | "
+    "records identical |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"
+)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", default=",".join(t.name for t in list_tasks()))
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--n-envs", type=int, default=10, help="the bench's lockstep envs")
+    parser.add_argument("--updates", type=int, default=1000, help="BC's updates")
+    parser.add_argument("--evaluations", type=int, default=4, help="per round, kept vs fresh")
+    parser.add_argument("--rounds", type=int, default=2, help="kept vs fresh rounds")
+    parser.add_argument("--root", default=None, help="Minari datasets folder")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    print(HEADER, flush=True)
+    policies = {}
+    for name in args.tasks.split(","):
+        task = get_task(name)
+        # factories: each evaluation gets its policy afresh (the random one re-seeded)
+        policies[name] = {"random": lambda task=task: random_policy(task)}
+        bc = bc_policy(task, args.root, args.updates)
+        if bc is not None:
+            policies[name][f"BC, {args.updates} updates"] = lambda bc=bc: bc
+        for label, policy in policies[name].items():
+            print(measure(task, label, policy, args.episodes, args.n_envs), flush=True)
+    print("\n" + KEPT_HEADER, flush=True)
+    for _ in range(args.rounds):
+        for name, named in policies.items():
+            for label, policy in named.items():
+                row = kept_vs_fresh(get_task(name), label, policy, args.episodes, args.evaluations)
+                print(row, flush=True)
+
+
+if __name__ == "__main__":
+    main()
