@@ -166,17 +166,21 @@ def _plan(jobs: Sequence[Job], protocol: Protocol) -> str:
         "| task | learner | D_E share | runs | s / run | core-h |",
         "|---|---|---:|---:|---:|---:|",
     ]
-    total, unknown = 0.0, set()
+    per_task: Counter[str] = Counter()
+    unknown = set()
     for (task, algo, fraction, n), runs in sorted(groups.items()):
         seconds = protocol.seconds_per_run(algo)
         if seconds is None:
             unknown.add(algo)
             cost = hours = "–"
         else:
-            total += runs * seconds / 3600
+            per_task[task] += runs * seconds / 3600
             cost, hours = f"{seconds:.0f}", f"{runs * seconds / 3600:.2f}"
         share = f"N={n} partition" if n else f"{fraction:g}"
         lines.append(f"| {task} | {algo} | {share} | {runs} | {cost} | {hours} |")
+    if len({job.task for job in jobs}) > 1:
+        lines += [f"{task}: {hours:.2f} core-hours" for task, hours in sorted(per_task.items())]
+    total = sum(per_task.values())
     lines.append(f"total: {total:.2f} core-hours, critics not counted (trained once per task)")
     if unknown:
         lines.append(f"no [budget] entry, not counted: {', '.join(sorted(unknown))}")

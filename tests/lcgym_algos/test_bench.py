@@ -666,8 +666,13 @@ def test_a_dry_run_lists_what_is_left_with_its_core_hours_and_runs_nothing(tmp_p
     assert "| boxclose | lc-bc-reward | 1 | 3 | – | – |" in text
     assert "total: 0.30 core-hours" in text and "not counted: lc-bc-reward" in text
     assert not out.exists()  # no datasets checked, nothing written
+    assert "boxclose: " not in text  # one task: no per-task lines
     assert bench_main([*argv, "--pseudo-expert", "2,5", "--dry-run"]) == 0
     assert "| boxclose | bc | N=5 partition | 3 | 360 | 0.30 |" in capsys.readouterr().out
+    two_tasks = [a if a != "boxclose" else "boxclose,sweep" for a in argv]
+    assert bench_main([*two_tasks, "--num-seeds", "2", "--dry-run"]) == 0
+    text = capsys.readouterr().out
+    assert "boxclose: 0.20 core-hours\nsweep: 0.20 core-hours\ntotal: 0.40 core-hours" in text
     with pytest.raises(SystemExit) as exit_info:
         bench_main([*argv, "--pseudo-expert", "two", "--dry-run"])
     assert exit_info.value.code == 2 and "--pseudo-expert" in capsys.readouterr().err
