@@ -3,15 +3,15 @@
 Per task, the bench's evaluation (``lcgym_algos.evaluate``: envs in lockstep, the policy on
 the batch, the base env under its horizon for a session that reads no labels) is timed on
 fresh envs (as every evaluation was before :class:`EnvCache`) and on the envs a
-:class:`RolloutPool` keeps (as a bench run's evaluations now are), and its actions are recorded; the same episodes are then replayed action for action on a bare
-base env (``task.make_base_env()``, one env, no policy, no wrapper): the simulator's own cost
-for the same steps. The replay must reproduce every episode's length and success (checked),
-so both sides step the same states.
+:class:`RolloutPool` keeps (as a bench run's evaluations now are), and its actions are
+recorded; the same episodes are then replayed action for action on a bare base env
+(``task.make_base_env()``, one env, no policy, no wrapper): the simulator's own cost for the
+same steps. The replay must reproduce every episode's length and success (checked), so both
+sides step the same states.
 
-Then a run's evaluations both ways, interleaved in rounds: ``--evaluations`` evaluations of
-``--episodes`` episodes on fresh envs each time (as before :class:`EnvCache`) and on the envs
-one :class:`RolloutPool` keeps (as a bench run now does); CPU seconds per evaluation and
-whether the records agree.
+Then a run's evaluations both ways, interleaved: ``--evaluations`` evaluations of
+``--episodes`` episodes on fresh envs and as many on the envs one :class:`RolloutPool` keeps,
+alternating; CPU seconds per evaluation and whether the records agree.
 
 Policies: uniform random actions in the task's action box on every task (no data needed;
 its episodes mostly run to the horizon), and BC trained ``--updates`` updates on the task's
@@ -134,20 +134,24 @@ def measure(task: Task, name: str, policy: Any, episodes: int, n_envs: int) -> s
 
 
 def kept_vs_fresh(task: Task, name: str, policy: Any, episodes: int, evaluations: int) -> str:
-    """One row: CPU s per evaluation on fresh envs vs on a pool's kept envs (``policy()``: a
-    new policy per evaluation; fresh first), and whether every evaluation's records agree."""
-    start = time.process_time()
-    fresh = [evaluate(Recorder(task, policy()), episodes) for _ in range(evaluations)]
-    fresh_s = (time.process_time() - start) / evaluations
-    start = time.process_time()
+    """One row: CPU s per evaluation on fresh envs vs on a pool's kept envs, alternating one
+    evaluation each way (``policy()``: a new policy per evaluation; the pool's envs made by an
+    untimed first evaluation), and whether every evaluation's records agree."""
+    seconds = {"fresh": 0.0, "kept": 0.0}
+    same = True
     with RolloutPool(1) as pool:
-        kept = [
-            evaluate(Recorder(task, policy()), episodes, workers=pool) for _ in range(evaluations)
-        ]
-    kept_s = (time.process_time() - start) / evaluations
+        evaluate(Recorder(task, policy()), episodes, workers=pool)
+        for _ in range(evaluations):
+            records = {}
+            for way, workers in (("fresh", 1), ("kept", pool)):
+                start = time.process_time()
+                records[way] = evaluate(Recorder(task, policy()), episodes, workers=workers)
+                seconds[way] += time.process_time() - start
+            same = same and records["fresh"] == records["kept"]
+    fresh_s, kept_s = seconds["fresh"] / evaluations, seconds["kept"] / evaluations
     return (
         f"| {task.name} | {name} | {evaluations} x {episodes} | {fresh_s:.2f} | {kept_s:.2f} | "
-        f"{kept_s / fresh_s:.2f} | {'yes' if kept == fresh else 'NO'} |"
+        f"{kept_s / fresh_s:.2f} | {'yes' if same else 'NO'} |"
     )
 
 
@@ -169,8 +173,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--n-envs", type=int, default=10, help="the bench's lockstep envs")
     parser.add_argument("--updates", type=int, default=1000, help="BC's updates")
-    parser.add_argument("--evaluations", type=int, default=4, help="per round, kept vs fresh")
-    parser.add_argument("--rounds", type=int, default=2, help="kept vs fresh rounds")
+    parser.add_argument("--evaluations", type=int, default=4, help="each way, kept vs fresh")
     parser.add_argument("--root", default=None, help="Minari datasets folder")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -186,11 +189,10 @@ def main() -> None:
         for label, policy in policies[name].items():
             print(measure(task, label, policy, args.episodes, args.n_envs), flush=True)
     print("\n" + KEPT_HEADER, flush=True)
-    for _ in range(args.rounds):
-        for name, named in policies.items():
-            for label, policy in named.items():
-                row = kept_vs_fresh(get_task(name), label, policy, args.episodes, args.evaluations)
-                print(row, flush=True)
+    for name, named in policies.items():
+        for label, policy in named.items():
+            row = kept_vs_fresh(get_task(name), label, policy, args.episodes, args.evaluations)
+            print(row, flush=True)
 
 
 if __name__ == "__main__":

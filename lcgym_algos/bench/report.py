@@ -259,7 +259,27 @@ def mixed_table(records: list[dict]) -> str:
             "learner, then language vs reward / classifier; Holm over every row):\n\n"
         )
         text += render_paired(pairs)
-    return text
+    return text + shared_critics(records)
+
+
+def shared_critics(records: list[dict]) -> str:
+    """Which critic cache entries the records used, per (task, learner), with the N they
+    served: one entry per learner means the critic trained once on D_G for every N."""
+    used: dict[tuple[str, str], dict[str, set[int]]] = defaultdict(lambda: defaultdict(set))
+    for record in records:
+        if record.get("critic"):
+            entry = Path(record["critic"]["file"]).stem
+            used[record["task"], record["algo"]][entry].add(int(record["pseudo_expert"]["n"]))
+    if not used:
+        return ""
+    lines = ["\nCritic cache entries (trained on D_G, which does not change with N):\n"]
+    for (task, algo), entries in sorted(used.items()):
+        parts = [
+            f"`{entry}` (N = {', '.join(map(str, sorted(ns)))})"
+            for entry, ns in sorted(entries.items())
+        ]
+        lines.append(f"- {task} {algo}: {'; '.join(parts)}")
+    return "\n".join(lines) + "\n"
 
 
 def paper_results() -> dict[str, Any]:

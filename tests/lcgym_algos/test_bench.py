@@ -828,6 +828,12 @@ def test_the_mixed_table_pairs_within_each_task_and_n_beside_the_paper():
     assert "| sweep | 2 | 25.0% (22.7%) | bc | 3 | 60.0 ± 8.2 | 53.3 ± 8.1 |" in text
     assert "| sweep | 10 | 25.0% (84.3%) | lc-bc | 3 | 80.0 ± 8.2 | 88.0 ± 5.3 |" in text
     assert "sweep N=2 | lc-bc − bc | 3 | +20.0" in text and "sweep N=10 | lc-bc − bc" in text
+    assert "Critic cache entries" not in text  # no record names a critic
+    for record in chosen:
+        if record["algo"] == "lc-bc":
+            n, name = record["pseudo_expert"]["n"], "captioner-aa" if record["seed"] else "c-bb"
+            record["critic"] = {"file": f"/cache/sweep/{name if n == 10 else 'captioner-aa'}.pt"}
+    assert "- sweep lc-bc: `c-bb` (N = 10); `captioner-aa` (N = 2, 10)" in mixed_table(chosen)
 
 
 def test_label_rule_runs_train_on_relabelled_datasets_with_their_own_critics(
