@@ -322,6 +322,74 @@ def critique_profile(task: str, root: str, updates: int, version: int | None) ->
     return rows
 
 
+MATMUL_OPS = ("aten::mm", "aten::addmm", "aten::bmm")
+
+
+def _matmul_ceiling(size: int = 1024, repeats: int = 10) -> float:
+    """GFLOP/s of a large square float32 matmul on this core (the BLAS kernel's best case)."""
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    a @ b
+    start = time.process_time()
+    for _ in range(repeats):
+        a @ b
+    return 2 * size**3 * repeats / (time.process_time() - start) / 1e9
+
+
+def dt_profile(task: str, root: str, protocol: str, updates: int) -> list[str]:
+    """Where a DT update's time goes (torch.profiler, self CPU ms per update by group), the
+    FLOPs of its matrix products and their rate against :func:`_matmul_ceiling`: the bound on
+    any speed-up that does the same arithmetic."""
+    from torch.profiler import ProfilerActivity, profile
+
+    from lcgym_algos.bench.runner import load_protocol
+    from lcgym_algos.loop import Batches
+
+    overrides = {**load_protocol(protocol).overrides("dt"), "device": "cpu", "log_every": 10**9}
+    expert, general = task_data(task, "expert", root), task_data(task, "general", root)
+    learner = make_learner("dt", task=task, **overrides)
+    learner.fit(expert, general, steps=1, progress=False)
+    batches = Batches(learner, {"expert": expert, "general": general, "dataset": general})
+    learner.train_step(batches)
+    start = time.process_time()
+    for _ in range(updates):
+        learner.train_step(batches)
+    per_update = (time.process_time() - start) / updates
+    with profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
+        for _ in range(updates):
+            learner.train_step(batches)
+    groups: dict[str, float] = {}
+    flops = matmul_ms = 0.0
+    for event in prof.key_averages():
+        ms = event.self_cpu_time_total / 1000 / updates
+        groups[event.key] = groups.get(event.key, 0.0) + ms
+        if event.key in MATMUL_OPS:
+            flops += event.flops / updates
+            matmul_ms += ms
+    total = sum(groups.values())
+    ceiling = _matmul_ceiling()
+    rate = flops / (matmul_ms / 1000) / 1e9
+    floor_ms = flops / (ceiling * 1e9) * 1000
+    rows = [
+        f"DT ({protocol}: batch {learner.config.batch_size}, context "
+        f"{learner.config.context_size}, {learner.config.num_layers} layers), {updates} updates; "
+        f"{per_update * 1000:.0f} ms per update unprofiled (CPU time)",
+        "",
+        "| op (self CPU, profiled) | ms / update | share |",
+        "|---|---:|---:|",
+    ]
+    for key, ms in sorted(groups.items(), key=lambda kv: -kv[1])[:10]:
+        rows.append(f"| {key} | {ms:.1f} | {ms / total:.0%} |")
+    rows += [
+        f"| all ops | {total:.1f} | 100% |",
+        "",
+        f"matrix products: {flops / 1e9:.2f} GFLOP per update in {matmul_ms:.1f} ms = "
+        f"{rate:.1f} GFLOP/s (profiled); a 1024² matmul on this core: {ceiling:.1f} GFLOP/s. The "
+        f"same products at that rate take {floor_ms:.1f} ms: with every other op free, at most "
+        f"{per_update * 1000 / floor_ms:.2f}× the unprofiled update.",
+    ]
+    return rows
+
+
 BUDGET_EXTRA = {
     "lc-bc m = 4": ("lc-bc", 4),
     "lc-bc m = 2": ("lc-bc", 2),
@@ -514,6 +582,7 @@ def main() -> None:
             tasks[-1], args.root, args.updates, args.dataset_version
         ),
         "budget": lambda: budget(tasks[-1], args.root, args.protocol, args.dataset_version),
+        "dt-profile": lambda: dt_profile(tasks[-1], args.root, args.protocol, args.updates),
     }
     for part in parts:
         print(f"\n### {part}\n")
