@@ -306,7 +306,10 @@ def success_rate(records: list[EpisodeRecord]) -> float:
 
 
 def make_evaluator(episodes: int = 50, n_envs: int = 10, workers: int | RolloutPool = 1) -> Any:
-    """An ``evaluator(learner) -> {"success": ...}`` for :meth:`Learner.fit`."""
+    """An ``evaluator(learner) -> {"success": ...}`` for :meth:`Learner.fit`; in this process
+    (``workers`` 1) it keeps its envs from one call to the next (:class:`EnvCache`)."""
+    if workers == 1:
+        workers = RolloutPool(1)  # never starts a process: only its env cache is used
 
     def evaluator(learner: Any) -> dict[str, float]:
         records = evaluate(learner, episodes=episodes, n_envs=n_envs, workers=workers)

@@ -7,7 +7,14 @@ import pytest
 
 from lcgym.core.task import get_task
 from lcgym.data.collection import EVAL_SEED_OFFSET
-from lcgym_algos.evaluation import RolloutPool, StatelessSession, evaluate, make_eval_env
+from lcgym_algos.evaluation import (
+    RolloutPool,
+    StatelessSession,
+    evaluate,
+    make_eval_env,
+    make_evaluator,
+    success_rate,
+)
 
 
 class GoalSeeker:
@@ -140,6 +147,29 @@ def test_a_pool_keeps_its_envs_and_the_records_stay_those_of_fresh_envs(name, mo
     assert kept == fresh
     np.testing.assert_array_equal(kept_seen, fresh_seen)
     assert sorted(made) == [False, False, True, True]
+
+
+def test_an_evaluator_keeps_its_envs_from_one_call_to_the_next(monkeypatch):
+    import lcgym_algos.evaluation as evaluation
+
+    learner = GoalSeeker()
+    reference = evaluate(learner, episodes=4, n_envs=2)
+    made = []
+    make = evaluation.make_eval_env
+    monkeypatch.setattr(
+        evaluation, "make_eval_env", lambda task, labels: made.append(labels) or make(task, labels)
+    )
+    evaluator = make_evaluator(episodes=4, n_envs=2)
+    first, second = evaluator(learner), evaluator(learner)
+    assert (
+        first
+        == second
+        == {
+            "success": success_rate(reference),
+            "length": float(np.mean([r.length for r in reference])),
+        }
+    )
+    assert made == [False, False]
 
 
 def test_a_session_that_reads_step_infos_gets_labelled_envs():
