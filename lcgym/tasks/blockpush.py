@@ -560,6 +560,60 @@ class BlockPushExpert:
         }
 
 
+# ----------------------------------------------------------------- modes (issue 33 §5)
+
+
+def first_push(observations: np.ndarray, threshold: float = 0.01) -> tuple[int, int]:
+    """(block, t): the block (0 or 1) that first moves more than ``threshold`` (m) from where
+    it started in an episode's observations (T, 16), the farther one if both cross at the same
+    step, and the first observation index t at which it has; (-1, T) if neither does."""
+    start = np.stack(blocks(observations[0]))
+    for t, obs in enumerate(observations[1:], start=1):
+        moved = np.linalg.norm(np.stack(blocks(obs)) - start, axis=1)
+        if moved.max() > threshold:
+            return int(np.argmax(moved)), t
+    return -1, len(observations)
+
+
+def pre_block_points(obs: np.ndarray) -> np.ndarray:
+    """(4, 2): for each of :data:`ORDERS`, the point 5 cm behind its first block on the line
+    from its first target (the oracle's phase-0 waypoint)."""
+    points = []
+    for block_index, target_index, *_ in ORDERS:
+        block, target = blocks(obs)[block_index], targets(obs)[target_index]
+        points.append(block - 0.05 * _unit(target - block))
+    return np.stack(points)
+
+
+def undecided(obs: np.ndarray, margin: float = 0.05) -> bool:
+    """Whether the commanded effector is farther than ``margin`` from every order's pre-block
+    point: there the oracle of every order is still approaching its waypoint (phase 0), so
+    :func:`order_steps` are exactly the valid steps (nearer, the oracle has begun its push)."""
+    distances = np.linalg.norm(pre_block_points(obs) - obs[8:10], axis=1)
+    return bool(distances.min() > margin)
+
+
+def order_steps(obs: np.ndarray) -> np.ndarray:
+    """(4, 2): the oracle's xy step from ``obs`` for each of :data:`ORDERS`, each from a fresh
+    oracle (phase 0): the valid modes of an :func:`undecided` state in which no block has been
+    pushed yet. A policy's step is its action minus the commanded effector target
+    ``obs[8:10]``."""
+    steps = []
+    for order in ORDERS:
+        expert = BlockPushExpert()
+        expert.order = order
+        steps.append(expert.plan(obs))
+    return np.stack(steps)
+
+
+def between_modes(step: np.ndarray, modes: np.ndarray) -> tuple[float, bool]:
+    """(distance (m) of a policy's xy step to the nearest of ``modes`` (K, 2), whether the
+    step is nearer the modes' mean than any mode: the average of valid pushes that an MSE
+    policy regresses to where the demonstrations disagree)."""
+    nearest = float(np.linalg.norm(modes - step, axis=1).min())
+    return nearest, float(np.linalg.norm(modes.mean(axis=0) - step)) < nearest
+
+
 # ----------------------------------------------------------------- labels
 
 BLOCKPUSH_AXES = (

@@ -16,10 +16,15 @@ from lcgym.tasks.blockpush import (
     BlockPushExpert,
     BlockPushLabeler,
     BlockPushTaskEnv,
+    between_modes,
     blocks_in_targets,
+    first_push,
     fold_yaw,
     occupied_targets,
     order_shares,
+    order_steps,
+    pre_block_points,
+    undecided,
 )
 
 
@@ -246,3 +251,56 @@ def test_progress_off_the_oracles_plan_is_bad():
     pushed = obs_with(block=(0.3, -0.17), effector=(0.35, -0.22))
     assert not labeler.optimal(transition(before, pushed, expert=(0.3, -0.2)))
     assert labeler.optimal(transition(before, pushed, expert=(0.33, -0.2)))
+
+
+def layout(ee=(0.3, -0.4)):
+    """A 16-D observation: blocks at (0.4, -0.2) and (0.55, -0.1), targets at (0.4, 0.2) and
+    (0.55, 0.25), the effector (and its commanded target) at ``ee``."""
+    obs = np.zeros(16)
+    obs[0:2], obs[3:5], obs[10:12], obs[13:15] = (0.4, -0.2), (0.55, -0.1), (0.4, 0.2), (0.55, 0.25)
+    obs[6:8] = obs[8:10] = ee
+    return obs
+
+
+def test_the_first_push_is_the_first_block_to_move_more_than_a_centimetre():
+    still = np.stack([layout()] * 5)
+    assert first_push(still) == (-1, 5)
+    moving = still.copy()
+    moving[3:, 3] += 0.015  # block 2 moves at observation 3
+    moving[4:, 0] += 0.005  # block 1 moves, but less than a centimetre
+    assert first_push(moving) == (1, 3)
+    both = still.copy()
+    both[2:, 0], both[2:, 4] = both[2:, 0] + 0.03, both[2:, 4] + 0.02
+    assert first_push(both) == (0, 2)  # the farther of the two
+
+
+def test_a_state_is_undecided_until_the_effector_nears_a_pre_block_point():
+    obs = layout()
+    points = pre_block_points(obs)
+    # block 1 toward target 1 is straight up +y: its pre-block point is 5 cm below the block
+    np.testing.assert_allclose(points[0], (0.4, -0.25))
+    assert undecided(obs)
+    assert not undecided(layout(ee=points[2] + (0.0, 0.03)))
+
+
+def test_between_modes_is_nearer_the_mean_than_any_mode():
+    modes = np.array([[0.03, 0.0], [-0.03, 0.0]])
+    assert between_modes(np.zeros(2), modes) == (0.03, True)
+    assert between_modes(np.array([0.03, 0.0]), modes) == (0.0, False)
+
+
+def test_the_oracles_first_step_is_the_order_step_of_its_order(env):
+    """Each order's step from a fresh plan is what the oracle of that order does first."""
+    expert, checked = BlockPushExpert(), 0
+    for seed in range(8):
+        env.reset(seed=seed)
+        expert.reset(env, seed)
+        obs = env.observation()
+        if not undecided(obs):  # a pre-block point within 5 cm of the start
+            continue
+        step = expert(env) - obs[8:10]
+        modes = order_steps(obs)
+        np.testing.assert_allclose(modes[ORDERS.index(expert.order)], step, atol=1e-6)
+        assert between_modes(step, modes)[1] is False
+        checked += 1
+    assert checked >= 4
