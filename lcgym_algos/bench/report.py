@@ -259,7 +259,14 @@ def mixed_table(records: list[dict]) -> str:
             "learner, then language vs reward / classifier; Holm over every row):\n\n"
         )
         text += render_paired(pairs)
-    return text + shared_critics(records)
+    seconds: dict[str, list[float]] = defaultdict(list)
+    for record in records:
+        if record.get("wall_time_s") is not None:
+            seconds[record["algo"]].append(float(record["wall_time_s"]))
+    timing = (
+        "\n" + wall_time_line({a: seconds[a] for a in _ordered(set(seconds))}) if seconds else ""
+    )
+    return text + shared_critics(records) + timing
 
 
 def shared_critics(records: list[dict]) -> str:

@@ -829,6 +829,12 @@ def test_the_mixed_table_pairs_within_each_task_and_n_beside_the_paper():
     assert "| sweep | 10 | 25.0% (84.3%) | lc-bc | 3 | 80.0 ± 8.2 | 88.0 ± 5.3 |" in text
     assert "sweep N=2 | lc-bc − bc | 3 | +20.0" in text and "sweep N=10 | lc-bc − bc" in text
     assert "Critic cache entries" not in text  # no record names a critic
+    assert "Wall time" not in text  # nor its wall time
+    for record in chosen:
+        record["wall_time_s"] = 600.0
+    assert "Wall time: 2.00 core-hours (bc 3600 s / 6 runs, lc-bc 3600 s / 6 runs)." in mixed_table(
+        chosen
+    )
     for record in chosen:
         if record["algo"] == "lc-bc":
             n, name = record["pseudo_expert"]["n"], "captioner-aa" if record["seed"] else "c-bb"
