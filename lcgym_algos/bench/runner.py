@@ -375,10 +375,15 @@ def versions() -> dict[str, str]:
     return found
 
 
+CODE_SUFFIXES = (".py", ".toml")
+"""Untracked files that make a tree ``+dirty``: code and configs. Others (the records,
+checkpoints and datasets a run writes into its tree) are not code that ran."""
+
+
 @functools.cache
 def git_commit() -> str:
     """HEAD of the source tree when first asked (a run asks at its start), ``+dirty`` if the
-    tree had uncommitted changes."""
+    tree had uncommitted changes to tracked files or untracked code (:data:`CODE_SUFFIXES`)."""
     here = Path(__file__).resolve().parent
 
     def git(*args: str) -> str:
@@ -387,9 +392,16 @@ def git_commit() -> str:
         ).stdout.strip()
 
     try:
-        return git("rev-parse", "HEAD") + ("+dirty" if git("status", "--porcelain") else "")
+        head = git("rev-parse", "HEAD")
+        status = git("status", "--porcelain", "--untracked-files=all").splitlines()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+    return head + ("+dirty" if any(map(_is_code_change, status)) else "")
+
+
+def _is_code_change(status_line: str) -> bool:
+    """A ``git status --porcelain`` line that changes what runs (see :data:`CODE_SUFFIXES`)."""
+    return not status_line.startswith("??") or status_line.rstrip('"').endswith(CODE_SUFFIXES)
 
 
 def ensure_datasets(task: str, scale: float | None, root: str | None) -> None:

@@ -900,3 +900,13 @@ def test_runs_of_different_critics_go_first_then_the_rest(tmp_path, monkeypatch)
         ("a", "bc", 0), ("a", "lc-bc-reward", 0), ("b", "bc", 0), ("b", "lc-bc-reward", 0)
     ]  # fmt: skip
     assert sorted(leading + rest, key=jobs.index) == jobs and len(rest) == 8
+
+
+def test_records_and_checkpoints_in_the_tree_do_not_make_it_dirty_code_does():
+    from lcgym_algos.bench.runner import _is_code_change
+
+    assert _is_code_change(" M lcgym_algos/bc.py") and _is_code_change("A  docs/results/x.json")
+    assert _is_code_change("?? lcgym_algos/new_learner.py")
+    assert _is_code_change('?? "lcgym_algos/configs/a task.toml"')
+    assert not _is_code_change("?? docs/results/mixed/records/cpu-v2/boxclose/bc/seed0.json")
+    assert not _is_code_change("?? runs/bench/records/cpu-v2/boxclose/bc/seed0.ckpt/checkpoint.pt")
