@@ -83,7 +83,7 @@ STUDY_PAGES = {
                      "--algos", "lc-bc-classifier", "--variants",
                      "shuffled,expert-only,parts-T,parts-A,parts-M,parts-TA,parts-TM,parts-AM"],
     "lambda_mixed.md": ["studies/lambda_grid.py", "--table-only", "--protocol", "cpu-v2",
-                        "--tasks", "boxclose", "--algos", "lc-bc-classifier,lc-bc-reward",
+                        "--tasks", "boxclose", "--algos", "lc-bc-classifier,lc-bc-reward,lc-bc",
                         "--weights", "0.0001,0.001,0.01,0.1,1", "--pseudo-expert", "10",
                         "--out", "docs/results/lambda_mixed",
                         "--bench", "docs/results/lambda_mixed/base"],
