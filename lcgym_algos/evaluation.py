@@ -94,6 +94,44 @@ class PlanningSession(StatelessSession):
         return np.stack([self.queue[i].popleft() for i in active])
 
 
+class Recording:
+    """A learner stand-in for :func:`evaluate` that acts through ``learner``'s own session and
+    keeps each episode's steps: ``steps[k]`` is the k-th seed's list of (observation, action)
+    (seeds start in order, so the k-th reset is the k-th seed). For studies of trajectories."""
+
+    def __init__(self, learner: Any) -> None:
+        self.learner, self.task = learner, learner.task
+        self.steps: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+
+    def session(self, n_envs: int) -> RecordingSession:
+        return RecordingSession(self, self.learner.session(n_envs), n_envs)
+
+
+class RecordingSession:
+    """The wrapped session's actions, each appended with its observation to the episode its
+    env is on; labelled envs exactly when the wrapped session reads labels."""
+
+    def __init__(self, recording: Recording, inner: Any, n_envs: int) -> None:
+        self.recording, self.inner = recording, inner
+        self.started, self.episode = 0, [0] * n_envs
+        self.needs_labels = bool(getattr(inner, "needs_labels", True))
+
+    def reset(self, env_index: int, obs: np.ndarray) -> None:
+        self.episode[env_index] = self.started
+        self.recording.steps[self.started] = []
+        self.started += 1
+        self.inner.reset(env_index, obs)
+
+    def act(self, obs: np.ndarray, active: list[int]) -> np.ndarray:
+        actions = self.inner.act(obs, active)
+        for row, i in enumerate(active):
+            self.recording.steps[self.episode[i]].append((obs[i].copy(), actions[row].copy()))
+        return actions
+
+    def observe(self, env_index: int, info: dict[str, Any]) -> None:
+        self.inner.observe(env_index, info)
+
+
 def make_eval_env(task: Task, labels: bool = True, **env_kwargs: Any) -> gym.Env:
     """An evaluation env: ``lcgym/<Task>-v0`` (labelled), or without labels the task's base
     env under its horizon (the same observations, rewards and ends, less work per step)."""
@@ -154,9 +192,8 @@ def rollouts(
         labels = bool(getattr(session, "needs_labels", True)) or bool(
             WRAPPER_KWARGS & set(env_kwargs)
         )
-    if cache is not None and env_kwargs:
-        cache = None
-    if cache is not None:
+    kept = cache is not None and not env_kwargs
+    if kept:
         envs = cache.get(task, labels, n_envs)
     else:
         envs = [make_eval_env(task, labels, **env_kwargs) for _ in range(n_envs)]
@@ -194,7 +231,7 @@ def rollouts(
                 state[i] = None
                 if pending:
                     start(i)
-    if cache is None:
+    if not kept:
         for env in envs:
             env.close()
     return sorted(records, key=lambda r: r.seed)

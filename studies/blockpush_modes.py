@@ -40,7 +40,7 @@ from lcgym.tasks.blockpush import (
     order_steps,
     undecided,
 )
-from lcgym_algos.evaluation import StatelessSession, evaluate
+from lcgym_algos.evaluation import Recording, StatelessSession, evaluate
 
 Episode = tuple[np.ndarray, np.ndarray, bool]
 """(observations (T, 16) before each action, actions (T, 2), success)."""
@@ -76,40 +76,6 @@ class MeanOfModes:
     def predict(self, obs: np.ndarray) -> np.ndarray:
         steps = np.stack([order_steps(row).mean(axis=0) for row in obs])
         return (obs[:, 8:10] + steps).astype(np.float32)
-
-
-class Recording:
-    """A learner stand-in for :func:`evaluate` that keeps each episode's observations and
-    actions (the k-th reset is the k-th seed) and acts through the learner's own session."""
-
-    def __init__(self, learner: Any) -> None:
-        self.learner, self.task = learner, learner.task
-        self.steps: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
-
-    def session(self, n_envs: int) -> RecordingSession:
-        return RecordingSession(self, self.learner.session(n_envs), n_envs)
-
-
-class RecordingSession:
-    def __init__(self, recording: Recording, inner: Any, n_envs: int) -> None:
-        self.recording, self.inner = recording, inner
-        self.started, self.episode = 0, [0] * n_envs
-        self.needs_labels = bool(getattr(inner, "needs_labels", True))
-
-    def reset(self, env_index: int, obs: np.ndarray) -> None:
-        self.episode[env_index] = self.started
-        self.recording.steps[self.started] = []
-        self.started += 1
-        self.inner.reset(env_index, obs)
-
-    def act(self, obs: np.ndarray, active: list[int]) -> np.ndarray:
-        actions = self.inner.act(obs, active)
-        for row, i in enumerate(active):
-            self.recording.steps[self.episode[i]].append((obs[i].copy(), actions[row].copy()))
-        return actions
-
-    def observe(self, env_index: int, info: dict[str, Any]) -> None:
-        self.inner.observe(env_index, info)
 
 
 def policy_episodes(learner: Any, episodes: int) -> list[Episode]:

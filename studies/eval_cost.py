@@ -33,38 +33,31 @@ import torch
 import lcgym  # noqa: F401  (registers the tasks)
 from lcgym.core.task import Task, get_task, list_tasks
 from lcgym.data.collection import EVAL_SEED_OFFSET
-from lcgym_algos.evaluation import EpisodeRecord, RolloutPool, StatelessSession, evaluate
+from lcgym_algos.evaluation import (
+    EpisodeRecord,
+    Recording,
+    RolloutPool,
+    StatelessSession,
+    evaluate,
+)
 
 
-class Recorder:
-    """A learner stand-in for :func:`evaluate`: ``policy``'s actions, kept per episode."""
+class PolicyLearner:
+    """A learner stand-in for :func:`evaluate`: ``policy(obs) -> actions`` on the batch."""
 
     def __init__(self, task: Task, policy: Any) -> None:
         self.task, self.policy = task, policy
-        self.actions: dict[int, list[np.ndarray]] = {}
 
-    def session(self, n_envs: int) -> RecordingSession:
-        return RecordingSession(self, n_envs)
+    def session(self, n_envs: int) -> StatelessSession:
+        return StatelessSession(self, n_envs)
+
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        return np.asarray(self.policy(obs), dtype=np.float32)
 
 
-class RecordingSession(StatelessSession):
-    """Stateless: the policy's actions, appended to the episode each env is on (seeds are
-    started in order, so the k-th reset is the k-th seed)."""
-
-    def __init__(self, learner: Recorder, n_envs: int) -> None:
-        super().__init__(learner, n_envs)
-        self.started, self.episode = 0, [0] * n_envs
-
-    def reset(self, env_index: int, obs: np.ndarray) -> None:
-        self.episode[env_index] = self.started
-        self.learner.actions[self.started] = []
-        self.started += 1
-
-    def act(self, obs: np.ndarray, active: list[int]) -> np.ndarray:
-        actions = np.asarray(self.learner.policy(obs[active]), dtype=np.float32)
-        for row, i in enumerate(active):
-            self.learner.actions[self.episode[i]].append(actions[row].copy())
-        return actions
+def recorder(task: Task, policy: Any) -> Recording:
+    """``policy``'s evaluation, its episodes' steps kept."""
+    return Recording(PolicyLearner(task, policy))
 
 
 def random_policy(task: Task, seed: int = 0) -> Any:
@@ -89,19 +82,20 @@ def bc_policy(task: Task, root: str, updates: int) -> Any | None:
     return learner.predict
 
 
-def replay(task: Task, actions: dict[int, list[np.ndarray]]) -> tuple[float, list[EpisodeRecord]]:
-    """CPU seconds of stepping the recorded episodes on one bare base env, and their records."""
+def replay(task: Task, steps: dict[int, list[tuple[np.ndarray, np.ndarray]]]):
+    """CPU seconds of stepping the recorded episodes (:class:`Recording` steps) on one bare
+    base env, and their records."""
     env = task.make_base_env()
     records = []
     start = time.process_time()
-    for k in sorted(actions):
+    for k in sorted(steps):
         env.reset(seed=EVAL_SEED_OFFSET + k)
         ret, info = 0.0, {}
-        for action in actions[k]:
+        for _, action in steps[k]:
             _, reward, _, _, info = env.step(task.check_action(action))
             ret += float(reward)
         records.append(
-            EpisodeRecord(EVAL_SEED_OFFSET + k, bool(info["success"]), len(actions[k]), ret)
+            EpisodeRecord(EVAL_SEED_OFFSET + k, bool(info["success"]), len(steps[k]), ret)
         )
     seconds = time.process_time() - start
     env.close()
@@ -111,16 +105,16 @@ def replay(task: Task, actions: dict[int, list[np.ndarray]]) -> tuple[float, lis
 def measure(task: Task, name: str, policy: Any, episodes: int, n_envs: int) -> str:
     """One table row: the evaluation on fresh envs and on a pool's kept envs (after one
     untimed evaluation made them) vs the replay, CPU seconds per 100 episodes."""
-    recorder = Recorder(task, policy())
+    recording = recorder(task, policy())
     start = time.process_time()
-    records = evaluate(recorder, episodes=episodes, n_envs=n_envs)
+    records = evaluate(recording, episodes=episodes, n_envs=n_envs)
     fresh_s = time.process_time() - start
     with RolloutPool(1) as pool:
-        evaluate(Recorder(task, policy()), episodes=episodes, n_envs=n_envs, workers=pool)
+        evaluate(recorder(task, policy()), episodes=episodes, n_envs=n_envs, workers=pool)
         start = time.process_time()
-        kept = evaluate(Recorder(task, policy()), episodes=episodes, n_envs=n_envs, workers=pool)
+        kept = evaluate(recorder(task, policy()), episodes=episodes, n_envs=n_envs, workers=pool)
         kept_s = time.process_time() - start
-    raw_s, replayed = replay(task, recorder.actions)
+    raw_s, replayed = replay(task, recording.steps)
     same = [(r.success, r.length) for r in records] == [(r.success, r.length) for r in replayed]
     same = same and kept == records
     steps = sum(r.length for r in records)
@@ -140,12 +134,12 @@ def kept_vs_fresh(task: Task, name: str, policy: Any, episodes: int, evaluations
     seconds = {"fresh": 0.0, "kept": 0.0}
     same = True
     with RolloutPool(1) as pool:
-        evaluate(Recorder(task, policy()), episodes, workers=pool)
+        evaluate(recorder(task, policy()), episodes, workers=pool)
         for _ in range(evaluations):
             records = {}
             for way, workers in (("fresh", 1), ("kept", pool)):
                 start = time.process_time()
-                records[way] = evaluate(Recorder(task, policy()), episodes, workers=workers)
+                records[way] = evaluate(recorder(task, policy()), episodes, workers=workers)
                 seconds[way] += time.process_time() - start
             same = same and records["fresh"] == records["kept"]
     fresh_s, kept_s = seconds["fresh"] / evaluations, seconds["kept"] / evaluations

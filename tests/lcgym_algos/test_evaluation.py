@@ -8,6 +8,7 @@ import pytest
 from lcgym.core.task import get_task
 from lcgym.data.collection import EVAL_SEED_OFFSET
 from lcgym_algos.evaluation import (
+    Recording,
     RolloutPool,
     StatelessSession,
     evaluate,
@@ -120,12 +121,23 @@ class LinearPolicy:
         return (self.low + unit * (self.high - self.low)).astype(np.float32)
 
 
+def count_env_builds(monkeypatch) -> list[bool]:
+    """The ``labels`` flag of every env the evaluation module makes from now on."""
+    import lcgym_algos.evaluation as evaluation
+
+    made: list[bool] = []
+    make = evaluation.make_eval_env
+    monkeypatch.setattr(
+        evaluation, "make_eval_env", lambda task, labels: made.append(labels) or make(task, labels)
+    )
+    return made
+
+
 @pytest.mark.parametrize("name", ["maze", "parking", "boxclose"])
 def test_a_pool_keeps_its_envs_and_the_records_stay_those_of_fresh_envs(name, monkeypatch):
     """Evaluations of two policies (a, b, a; base and labelled envs) on the envs a pool keeps
     give the records and the very observations of the same evaluations on fresh envs, and the
     pool made its envs once."""
-    import lcgym_algos.evaluation as evaluation
 
     def run(workers=1):
         policies = [LinearPolicy(name, 0), LinearPolicy(name, 1)]
@@ -137,11 +149,7 @@ def test_a_pool_keeps_its_envs_and_the_records_stay_those_of_fresh_envs(name, mo
         return records, np.concatenate([np.concatenate(p.seen) for p in policies])
 
     fresh, fresh_seen = run()
-    made = []
-    make = evaluation.make_eval_env
-    monkeypatch.setattr(
-        evaluation, "make_eval_env", lambda task, labels: made.append(labels) or make(task, labels)
-    )
+    made = count_env_builds(monkeypatch)
     with RolloutPool(1) as pool:
         kept, kept_seen = run(pool)
     assert kept == fresh
@@ -150,15 +158,9 @@ def test_a_pool_keeps_its_envs_and_the_records_stay_those_of_fresh_envs(name, mo
 
 
 def test_an_evaluator_keeps_its_envs_from_one_call_to_the_next(monkeypatch):
-    import lcgym_algos.evaluation as evaluation
-
     learner = GoalSeeker()
     reference = evaluate(learner, episodes=4, n_envs=2)
-    made = []
-    make = evaluation.make_eval_env
-    monkeypatch.setattr(
-        evaluation, "make_eval_env", lambda task, labels: made.append(labels) or make(task, labels)
-    )
+    made = count_env_builds(monkeypatch)
     evaluator = make_evaluator(episodes=4, n_envs=2)
     first, second = evaluator(learner), evaluator(learner)
     assert (
@@ -170,6 +172,18 @@ def test_an_evaluator_keeps_its_envs_from_one_call_to_the_next(monkeypatch):
         }
     )
     assert made == [False, False]
+
+
+def test_a_recording_keeps_each_episodes_steps_and_changes_no_record():
+    learner = GoalSeeker()
+    reference = evaluate(learner, episodes=5, n_envs=2)
+    recording = Recording(GoalSeeker())
+    assert evaluate(recording, episodes=5, n_envs=2) == reference
+    assert [len(recording.steps[k]) for k in range(5)] == [r.length for r in reference]
+    first_obs, first_action = recording.steps[0][0]
+    np.testing.assert_array_equal(first_action, learner.predict(first_obs[None])[0])
+    assert not recording.session(1).needs_labels
+    assert Recording(GoalSeeker(session=LabelReader)).session(1).needs_labels
 
 
 def test_a_session_that_reads_step_infos_gets_labelled_envs():
