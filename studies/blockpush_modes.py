@@ -24,6 +24,7 @@ run).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -131,18 +132,25 @@ def main() -> None:
     parser.add_argument("--policies", default="oracle,mean-of-modes", help="built-in policies")
     parser.add_argument("--model", action="append", default=[], help="NAME=PATH of a saved learner")
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    print(HEADER, flush=True)
     builtin = {
         "oracle": lambda: oracle_episodes(args.episodes),
         "mean-of-modes": lambda: policy_episodes(MeanOfModes(), args.episodes),
     }
-    for name in filter(None, args.policies.split(",")):
+    names = [name for name in args.policies.split(",") if name]
+    if unknown := sorted(set(names) - set(builtin)):
+        parser.error(f"--policies: unknown {', '.join(unknown)} (known: {', '.join(builtin)})")
+    models = [spec.partition("=")[::2] for spec in args.model]
+    if missing := [path for _, path in models if not Path(path).exists()]:
+        parser.error(f"--model: no saved learner at {', '.join(missing)} (NAME=PATH)")
+    if args.episodes < 1:
+        parser.error(f"--episodes must be at least 1, got {args.episodes}")
+    torch.set_num_threads(1)
+    print(HEADER, flush=True)
+    for name in names:
         print(summary(name, builtin[name]()), flush=True)
-    for spec in args.model:
+    for name, path in models:
         from lcgym_algos.api import load_learner
 
-        name, _, path = spec.partition("=")
         print(summary(name, policy_episodes(load_learner(path), args.episodes)), flush=True)
 
 

@@ -170,6 +170,11 @@ def main() -> None:
     parser.add_argument("--evaluations", type=int, default=4, help="each way, kept vs fresh")
     parser.add_argument("--root", default=None, help="Minari datasets folder")
     args = parser.parse_args()
+    known = {t.name for t in list_tasks()}
+    if unknown := sorted(set(args.tasks.split(",")) - known):
+        parser.error(f"--tasks: unknown {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+    if min(args.episodes, args.n_envs, args.evaluations) < 1:
+        parser.error("--episodes, --n-envs and --evaluations must be at least 1")
     torch.set_num_threads(1)
     print(HEADER, flush=True)
     policies = {}

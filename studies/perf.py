@@ -584,6 +584,8 @@ def main() -> None:
         "budget": lambda: budget(tasks[-1], args.root, args.protocol, args.dataset_version),
         "dt-profile": lambda: dt_profile(tasks[-1], args.root, args.protocol, args.updates),
     }
+    if unknown := sorted(set(parts) - set(sections)):
+        parser.error(f"--parts: unknown {', '.join(unknown)} (known: {', '.join(sections)})")
     for part in parts:
         print(f"\n### {part}\n")
         print("\n".join(sections[part]()), flush=True)
