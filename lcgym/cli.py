@@ -229,6 +229,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         progress=show_progress(args.quiet),
         tag=args.tag,
+        workers=args.workers,
     )
     command = "lcgym " + " ".join(shlex.quote(a) for a in args.argv)
     # held-out rollouts of 5 behaviours: only for a card that is written or printed
@@ -501,6 +502,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     p.add_argument("--card", help="also write the dataset card (Markdown) to this path")
     p.add_argument("--quiet", action="store_true", help="no progress bars, no card on stdout")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes collecting episodes (the same datasets as one; default: 1)",
+    )
     p.set_defaults(func=_cmd_build)
 
     p = sub.add_parser(

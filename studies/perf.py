@@ -322,6 +322,54 @@ def critique_profile(task: str, root: str, updates: int, version: int | None) ->
     return rows
 
 
+def critique_compile(task: str, root: str, updates: int, rounds: int) -> list[str]:
+    """L_LC and ∂L_LC/∂â of the new captioner path (one hinge, batch 128, tiny captioner),
+    eager vs ``torch.compile``d suffix (dynamic shapes: the label groups' widths vary),
+    interleaved rounds of the same batches, CPU time; the first compiled call's compile time
+    and the largest differences in loss and action gradient."""
+    expert = task_data(task, "expert", root)
+    expert = expert.subset(torch.arange(len(expert)) < 512)
+    general = task_data(task, "general", root)
+    general = general.subset(torch.arange(len(general)) < 2048)
+    critic = {"critic.projector_steps": 2, "critic.steps": 2}
+    learner = make_learner("lc-bc", task=task, device="cpu", batch_size=128, grad_accum=1, **critic)
+    learner.fit(expert, general, steps=1, progress=False)
+    path = CRITIQUE_PATHS["new: one hinge"]
+    stream = expert_batches(learner, expert)
+    batches = [next(stream) for _ in range(updates)]
+    captioner = learner.critic
+    suffix = {"eager": captioner._llama_suffix}
+    suffix["compiled"] = torch.compile(suffix["eager"], dynamic=True)
+
+    def losses(name: str) -> list:
+        captioner._llama_suffix = suffix[name]
+        return [_critique_loss(learner, batch, path) for batch in batches]
+
+    reference = losses("eager")
+    started = time.perf_counter()
+    compiled = losses("compiled")
+    compile_s = time.perf_counter() - started
+    d_lc = max(float((a - b).abs()) for (a, _), (b, _) in zip(reference, compiled, strict=True))
+    d_grad = max(
+        float((a - b).abs().max()) for (_, a), (_, b) in zip(reference, compiled, strict=True)
+    )
+    seconds = {"eager": 0.0, "compiled": 0.0}
+    for _ in range(rounds):
+        for name in seconds:
+            seconds[name] += timed_both(losses, name)[1]
+    captioner._llama_suffix = suffix["eager"]
+    ms = {name: 1000 * t / (rounds * updates) for name, t in seconds.items()}
+    return [
+        f"{updates} batches × {rounds} rounds; first compiled pass (compiling) {compile_s:.0f} s",
+        "",
+        "| suffix | ms per L_LC + ∂/∂â (CPU) | eager ÷ this | max |ΔL_LC| | max |Δ∂L_LC/∂â| |",
+        "|---|---:|---:|---:|---:|",
+        f"| eager | {ms['eager']:.1f} | 1.00 | | |",
+        f"| torch.compile | {ms['compiled']:.1f} | {ms['eager'] / ms['compiled']:.2f} "
+        f"| {d_lc:.1e} | {d_grad:.1e} |",
+    ]
+
+
 MATMUL_OPS = ("aten::mm", "aten::addmm", "aten::bmm")
 
 
@@ -580,6 +628,9 @@ def main() -> None:
         "parking-obs": lambda: parking_observation(300, args.rounds),
         "critique-profile": lambda: critique_profile(
             tasks[-1], args.root, args.updates, args.dataset_version
+        ),
+        "critique-compile": lambda: critique_compile(
+            tasks[-1], args.root, args.updates, args.rounds
         ),
         "budget": lambda: budget(tasks[-1], args.root, args.protocol, args.dataset_version),
         "dt-profile": lambda: dt_profile(tasks[-1], args.root, args.protocol, args.updates),

@@ -75,6 +75,7 @@ def test_build_and_show_a_recipe_file(tmp_path, capsys, minari_root):
         (["show", "lcgym/nope/general-v0"], "no dataset 'lcgym/nope/general-v0'"),
         (["build", "sweep", "--scale", "nan"], "scale must be a positive finite number"),
         (["build", "sweep", "--scale", "0"], "scale must be a positive finite number"),
+        (["build", "sweep", "--workers", "0"], "workers must be at least 1, got 0"),
         (["show", SWEEP_GENERAL, "--labels", "-1"], "--labels must be ≥ 0, got -1"),
         (["list", "--nosuch"], "unrecognized arguments: --nosuch"),
     ],

@@ -14,19 +14,26 @@
   refuses, naming the running one's pid; writes under one root take turns.
 * **Resumable.** Each finished recipe entry is cached under ``.lcgym-cache/``; a rerun of the
   same recipe picks up after the last finished entry. The cache is removed after the write.
+* **Parallel.** With ``workers > 1`` the episodes of an entry are collected ahead, in index
+  order, by that many processes (each with its own env); since an episode is a function of the
+  recipe and its index alone, the datasets are the serial build's, byte for byte.
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import json
+import multiprocessing
 import os
 import pickle
 import shutil
 import tempfile
 import warnings
+from collections import deque
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -120,10 +127,72 @@ def _atomic_pickle(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def collect(recipe: Recipe, cache_dir: Path | None = None, progress: bool = True) -> list[Episode]:
-    """Collect every episode of a recipe: D_E first, then the mixture, in recipe order."""
+def indexed_episode(recipe: Recipe, env: gym.Env, behaviour_id: int, index: int) -> Episode:
+    """Episode ``index`` of a build, of behaviour ``behaviour_id``: its env seed and behaviour
+    stream depend on the recipe and the index alone (not on the episodes before it)."""
+    rng = np.random.default_rng([recipe.seed, index, BEHAVIOUR_STREAM])
+    behaviour = recipe.behaviours[behaviour_id]
+    return collect_episode(env, behaviour, behaviour_id, episode_seed(recipe, index), rng)
+
+
+_WORKER: dict[str, Any] = {}
+"""A build worker's recipe and env (kept for all the episodes it collects)."""
+
+
+def _init_worker(recipe: Recipe) -> None:
+    _WORKER["recipe"] = recipe
+    _WORKER["env"] = gym.make(get_task(recipe.task).env_id)
+
+
+def _worker_episode(behaviour_id: int, index: int) -> Episode:
+    return indexed_episode(_WORKER["recipe"], _WORKER["env"], behaviour_id, index)
+
+
+def _episodes_from(
+    recipe: Recipe,
+    behaviour_id: int,
+    start: int,
+    env: gym.Env,
+    executor: ProcessPoolExecutor | None,
+    ahead: int,
+) -> Iterator[Episode]:
+    """Episodes ``start``, ``start + 1``, … of one entry, in index order; with an executor,
+    ``ahead`` of them are being collected in its processes at any time (those not consumed when
+    the entry's budget is met are discarded)."""
+    if executor is None:
+        yield from (indexed_episode(recipe, env, behaviour_id, i) for i in itertools.count(start))
+        return
+    indices = itertools.count(start)
+    pending: deque[Future] = deque()
+    try:
+        while True:
+            while len(pending) < ahead:
+                pending.append(executor.submit(_worker_episode, behaviour_id, next(indices)))
+            yield pending.popleft().result()
+    finally:
+        for future in pending:
+            future.cancel()
+
+
+def check_workers(workers: int) -> None:
+    if workers < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
+
+
+def collect(
+    recipe: Recipe, cache_dir: Path | None = None, progress: bool = True, workers: int = 1
+) -> list[Episode]:
+    """Collect every episode of a recipe: D_E first, then the mixture, in recipe order;
+    ``workers`` processes collect ahead (the same episodes as one)."""
+    check_workers(workers)
     task = get_task(recipe.task)
     env = gym.make(task.env_id)
+    executor = None
+    if workers > 1:  # spawned: no forked simulator or torch state
+        context = multiprocessing.get_context("spawn")
+        executor = ProcessPoolExecutor(
+            workers, mp_context=context, initializer=_init_worker, initargs=(recipe,)
+        )
     episodes: list[Episode] = []
     index = 0  # the next episode's index: its seed and behaviour stream
     try:
@@ -142,11 +211,9 @@ def collect(recipe: Recipe, cache_dir: Path | None = None, progress: bool = True
                 total=budget, desc=desc, unit=budget_kind[:-1], disable=None if progress else True
             ) as bar:
                 used = 0
+                stream = _episodes_from(recipe, behaviour_id, index, env, executor, 2 * workers)
                 while used < budget:
-                    rng = np.random.default_rng([recipe.seed, index, BEHAVIOUR_STREAM])
-                    episode = collect_episode(
-                        env, behaviour, behaviour_id, episode_seed(recipe, index), rng
-                    )
+                    episode = next(stream)
                     index += 1
                     if successes_only and not episode.success:
                         continue
@@ -154,11 +221,14 @@ def collect(recipe: Recipe, cache_dir: Path | None = None, progress: bool = True
                     count = 1 if budget_kind == "episodes" else episode.steps
                     bar.update(min(count, budget - used))
                     used += count
+                stream.close()
             if cached is not None:
                 _atomic_pickle(chunk, cached)
             episodes.extend(chunk)
     finally:
         env.close()
+        if executor is not None:
+            executor.shutdown(cancel_futures=True)
     return episodes
 
 
@@ -449,9 +519,11 @@ def build(
     overwrite: bool = False,
     progress: bool = True,
     tag: str | None = None,
+    workers: int = 1,
 ) -> tuple[dict[str, str], list[Episode]]:
-    """Collect a recipe (resuming from its cache) and write its two datasets (with ``tag``:
-    under the tagged ids of :func:`dataset_ids`)."""
+    """Collect a recipe (resuming from its cache; ``workers`` processes, :func:`collect`) and
+    write its two datasets (with ``tag``: under the tagged ids of :func:`dataset_ids`)."""
+    check_workers(workers)
     root = datasets_root(root)
     task = get_task(recipe.task)
     ids = list(dataset_ids(task, tag).values())
@@ -463,7 +535,7 @@ def build(
     with file_lock(root / LOCKS / f"build-{task.name}.lock", blocking=False, what=what):
         cache_dir = root / ".lcgym-cache" / f"{task.name}-{recipe_hash(recipe)}"
         cache_dir.mkdir(parents=True, exist_ok=True)
-        episodes = collect(recipe, cache_dir=cache_dir, progress=progress)
+        episodes = collect(recipe, cache_dir=cache_dir, progress=progress, workers=workers)
         written = write_datasets(recipe, episodes, root=root, overwrite=overwrite, tag=tag)
         shutil.rmtree(cache_dir, ignore_errors=True)
     return written, episodes

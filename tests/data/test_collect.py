@@ -305,3 +305,25 @@ def test_a_successes_only_d_e_drops_failed_expert_episodes_and_resumes_the_seeds
     assert "only the expert's successful episodes: 2 of 4 attempts (50.0% success)" in card
     assert "expert_successes_only" not in json.dumps(tiny().to_dict())
     assert recipe.to_dict()["expert_successes_only"] is True
+
+
+@pytest.mark.parametrize("task", ["boxclose", "maze"])
+def test_workers_collect_the_serial_build_episode_for_episode(task):
+    from dataclasses import replace
+
+    recipe = replace(tiny(task), expert_successes_only=True)
+    serial = collect_module.collect(recipe, progress=False)
+    parallel = collect_module.collect(recipe, progress=False, workers=2)
+    assert [(e.seed, e.behaviour) for e in parallel] == [(e.seed, e.behaviour) for e in serial]
+    for a, b in zip(serial, parallel, strict=True):
+        for name in ("observations", "actions", "rewards", "terminations", "truncations"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert a.infos.keys() == b.infos.keys()
+        for key, value in a.infos.items():
+            np.testing.assert_array_equal(value, b.infos[key])
+
+
+def test_build_refuses_fewer_than_one_worker(minari_root):
+    with pytest.raises(ValueError, match="workers must be at least 1, got 0"):
+        build(tiny(), progress=False, workers=0)
+    assert not (minari_root / ".lcgym-cache").exists()
