@@ -72,12 +72,14 @@ def critic_below_gate(record: dict) -> bool:
 
 def critic_cells(records: Iterable[dict], keys: Iterable[str]) -> str:
     """The first record's critic report (its held-out scores and its gate's) as Markdown cells
-    of ``keys``, three decimals, ``–`` where a score (or the report, or a record) is missing;
-    the runs of one cell share one critic."""
+    of ``keys``, three decimals, ``–`` where a score (or the report, or a record) is missing
+    or not a number (a critic without <A> has no <A> accuracy); the runs of one cell share one
+    critic."""
     first = next(iter(records), {})
     report = (first.get("critic") or {}).get("report") or {}
     scores = {**report.get("held_out", {}), **report.get("gate", {})}
-    return " | ".join(f"{scores[k]:.3f}" if k in scores else "–" for k in keys)
+    known = {k: v for k, v in scores.items() if isinstance(v, float | int) and np.isfinite(v)}
+    return " | ".join(f"{known[k]:.3f}" if k in known else "–" for k in keys)
 
 
 def success_cell(records: Iterable[dict]) -> str:

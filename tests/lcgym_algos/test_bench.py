@@ -415,6 +415,17 @@ def test_cells_whose_critic_misses_the_gate_get_a_dagger():
     assert "\\dagger" in render(summarise(records), "tex")
 
 
+def test_critic_cells_show_a_dash_for_a_score_a_critic_does_not_have():
+    from lcgym_algos.bench.report import critic_cells
+
+    held_out = {"a_balanced_accuracy": float("nan"), "cosine": 0.25}  # an <M>-only captioner
+    records = [{"critic": {"report": {"held_out": held_out}}}]
+    assert critic_cells(records, ("a_balanced_accuracy", "cosine", "t_accuracy")) == (
+        "– | 0.250 | –"
+    )
+    assert critic_cells([{"critic": None}], ("cosine",)) == "–"
+
+
 def test_table_kinds_follow_the_registry_tables():
     from lcgym_algos.bench import summarise
     from lcgym_algos.bench.report import select_kind

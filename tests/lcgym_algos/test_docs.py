@@ -76,31 +76,36 @@ def test_reading_tables_says_which_std_the_tables_print():
     assert "**sample** std of the differences (`ddof=1`)" in page
 
 
-STUDY_PAGES = {
-    "label_quality.md": ["studies/label_rule_study.py", "--out", "docs/results/label_quality",
-                         "--algos", "lc-bc-reward,lc-bc-classifier,lc-bc"],
-    "ablations.md": ["studies/ablation_study.py", "--out", "docs/results/ablations",
-                     "--algos", "lc-bc-classifier", "--variants",
-                     "shuffled,expert-only,parts-T,parts-A,parts-M,parts-TA,parts-TM,parts-AM"],
-    "mixed_quality.md": ["-m", "lcgym.cli", "bench", "table", "--protocol", "cpu-v2",
-                         "--kind", "mixed", "--out", "docs/results/mixed"],
-    "lambda_mixed.md": ["studies/lambda_grid.py", "--table-only", "--protocol", "cpu-v2",
-                        "--tasks", "boxclose", "--algos", "lc-bc-classifier,lc-bc-reward,lc-bc",
-                        "--weights", "0.0001,0.001,0.01,0.1,1", "--pseudo-expert", "10",
-                        "--out", "docs/results/lambda_mixed",
-                        "--bench", "docs/results/lambda_mixed/base"],
-}  # fmt: skip
+STUDY_PAGES = [
+    ("label_quality.md", ["studies/label_rule_study.py", "--out", "docs/results/label_quality",
+                          "--algos", "lc-bc-reward,lc-bc-classifier,lc-bc"]),
+    ("ablations.md", ["studies/ablation_study.py", "--out", "docs/results/ablations",
+                      "--algos", "lc-bc-classifier", "--variants",
+                      "shuffled,expert-only,parts-T,parts-A,parts-M,parts-TA,parts-TM,parts-AM"]),
+    ("ablations.md", ["studies/ablation_study.py", "--out", "docs/results/ablations",
+                      "--algos", "lc-bc", "--variants", "shuffled,expert-only,parts-M"]),
+    ("mixed_quality.md", ["-m", "lcgym.cli", "bench", "table", "--protocol", "cpu-v2",
+                          "--kind", "mixed", "--out", "docs/results/mixed"]),
+    ("lambda_mixed.md", ["studies/lambda_grid.py", "--table-only", "--protocol", "cpu-v2",
+                         "--tasks", "boxclose", "--algos", "lc-bc-classifier,lc-bc-reward,lc-bc",
+                         "--weights", "0.0001,0.001,0.01,0.1,1", "--pseudo-expert", "10",
+                         "--out", "docs/results/lambda_mixed",
+                         "--bench", "docs/results/lambda_mixed/base"]),
+]  # fmt: skip
+"""(page, study command): the page shows what the command prints."""
 
 
-@pytest.mark.parametrize("page", sorted(STUDY_PAGES))
-def test_a_study_page_shows_what_its_command_prints_from_the_records(page):
+@pytest.mark.parametrize(
+    ("page", "args"), STUDY_PAGES, ids=[f"{page}-{args[-1]}" for page, args in STUDY_PAGES]
+)
+def test_a_study_page_shows_what_its_command_prints_from_the_records(page, args):
     """The result pages quote their study's tables; a new or changed record fails here until
     the page is regenerated."""
     import subprocess
     import sys
 
     root = DOC.parents[1]
-    command = [sys.executable, *STUDY_PAGES[page]]
+    command = [sys.executable, *args]
     printed = subprocess.run(command, cwd=root, capture_output=True, text=True, check=True).stdout
     text = (root / "docs" / "results" / page).read_text()
     assert printed.count("\n") > 8 and printed in text
