@@ -281,9 +281,9 @@ def _profile_groups(fn) -> dict[str, float]:
     return totals
 
 
-def critique_profile(task: str, root: str, updates: int, version: int | None) -> list[str]:
-    """torch.profiler breakdown of LC-BC updates (batch 128, tiny captioner of the CPU
-    protocol), old path vs new, in ms per update (self CPU time; wall time per update too)."""
+def _small_lc_bc(task: str, root: str, version: int | None = None):
+    """(LC-BC at batch 128 with a barely trained tiny captioner, its D_E cut to 512 rows): what
+    the profiles time (speed does not depend on the captioner's weights)."""
     expert = task_data(task, "expert", root, version)
     expert = expert.subset(torch.arange(len(expert)) < 512)
     general = task_data(task, "general", root, version)
@@ -291,6 +291,13 @@ def critique_profile(task: str, root: str, updates: int, version: int | None) ->
     critic = {"critic.projector_steps": 2, "critic.steps": 2}
     learner = make_learner("lc-bc", task=task, device="cpu", batch_size=128, grad_accum=1, **critic)
     learner.fit(expert, general, steps=1, progress=False)
+    return learner, expert
+
+
+def critique_profile(task: str, root: str, updates: int, version: int | None) -> list[str]:
+    """torch.profiler breakdown of LC-BC updates (batch 128, tiny captioner of the CPU
+    protocol), old path vs new, in ms per update (self CPU time; wall time per update too)."""
+    learner, expert = _small_lc_bc(task, root, version)
     lengths = learner.critique.targets["mask"].sum(dim=1).float()
     optimizer = learner.optimizers()["policy"]
     paths = {"old": CRITIQUE_PATHS["old: full pass, one hinge"]}
@@ -327,13 +334,7 @@ def critique_compile(task: str, root: str, updates: int, rounds: int) -> list[st
     eager vs ``torch.compile``d suffix (dynamic shapes: the label groups' widths vary),
     interleaved rounds of the same batches, CPU time; the first compiled call's compile time
     and the largest differences in loss and action gradient."""
-    expert = task_data(task, "expert", root)
-    expert = expert.subset(torch.arange(len(expert)) < 512)
-    general = task_data(task, "general", root)
-    general = general.subset(torch.arange(len(general)) < 2048)
-    critic = {"critic.projector_steps": 2, "critic.steps": 2}
-    learner = make_learner("lc-bc", task=task, device="cpu", batch_size=128, grad_accum=1, **critic)
-    learner.fit(expert, general, steps=1, progress=False)
+    learner, expert = _small_lc_bc(task, root)
     path = CRITIQUE_PATHS["new: one hinge"]
     stream = expert_batches(learner, expert)
     batches = [next(stream) for _ in range(updates)]

@@ -174,7 +174,8 @@ def _episodes_from(
             future.cancel()
 
 
-def check_workers(workers: int) -> None:
+def _check_workers(workers: int) -> None:
+    """Refuse a worker count below one (before a build takes its lock or makes its cache)."""
     if workers < 1:
         raise ValueError(f"workers must be at least 1, got {workers}")
 
@@ -184,7 +185,7 @@ def collect(
 ) -> list[Episode]:
     """Collect every episode of a recipe: D_E first, then the mixture, in recipe order;
     ``workers`` processes collect ahead (the same episodes as one)."""
-    check_workers(workers)
+    _check_workers(workers)
     task = get_task(recipe.task)
     env = gym.make(task.env_id)
     executor = None
@@ -523,7 +524,7 @@ def build(
 ) -> tuple[dict[str, str], list[Episode]]:
     """Collect a recipe (resuming from its cache; ``workers`` processes, :func:`collect`) and
     write its two datasets (with ``tag``: under the tagged ids of :func:`dataset_ids`)."""
-    check_workers(workers)
+    _check_workers(workers)
     root = datasets_root(root)
     task = get_task(recipe.task)
     ids = list(dataset_ids(task, tag).values())
