@@ -241,6 +241,7 @@ def _cmd_build(args: argparse.Namespace) -> int:
         seconds=time.perf_counter() - started,
         quality=quality,
         card_path=args.card,
+        workers=args.workers,
     )
     if args.card:
         Path(args.card).parent.mkdir(parents=True, exist_ok=True)

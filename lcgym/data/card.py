@@ -87,6 +87,10 @@ def _successes_only(recipe: Recipe, expert: list[Episode]) -> list[str]:
     ]
 
 
+def _processes(workers: int) -> str:
+    return "one process" if workers == 1 else f"{workers} collecting processes"
+
+
 def render_card(
     recipe: Recipe,
     episodes: list[Episode],
@@ -94,9 +98,11 @@ def render_card(
     seconds: float | None = None,
     quality: LabelQuality | None = None,
     card_path: str | None = None,
+    workers: int = 1,
 ) -> str:
     """Markdown card of one build (D_E = expert episodes, D_G = all episodes); ``seconds``:
-    the build's wall time, stated with the machine's core count; ``quality``: the task's
+    the build's wall time, stated with its collecting processes (``workers``) and the
+    machine's core count; ``quality``: the task's
     label-quality table (held-out rollouts), its refresh command naming ``card_path``."""
     task = get_task(recipe.task)
     expert = [e for e in episodes if e.is_expert]
@@ -109,7 +115,8 @@ def render_card(
         *(
             [
                 "",
-                f"Built in {seconds / 60:.1f} min (one process, {os.cpu_count()}-core machine).",
+                f"Built in {seconds / 60:.1f} min ({_processes(workers)}, "
+                f"{os.cpu_count()}-core machine).",
             ]
             if seconds is not None
             else []

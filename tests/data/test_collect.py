@@ -184,6 +184,8 @@ def test_card_reports_sizes_mixture_and_label_stats(minari_root):
     assert "<T> stage `fetch`" in card and "good <A>" in card
     assert "Built in" not in card
     assert "Built in 1.5 min (one process, " in render_card(recipe, episodes, "x", seconds=90)
+    with_workers = render_card(recipe, episodes, "x", seconds=90, workers=2)
+    assert "Built in 1.5 min (2 collecting processes, " in with_workers
     assert json.loads(json.dumps(recipe.to_dict())) == recipe.to_dict()
 
 
