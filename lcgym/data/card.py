@@ -102,8 +102,8 @@ def render_card(
 ) -> str:
     """Markdown card of one build (D_E = expert episodes, D_G = all episodes); ``seconds``:
     the build's wall time, stated with its collecting processes (``workers``) and the
-    machine's core count; ``quality``: the task's
-    label-quality table (held-out rollouts), its refresh command naming ``card_path``."""
+    machine's core count; ``quality``: the task's label-quality table (held-out rollouts), its
+    refresh command naming ``card_path``."""
     task = get_task(recipe.task)
     expert = [e for e in episodes if e.is_expert]
     stats = {"D_E": LabelStats.of(task, expert), "D_G": LabelStats.of(task, episodes)}
