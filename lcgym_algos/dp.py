@@ -17,6 +17,7 @@ import itertools
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from lcgym_algos.base import GradientLearner
@@ -109,10 +110,58 @@ class SinusoidalEmbedding(nn.Module):
         return torch.cat([angles.sin(), angles.cos()], dim=-1)
 
 
+def _check_plain(conv: nn.Conv1d | nn.ConvTranspose1d) -> None:
+    if conv.groups != 1 or conv.dilation != (1,) or conv.padding_mode != "zeros":
+        raise ValueError("only ungrouped, undilated, zero-padded convolutions")
+    if isinstance(conv, nn.ConvTranspose1d) and conv.output_padding != (0,):
+        raise ValueError("only transposed convolutions without output padding")
+
+
+class UnfoldConv1d(nn.Conv1d):
+    """``nn.Conv1d`` computed as one matrix product over unfolded windows (im2col).
+
+    Same parameters, initialisation and state dict as ``nn.Conv1d``; the sums are ordered
+    differently (outputs agree to ~1e-7). Why: the UNet's sequences are 1-4 steps long, where
+    oneDNN's per-call cost dominates; one ``F.linear`` per convolution makes DP's update ~1.4x
+    and its action ~1.6x faster on a CPU core (docs/results/perf.md, "DP's UNet").
+    Shapes: (B, C_in, L) → (B, C_out, L_out).
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        _check_plain(self)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        (kernel,), (stride,), (pad,) = self.kernel_size, self.stride, self.padding
+        x = F.pad(x, (pad, pad)) if pad else x
+        windows = x.unfold(2, kernel, stride).transpose(1, 2).flatten(2)  # (B, L_out, C_in·k)
+        return F.linear(windows, self.weight.flatten(1), self.bias).transpose(1, 2)
+
+
+class FoldConvTranspose1d(nn.ConvTranspose1d):
+    """``nn.ConvTranspose1d`` as one matrix product and an overlap-add (``F.fold``, col2im);
+    same parameters and state dict, see :class:`UnfoldConv1d`. (B, C_in, L) → (B, C_out, L_out).
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        _check_plain(self)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        (kernel,), (stride,), (pad,) = self.kernel_size, self.stride, self.padding
+        length = (x.shape[2] - 1) * stride + kernel
+        columns = F.linear(x.transpose(1, 2), self.weight.flatten(1).t())  # (B, L, C_out·k)
+        full = F.fold(columns.transpose(1, 2), (1, length), (1, kernel), stride=(1, stride))
+        out = full[:, :, 0, pad : length - pad]
+        return out + self.bias[None, :, None] if self.bias is not None else out
+
+
 class ConvBlock(nn.Sequential):
     def __init__(self, cin: int, cout: int, kernel: int, groups: int) -> None:
         super().__init__(
-            nn.Conv1d(cin, cout, kernel, padding=kernel // 2), nn.GroupNorm(groups, cout), nn.Mish()
+            UnfoldConv1d(cin, cout, kernel, padding=kernel // 2),
+            nn.GroupNorm(groups, cout),
+            nn.Mish(),
         )
 
 
@@ -124,7 +173,7 @@ class ResidualBlock(nn.Module):
         self.first = ConvBlock(cin, cout, kernel, groups)
         self.second = ConvBlock(cout, cout, kernel, groups)
         self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * cout))
-        self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
+        self.skip = UnfoldConv1d(cin, cout, 1) if cin != cout else nn.Identity()
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         scale, bias = self.film(cond)[:, :, None].chunk(2, dim=1)
@@ -161,7 +210,7 @@ class ConditionalUnet1D(nn.Module):
                     [
                         ResidualBlock(cin, cout, cond, kernel, groups),
                         ResidualBlock(cout, cout, cond, kernel, groups),
-                        nn.Conv1d(cout, cout, 3, 2, 1) if not last else nn.Identity(),
+                        UnfoldConv1d(cout, cout, 3, 2, 1) if not last else nn.Identity(),
                     ]
                 )
             )
@@ -175,12 +224,12 @@ class ConditionalUnet1D(nn.Module):
                     [
                         ResidualBlock(2 * cout, cin, cond, kernel, groups),
                         ResidualBlock(cin, cin, cond, kernel, groups),
-                        nn.ConvTranspose1d(cin, cin, 4, 2, 1),
+                        FoldConvTranspose1d(cin, cin, 4, 2, 1),
                     ]
                 )
             )
         self.head = nn.Sequential(
-            ConvBlock(dims[0], dims[0], kernel, groups), nn.Conv1d(dims[0], act_dim, 1)
+            ConvBlock(dims[0], dims[0], kernel, groups), UnfoldConv1d(dims[0], act_dim, 1)
         )
 
     def forward(self, x: torch.Tensor, k: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:

@@ -12,6 +12,10 @@ Parts:
              ∂L_LC/∂â against the old path's on one batch (tiny; smollm2-135m with --smollm2)
 * loop:      BC ``fit`` steps/s ÷ a minimal hand-written torch loop (same MLP, batches); goal ≥ 0.9
 * dp:        DP action latency, DDPM (100 steps) vs DDIM (10 steps), with each one's success
+* dp-unet:   a UNet learner of --protocol (``--learner``, default dp) with the UNet's
+             convolutions as im2col matrix products (lcgym_algos.dp.UnfoldConv1d) vs torch's
+             (oneDNN), from one state, side by side: CPU s per update, ms per planned action
+             at the evaluation's 10 envs, evaluation s per 10 episodes, max |Δloss|
 * parking-obs: Parking base env with lcgym's numpy observation ÷ highway-env's pandas path
 * critique-profile: torch.profiler breakdown of an LC-BC update (batch 128), old path vs new
 * budget:    per-run cost (critic, policy updates, evaluations) of every learner of --protocol
@@ -598,6 +602,103 @@ def dp(task: str, root: str, steps: int, episodes: int) -> list[str]:
     return rows
 
 
+def _torch_convolutions(model: torch.nn.Module) -> None:
+    """Turn ``model``'s im2col convolutions back into torch's (the same parameters: the
+    subclasses add no state), i.e. the UNet before 2026-12-25."""
+    from lcgym_algos.dp import FoldConvTranspose1d, UnfoldConv1d
+
+    for module in model.modules():
+        if isinstance(module, UnfoldConv1d | FoldConvTranspose1d):
+            module.__class__ = module.__class__.__bases__[0]
+
+
+def dp_unet(
+    task: str,
+    root: str,
+    protocol: str,
+    learner_name: str,
+    updates: int,
+    rounds: int,
+    episodes: int,
+    dims: tuple[int, ...] | None,
+) -> list[str]:
+    """Ours (im2col) vs torch's convolutions in ``learner_name``'s UNet under ``protocol``
+    (``dims`` replacing its channels): two learners fitted one step from the same seed, the
+    second's convolutions turned back (:func:`_torch_convolutions`), then the same updates on
+    both (the loss difference) and interleaved timed rounds of updates, planned actions and
+    ``episodes`` evaluation episodes (0: none), CPU time."""
+    from lcgym_algos.bench.runner import load_protocol
+    from lcgym_algos.loop import Batches
+
+    expert, general = task_data(task, "expert", root), task_data(task, "general", root)
+    overrides = {**load_protocol(protocol).overrides(learner_name), "log_every": 10**9}
+    if dims:
+        overrides["dims"] = dims
+    learners = {}
+    for name in ("torch", "im2col"):
+        learner = make_learner(learner_name, task=task, device="cpu", **overrides)
+        learner.fit(expert, general, steps=1, progress=False)
+        if name == "torch":
+            for module in learner.modules().values():
+                _torch_convolutions(module)
+        batches = Batches(learner, {"expert": expert, "general": general, "dataset": general})
+        learners[name] = (learner, batches)
+    losses = {
+        name: [learner.train_step(batches)["loss"] for _ in range(updates)]
+        for name, (learner, batches) in learners.items()
+    }
+    d_loss = max(abs(a - b) for a, b in zip(losses["torch"], losses["im2col"], strict=True))
+    obs = expert.obs[:10].numpy()
+
+    def cpu(fn, *args) -> float:
+        return timed_both(fn, *args)[1]
+
+    def train(learner, batches) -> None:
+        for _ in range(updates):
+            learner.train_step(batches)
+
+    def act(learner) -> None:
+        for _ in range(10):
+            learner.predict(obs)
+
+    timings = {name: {"update": 0.0, "action": 0.0, "evaluation": 0.0} for name in learners}
+    success = {name: [] for name in learners}
+    for _ in range(rounds):
+        for name, (learner, batches) in learners.items():
+            timings[name]["update"] += cpu(train, learner, batches) / updates
+            timings[name]["action"] += cpu(act, learner) / 10
+            if episodes:
+                start = time.process_time()
+                success[name].append(success_rate(evaluate(learner, episodes=episodes)))
+                timings[name]["evaluation"] += time.process_time() - start
+    config = learners["im2col"][0].config
+    rows = [
+        f"{learner_name} on {task} ({protocol}: UNet {tuple(config.dims)}, batch "
+        f"{config.batch_size}); {updates} updates, 10 planned actions (10 observations each) "
+        f"and {episodes} evaluation episodes per round, {rounds} rounds; max |Δloss| over the "
+        f"first {updates} updates from one state: {d_loss:.1e}",
+        "",
+        f"| convolutions | s / update | ms / action (10 envs) | eval. s / {episodes} episodes "
+        "| success |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    ratio = {k: timings["torch"][k] / timings["im2col"][k] for k in ("update", "action")}
+    if episodes:
+        ratio["evaluation"] = timings["torch"]["evaluation"] / timings["im2col"]["evaluation"]
+    for name, t in timings.items():
+        t = {k: v / rounds for k, v in t.items()}
+        evaluation = "– | –"
+        if episodes:
+            evaluation = f"{t['evaluation']:.1f} | {100 * float(np.mean(success[name])):.0f}%"
+        rows.append(f"| {name} | {t['update']:.4f} | {1000 * t['action']:.1f} | {evaluation} |")
+    rows.append(
+        f"| torch ÷ im2col | {ratio['update']:.2f} | {ratio['action']:.2f} | "
+        + (f"{ratio['evaluation']:.2f}" if episodes else "–")
+        + " | |"
+    )
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -614,10 +715,29 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=20, help="LC-BC updates per round")
     parser.add_argument("--protocol", default="cpu", help="protocol whose runs budget times")
     parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--learner", default="dp", help="UNet learner of the dp-unet part")
+    parser.add_argument(
+        "--dims", help="dp-unet: UNet channels instead of the protocol's, e.g. 256,512,1024"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     tasks = args.tasks.split(",")
     parts = args.parts.split(",")
+    dims = None
+    if args.dims:
+        try:
+            dims = tuple(int(d) for d in args.dims.split(","))
+        except ValueError:
+            parser.error(f"--dims {args.dims!r}: a comma list of channel counts, e.g. 32,64,128")
+    if "dp-unet" in parts:
+        from lcgym_algos.registry import UnknownLearnerError, learner_spec
+
+        try:
+            config = learner_spec(args.learner).make_config()
+        except UnknownLearnerError as error:
+            parser.error(f"--learner: {error}")
+        if not hasattr(config, "dims"):
+            parser.error(f"--learner {args.learner!r}: the dp-unet part needs a UNet learner")
     sections = {
         "labelling": lambda: labelling(tasks, 300, args.rounds),
         "relabel": lambda: relabelling(tasks, args.root, 300),
@@ -635,6 +755,16 @@ def main() -> None:
         ),
         "budget": lambda: budget(tasks[-1], args.root, args.protocol, args.dataset_version),
         "dt-profile": lambda: dt_profile(tasks[-1], args.root, args.protocol, args.updates),
+        "dp-unet": lambda: dp_unet(
+            tasks[-1],
+            args.root,
+            args.protocol,
+            args.learner,
+            args.updates,
+            args.rounds,
+            args.episodes,
+            dims,
+        ),
     }
     if unknown := sorted(set(parts) - set(sections)):
         parser.error(f"--parts: unknown {', '.join(unknown)} (known: {', '.join(sections)})")
