@@ -47,6 +47,7 @@ COMPONENTS = ("T", "A", "M", "TA", "TM", "AM")
 VARIANTS: dict[str, dict[str, Any]] = {
     "shuffled": {"critic.shuffle_labels": True},
     "expert-only": {"critic.train_on": "expert"},
+    "expert-only-equal": {"critic.train_on": "expert"},  # + the full critic's updates
     **{f"parts-{c}": {"critic.components": c} for c in COMPONENTS},
     "projector-only": {"critic.finetune": "projector"},
     "off-the-shelf": {"critic.finetune": "none"},
@@ -54,12 +55,41 @@ VARIANTS: dict[str, dict[str, Any]] = {
 """Variant name → critic overrides (each the paper's control or ablation; docs/algorithms.md,
 "The paper's ablations as critic fields")."""
 
+EQUAL_UPDATES = ("expert-only-equal",)
+"""Variants that also train for the full critic's planned updates (``critic.steps``), so that
+they differ from it in their data alone: by its epochs an expert-only critic trains on ~1% of
+D_G's rows for ~1% of the full critic's updates."""
+
 
 def records(folder: Path, protocol: str, algo: str, fraction: float) -> dict[int, dict]:
     """seed → record of one learner under ``folder`` at the D_E share ``fraction``."""
     base = folder / "records" / load_protocol(protocol).name / TASK / algo / f"expert{fraction:g}"
     runs = [json.loads(p.read_text()) for p in sorted(base.glob("seed*.json"))]
     return {r["seed"]: r for r in runs}
+
+
+def full_updates(full: dict[int, dict], algo: str) -> int:
+    """The planned updates of the full critic behind ``full`` (its records' critic report;
+    every seed reuses one cached critic)."""
+    if not full:
+        raise ValueError(f"--base has no full-critic records of {algo} to match the updates of")
+    planned = {r["critic"]["report"]["training"]["planned_steps"] for r in full.values()}
+    if len(planned) != 1:
+        raise ValueError(
+            f"--base: {algo}'s full-critic records give {len(planned)} planned critic updates "
+            f"({sorted(planned)}); an equal-updates variant needs exactly one"
+        )
+    return planned.pop()
+
+
+def overrides(args: argparse.Namespace, algo: str, name: str) -> dict[str, Any]:
+    """The config overrides of ``algo``'s ``name`` runs: its λ and the variant's critic fields,
+    for :data:`EQUAL_UPDATES` also ``critic.steps`` of the full critic (from ``--base``)."""
+    fields = {"lc_weight": WEIGHTS[algo], **VARIANTS[name]}
+    if name in EQUAL_UPDATES:
+        full = records(args.base, args.protocol, algo, args.expert_fraction)
+        fields["critic.steps"] = full_updates(full, algo)
+    return fields
 
 
 def run(args: argparse.Namespace, algos: list[str], variants: list[str]) -> None:
@@ -70,8 +100,8 @@ def run(args: argparse.Namespace, algos: list[str], variants: list[str]) -> None
         for name in variants:
             jobs += make_jobs(
                 [TASK], [algo], range(args.seeds), args.protocol, str(args.out / name),
-                args.root, {"lc_weight": WEIGHTS[algo], **VARIANTS[name]},
-                critics=args.critics, expert_fractions=[args.expert_fraction],
+                args.root, overrides(args, algo, name), critics=args.critics,
+                expert_fractions=[args.expert_fraction],
             )  # fmt: skip
     print(f"{len(jobs)} runs to do", flush=True)
     run_critics_first(jobs, args.workers)
