@@ -15,6 +15,7 @@ import copy
 import dataclasses
 import itertools
 import math
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -111,6 +112,8 @@ class SinusoidalEmbedding(nn.Module):
 
 
 def _check_plain(conv: nn.Conv1d | nn.ConvTranspose1d) -> None:
+    if isinstance(conv.padding, str):
+        raise ValueError(f"padding={conv.padding!r}: give the padding as a number")
     if conv.groups != 1 or conv.dilation != (1,) or conv.padding_mode != "zeros":
         raise ValueError("only ungrouped, undilated, zero-padded convolutions")
     if isinstance(conv, nn.ConvTranspose1d) and conv.output_padding != (0,):
@@ -122,12 +125,13 @@ class UnfoldConv1d(nn.Conv1d):
 
     Same parameters, initialisation and state dict as ``nn.Conv1d``; the sums are ordered
     differently (outputs agree to ~1e-7). Why: the UNet's sequences are 1-4 steps long, where
-    oneDNN's per-call cost dominates; one ``F.linear`` per convolution makes DP's update ~1.4x
-    and its action ~1.6x faster on a CPU core (docs/results/perf.md, "DP's UNet").
-    Shapes: (B, C_in, L) → (B, C_out, L_out).
+    oneDNN's per-call cost dominates; one ``F.linear`` per convolution makes a cpu-v2 DP update
+    and planned action ~1.4x faster on a CPU core, 2.7x / 1.8x at the paper's channels
+    (docs/results/perf.md, "DP's UNet").
+    Shapes: batched only, (B, C_in, L) → (B, C_out, L_out).
     """
 
-    def __init__(self, *args, **kwargs) -> None:
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         _check_plain(self)
 
@@ -143,7 +147,7 @@ class FoldConvTranspose1d(nn.ConvTranspose1d):
     same parameters and state dict, see :class:`UnfoldConv1d`. (B, C_in, L) → (B, C_out, L_out).
     """
 
-    def __init__(self, *args, **kwargs) -> None:
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         _check_plain(self)
 

@@ -68,13 +68,27 @@ def records(folder: Path, protocol: str, algo: str, fraction: float) -> dict[int
     return {r["seed"]: r for r in runs}
 
 
+def _training(record: dict) -> dict:
+    """The training summary of a record's critic (planned and stopped-at updates), or {}."""
+    return ((record.get("critic") or {}).get("report") or {}).get("training") or {}
+
+
+def updates_cell(runs: dict[int, dict]) -> str:
+    """The updates the runs' critics trained (``stopped_at``): one number where they share
+    it, ``min–max`` over per-seed critics, ``–`` where no record says."""
+    stopped = sorted({_training(r)["stopped_at"] for r in runs.values() if _training(r)})
+    if not stopped:
+        return "–"
+    return f"{stopped[0]:,}" if len(stopped) == 1 else f"{stopped[0]:,}–{stopped[-1]:,}"
+
+
 def full_updates(full: dict[int, dict], algo: str) -> int:
     """The planned updates of the full critic behind ``full`` (its records' critic report;
     every seed reuses one cached critic)."""
     if not full:
         raise ValueError(f"--base has no full-critic records of {algo} to match the updates of")
-    planned = {r["critic"]["report"]["training"]["planned_steps"] for r in full.values()}
-    if len(planned) != 1:
+    planned = {_training(r).get("planned_steps") for r in full.values()}
+    if len(planned) != 1 or None in planned:
         raise ValueError(
             f"--base: {algo}'s full-critic records give {len(planned)} planned critic updates "
             f"({sorted(planned)}); an equal-updates variant needs exactly one"
@@ -109,7 +123,10 @@ def run(args: argparse.Namespace, algos: list[str], variants: list[str]) -> None
 
 def _row(algo: str, name: str, runs: dict[int, dict]) -> str:
     cells = critic_cells(runs.values(), ("a_balanced_accuracy", "cosine"))
-    return f"| {algo} | {name} | {len(runs)} | {success_cell(runs.values())} | {cells} |"
+    return (
+        f"| {algo} | {name} | {len(runs)} | {success_cell(runs.values())} | {cells} "
+        f"| {updates_cell(runs)} |"
+    )
 
 
 def _paired(a: dict[int, dict], b: dict[int, dict], method: str, baseline: str) -> list[Paired]:
@@ -125,8 +142,8 @@ def table(args: argparse.Namespace, algos: list[str], variants: list[str]) -> st
         f"BoxClose at {100 * args.expert_fraction:g}% of D_E, protocol {args.protocol}; "
         f"BC {success_cell(bc.values())} (n={len(bc)}).",
         "",
-        "| learner | critic | n | success (%) | <A> bal. acc. | cos @0.1 |",
-        "|---|---|---:|---:|---:|---:|",
+        "| learner | critic | n | success (%) | <A> bal. acc. | cos @0.1 | critic updates |",
+        "|---|---|---:|---:|---:|---:|---:|",
     ]
     rows: list[Paired] = []
     for algo in algos:

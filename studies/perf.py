@@ -602,14 +602,17 @@ def dp(task: str, root: str, steps: int, episodes: int) -> list[str]:
     return rows
 
 
-def _torch_convolutions(model: torch.nn.Module) -> None:
+def _torch_convolutions(model: torch.nn.Module) -> int:
     """Turn ``model``'s im2col convolutions back into torch's (the same parameters: the
-    subclasses add no state), i.e. the UNet before 2026-12-25."""
+    subclasses add no state), i.e. the UNet before 2026-12-25; how many it turned."""
     from lcgym_algos.dp import FoldConvTranspose1d, UnfoldConv1d
 
+    turned = 0
     for module in model.modules():
         if isinstance(module, UnfoldConv1d | FoldConvTranspose1d):
             module.__class__ = module.__class__.__bases__[0]
+            turned += 1
+    return turned
 
 
 def dp_unet(
@@ -624,9 +627,10 @@ def dp_unet(
 ) -> list[str]:
     """Ours (im2col) vs torch's convolutions in ``learner_name``'s UNet under ``protocol``
     (``dims`` replacing its channels): two learners fitted one step from the same seed, the
-    second's convolutions turned back (:func:`_torch_convolutions`), then the same updates on
-    both (the loss difference) and interleaved timed rounds of updates, planned actions and
-    ``episodes`` evaluation episodes (0: none), CPU time."""
+    second's convolutions turned back (:func:`_torch_convolutions`), both at the protocol's
+    full lr (not the first warm-up update's), then the same updates on both (the loss
+    difference) and timed rounds of updates, planned actions and ``episodes`` evaluation
+    episodes (0: none), CPU time, the two learners' order alternating per round."""
     from lcgym_algos.bench.runner import load_protocol
     from lcgym_algos.loop import Batches
 
@@ -638,9 +642,13 @@ def dp_unet(
     for name in ("torch", "im2col"):
         learner = make_learner(learner_name, task=task, device="cpu", **overrides)
         learner.fit(expert, general, steps=1, progress=False)
+        for optimizer in learner.optimizers().values():
+            for group in optimizer.param_groups:
+                group["lr"] = learner.config.lr
         if name == "torch":
-            for module in learner.modules().values():
-                _torch_convolutions(module)
+            turned = sum(_torch_convolutions(m) for m in learner.modules().values())
+            if not turned:
+                raise ValueError(f"{learner_name} on {task} has no UNet convolutions to compare")
         batches = Batches(learner, {"expert": expert, "general": general, "dataset": general})
         learners[name] = (learner, batches)
     losses = {
@@ -663,8 +671,11 @@ def dp_unet(
 
     timings = {name: {"update": 0.0, "action": 0.0, "evaluation": 0.0} for name in learners}
     success = {name: [] for name in learners}
-    for _ in range(rounds):
-        for name, (learner, batches) in learners.items():
+    for learner, _ in learners.values():
+        learner.predict(obs)  # warm-up
+    for round_ in range(rounds):
+        order = list(learners.items())[:: 1 if round_ % 2 else -1]
+        for name, (learner, batches) in order:
             timings[name]["update"] += cpu(train, learner, batches) / updates
             timings[name]["action"] += cpu(act, learner) / 10
             if episodes:
@@ -676,7 +687,7 @@ def dp_unet(
         f"{learner_name} on {task} ({protocol}: UNet {tuple(config.dims)}, batch "
         f"{config.batch_size}); {updates} updates, 10 planned actions (10 observations each) "
         f"and {episodes} evaluation episodes per round, {rounds} rounds; max |Δloss| over the "
-        f"first {updates} updates from one state: {d_loss:.1e}",
+        f"first {updates} updates from one state at lr {config.lr:g}: {d_loss:.1e}",
         "",
         f"| convolutions | s / update | ms / action (10 envs) | eval. s / {episodes} episodes "
         "| success |",
@@ -697,6 +708,22 @@ def dp_unet(
         + " | |"
     )
     return rows
+
+
+def _check_unet_learner(
+    parser: argparse.ArgumentParser, name: str, task: str, protocol: str
+) -> None:
+    """One error line unless ``name`` is a learner whose policy is a UNet on ``task``."""
+    from lcgym_algos.bench.runner import load_protocol
+    from lcgym_algos.dp import DPConfig
+    from lcgym_algos.registry import UnknownLearnerError
+
+    try:
+        config = make_learner(name, task=task, **load_protocol(protocol).overrides(name)).config
+    except UnknownLearnerError as error:
+        parser.error(f"--learner: {error}")
+    if not (isinstance(config, DPConfig) or getattr(config, "policy", "") == "unet"):
+        parser.error(f"--learner {name!r}: no UNet on {task} (the dp-unet part times one)")
 
 
 def main() -> None:
@@ -730,14 +757,7 @@ def main() -> None:
         except ValueError:
             parser.error(f"--dims {args.dims!r}: a comma list of channel counts, e.g. 32,64,128")
     if "dp-unet" in parts:
-        from lcgym_algos.registry import UnknownLearnerError, learner_spec
-
-        try:
-            config = learner_spec(args.learner).make_config()
-        except UnknownLearnerError as error:
-            parser.error(f"--learner: {error}")
-        if not hasattr(config, "dims"):
-            parser.error(f"--learner {args.learner!r}: the dp-unet part needs a UNet learner")
+        _check_unet_learner(parser, args.learner, tasks[-1], args.protocol)
     sections = {
         "labelling": lambda: labelling(tasks, 300, args.rounds),
         "relabel": lambda: relabelling(tasks, args.root, 300),

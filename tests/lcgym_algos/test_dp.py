@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 from torch import nn
@@ -39,30 +41,52 @@ def test_unfold_conv_equals_conv1d(cin, cout, kernel, stride, padding, length) -
     _pair(ours, nn.Conv1d(cin, cout, kernel, stride, padding), x)
 
 
-@pytest.mark.parametrize(("channels", "length"), [(32, 1), (64, 2), (5, 3)])
-def test_fold_conv_transpose_equals_conv_transpose1d(channels, length) -> None:
+@pytest.mark.parametrize(
+    ("cin", "cout", "kernel", "stride", "padding", "bias", "length"),
+    [(32, 32, 4, 2, 1, True, 1), (64, 64, 4, 2, 1, True, 2), (5, 3, 4, 2, 1, False, 3),
+     (4, 6, 3, 1, 0, True, 2), (3, 2, 5, 3, 2, True, 4)],
+)  # fmt: skip
+def test_fold_conv_transpose_equals_conv_transpose1d(
+    cin, cout, kernel, stride, padding, bias, length
+) -> None:
     torch.manual_seed(0)
-    ours = FoldConvTranspose1d(channels, channels, 4, 2, 1)  # the UNet's upsampler
-    x = torch.randn(3, channels, length, generator=torch.Generator().manual_seed(2))
-    _pair(ours, nn.ConvTranspose1d(channels, channels, 4, 2, 1), x)
+    ours = FoldConvTranspose1d(cin, cout, kernel, stride, padding, bias=bias)
+    x = torch.randn(3, cin, length, generator=torch.Generator().manual_seed(2))
+    _pair(ours, nn.ConvTranspose1d(cin, cout, kernel, stride, padding, bias=bias), x)
 
 
-def test_unsupported_convolutions_are_refused() -> None:
-    with pytest.raises(ValueError, match="ungrouped"):
-        UnfoldConv1d(4, 4, 3, groups=2)
-    with pytest.raises(ValueError, match="output padding"):
-        FoldConvTranspose1d(4, 4, 4, 2, 1, output_padding=1)
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [(lambda: UnfoldConv1d(4, 4, 3, groups=2), "ungrouped"),
+     (lambda: UnfoldConv1d(4, 4, 3, dilation=2), "undilated"),
+     (lambda: UnfoldConv1d(4, 4, 3, padding=1, padding_mode="reflect"), "zero-padded"),
+     (lambda: UnfoldConv1d(4, 4, 3, padding="same"), "as a number"),
+     (lambda: FoldConvTranspose1d(4, 4, 4, 2, 1, output_padding=1), "output padding")],
+)  # fmt: skip
+def test_unsupported_convolutions_are_refused(make, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        make()
 
 
-def test_unet_state_dict_is_torch_convolutions() -> None:
-    """Checkpoints written with torch's convolutions load (same keys and shapes)."""
-    net = ConditionalUnet1D(4, 6, (8, 16), groups=4)
-    convs = [m for m in net.modules() if isinstance(m, nn.Conv1d | nn.ConvTranspose1d)]
-    assert convs and all(isinstance(m, UnfoldConv1d | FoldConvTranspose1d) for m in convs)
-    for module in convs:
-        plain = type(module).__mro__[1]
-        twin = plain(module.in_channels, module.out_channels, module.kernel_size,
-                     module.stride, module.padding)  # fmt: skip
-        assert {k: v.shape for k, v in twin.state_dict().items()} == {
-            k: v.shape for k, v in module.state_dict().items()
-        }
+def _plain(net: nn.Module) -> nn.Module:
+    """``net`` with its im2col convolutions turned into torch's (they add no state)."""
+    for module in net.modules():
+        if isinstance(module, UnfoldConv1d | FoldConvTranspose1d):
+            module.__class__ = module.__class__.__bases__[0]
+    return net
+
+
+def test_unet_equals_the_unet_of_torch_convolutions() -> None:
+    """The whole UNet, ours vs torch's convolutions: the same output, and each one's state
+    dict loads strictly into the other (checkpoints of either kind load)."""
+    ours = ConditionalUnet1D(4, 6, (8, 16, 32), groups=4)
+    theirs = _plain(copy.deepcopy(ours))
+    assert not any(isinstance(m, UnfoldConv1d | FoldConvTranspose1d) for m in theirs.modules())
+    g = torch.Generator().manual_seed(3)
+    x, cond = torch.randn(5, 4, 4, generator=g), torch.randn(5, 6, generator=g)
+    k = torch.randint(0, 100, (5,), generator=g)
+    torch.testing.assert_close(ours(x, k, cond), theirs(x, k, cond), rtol=1e-5, atol=1e-6)
+    fresh = _plain(ConditionalUnet1D(4, 6, (8, 16, 32), groups=4))
+    fresh.load_state_dict(ours.state_dict(), strict=True)
+    ConditionalUnet1D(4, 6, (8, 16, 32), groups=4).load_state_dict(fresh.state_dict(), strict=True)
+    torch.testing.assert_close(fresh(x, k, cond), ours(x, k, cond), rtol=1e-5, atol=1e-6)
