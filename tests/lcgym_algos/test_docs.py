@@ -84,7 +84,8 @@ STUDY_PAGES = [
                       "shuffled,expert-only,parts-T,parts-A,parts-M,parts-TA,parts-TM,parts-AM"]),
     ("ablations.md", ["studies/ablation_study.py", "--out", "docs/results/ablations",
                       "--algos", "lc-bc", "--variants",
-                      "shuffled,expert-only,expert-only-equal,parts-T,parts-A,parts-M,parts-TA,parts-TM"]),
+                      "shuffled,expert-only,expert-only-equal,parts-T,parts-A,parts-M,parts-TA,"
+                      "parts-TM,parts-AM"]),
     ("mixed_quality.md", ["-m", "lcgym.cli", "bench", "table", "--protocol", "cpu-v2",
                           "--kind", "mixed", "--out", "docs/results/mixed"]),
     ("lambda_mixed.md", ["studies/lambda_grid.py", "--table-only", "--protocol", "cpu-v2",
