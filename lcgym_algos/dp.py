@@ -160,6 +160,17 @@ class FoldConvTranspose1d(nn.ConvTranspose1d):
         return out + self.bias[None, :, None] if self.bias is not None else out
 
 
+def torch_convolutions(module: nn.Module) -> int:
+    """Turn ``module``'s im2col convolutions back into torch's, in place (the subclasses add
+    no state): the UNet before 2026-12-25, for side-by-side checks; how many it turned."""
+    turned = 0
+    for sub in module.modules():
+        if isinstance(sub, UnfoldConv1d | FoldConvTranspose1d):
+            sub.__class__ = type(sub).__bases__[0]
+            turned += 1
+    return turned
+
+
 class ConvBlock(nn.Sequential):
     def __init__(self, cin: int, cout: int, kernel: int, groups: int) -> None:
         super().__init__(

@@ -602,19 +602,6 @@ def dp(task: str, root: str, steps: int, episodes: int) -> list[str]:
     return rows
 
 
-def _torch_convolutions(model: torch.nn.Module) -> int:
-    """Turn ``model``'s im2col convolutions back into torch's (the same parameters: the
-    subclasses add no state), i.e. the UNet before 2026-12-25; how many it turned."""
-    from lcgym_algos.dp import FoldConvTranspose1d, UnfoldConv1d
-
-    turned = 0
-    for module in model.modules():
-        if isinstance(module, UnfoldConv1d | FoldConvTranspose1d):
-            module.__class__ = module.__class__.__bases__[0]
-            turned += 1
-    return turned
-
-
 def dp_unet(
     task: str,
     root: str,
@@ -627,11 +614,12 @@ def dp_unet(
 ) -> list[str]:
     """Ours (im2col) vs torch's convolutions in ``learner_name``'s UNet under ``protocol``
     (``dims`` replacing its channels): two learners fitted one step from the same seed, the
-    second's convolutions turned back (:func:`_torch_convolutions`), both at the protocol's
-    full lr (not the first warm-up update's), then the same updates on both (the loss
+    second's convolutions turned back (:func:`lcgym_algos.dp.torch_convolutions`), both at
+    the protocol's full lr (not the first warm-up update's), then the same updates on both (the loss
     difference) and timed rounds of updates, planned actions and ``episodes`` evaluation
     episodes (0: none), CPU time, the two learners' order alternating per round."""
     from lcgym_algos.bench.runner import load_protocol
+    from lcgym_algos.dp import torch_convolutions
     from lcgym_algos.loop import Batches
 
     expert, general = task_data(task, "expert", root), task_data(task, "general", root)
@@ -646,7 +634,7 @@ def dp_unet(
             for group in optimizer.param_groups:
                 group["lr"] = learner.config.lr
         if name == "torch":
-            turned = sum(_torch_convolutions(m) for m in learner.modules().values())
+            turned = sum(torch_convolutions(m) for m in learner.modules().values())
             if not turned:
                 raise ValueError(f"{learner_name} on {task} has no UNet convolutions to compare")
         batches = Batches(learner, {"expert": expert, "general": general, "dataset": general})

@@ -8,7 +8,12 @@ import pytest
 import torch
 from torch import nn
 
-from lcgym_algos.dp import ConditionalUnet1D, FoldConvTranspose1d, UnfoldConv1d
+from lcgym_algos.dp import (
+    ConditionalUnet1D,
+    FoldConvTranspose1d,
+    UnfoldConv1d,
+    torch_convolutions,
+)
 
 SHAPES = [  # (C_in, C_out, kernel, stride, padding, length): every convolution of the UNet
     (4, 32, 5, 1, 2, 4),
@@ -68,25 +73,19 @@ def test_unsupported_convolutions_are_refused(make, match) -> None:
         make()
 
 
-def _plain(net: nn.Module) -> nn.Module:
-    """``net`` with its im2col convolutions turned into torch's (they add no state)."""
-    for module in net.modules():
-        if isinstance(module, UnfoldConv1d | FoldConvTranspose1d):
-            module.__class__ = module.__class__.__bases__[0]
-    return net
-
-
 def test_unet_equals_the_unet_of_torch_convolutions() -> None:
     """The whole UNet, ours vs torch's convolutions: the same output, and each one's state
     dict loads strictly into the other (checkpoints of either kind load)."""
     ours = ConditionalUnet1D(4, 6, (8, 16, 32), groups=4)
-    theirs = _plain(copy.deepcopy(ours))
+    theirs = copy.deepcopy(ours)
+    torch_convolutions(theirs)
     assert not any(isinstance(m, UnfoldConv1d | FoldConvTranspose1d) for m in theirs.modules())
     g = torch.Generator().manual_seed(3)
     x, cond = torch.randn(5, 4, 4, generator=g), torch.randn(5, 6, generator=g)
     k = torch.randint(0, 100, (5,), generator=g)
     torch.testing.assert_close(ours(x, k, cond), theirs(x, k, cond), rtol=1e-5, atol=1e-6)
-    fresh = _plain(ConditionalUnet1D(4, 6, (8, 16, 32), groups=4))
+    fresh = ConditionalUnet1D(4, 6, (8, 16, 32), groups=4)
+    torch_convolutions(fresh)
     fresh.load_state_dict(ours.state_dict(), strict=True)
     ConditionalUnet1D(4, 6, (8, 16, 32), groups=4).load_state_dict(fresh.state_dict(), strict=True)
     torch.testing.assert_close(fresh(x, k, cond), ours(x, k, cond), rtol=1e-5, atol=1e-6)
