@@ -1,13 +1,16 @@
 """The measured cost of a protocol's runs, from its records: the budget line of a protocol file.
 
     python studies/budget.py --protocol cpu-v2 --out docs/results/bench --seeds bc=10,lc-bc=5
+    python studies/budget.py --protocol cpu-v2 --out docs/results/mixed --kind mixed --since ef42427
 
 Per (task, learner): runs, mean wall seconds per run (``record["wall_time_s"]``: training +
 evaluations; runs with a cached critic and not resumed from a checkpoint, since a resumed
 run's wall time is only the part after the resume), plus the critics' training seconds given with
 ``--critic-s`` (measured by ``studies/critic_report.py``; once per task and critic). The total
 is the core-hours of the full table at the given seeds per learner (learners not listed:
-``--default-seeds``), each run on one core.
+``--default-seeds``), each run on one core. ``--kind mixed`` reads the pseudo-expert runs
+(``bench run --pseudo-expert``); ``--since COMMIT`` keeps the records of that commit and its
+descendants (the cost of today's code).
 """
 
 from __future__ import annotations
@@ -16,8 +19,8 @@ import argparse
 
 import numpy as np
 
-from lcgym_algos.bench.budget import run_walls
-from lcgym_algos.bench.report import load_records
+from lcgym_algos.bench.budget import run_walls, since
+from lcgym_algos.bench.report import load_mixed_records, load_records
 
 
 def main() -> int:
@@ -27,10 +30,15 @@ def main() -> int:
     parser.add_argument("--seeds", default="", help="seeds per learner, e.g. bc=10,lc-bc=5")
     parser.add_argument("--default-seeds", type=int, default=5)
     parser.add_argument("--critic-s", default="", help="critic training s, e.g. reward=335")
+    parser.add_argument("--kind", choices=("main", "mixed"), default="main", help="which runs")
+    parser.add_argument("--since", help="only records of this commit and its descendants")
     args = parser.parse_args()
     seeds = {k: int(v) for k, v in (x.split("=") for x in args.seeds.split(",") if x)}
     critic_s = {k: float(v) for k, v in (x.split("=") for x in args.critic_s.split(",") if x)}
-    records = load_records(args.out, args.protocol)
+    load = load_mixed_records if args.kind == "mixed" else load_records
+    records = load(args.out, args.protocol)
+    if args.since:
+        records = since(records, args.since)
     if not records:
         raise SystemExit(f"no records of {args.protocol!r} under {args.out}")
     walls = run_walls(records)

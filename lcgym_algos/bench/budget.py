@@ -8,7 +8,9 @@ checkpoint (a resumed run's wall time is only the part after the resume).
 
 from __future__ import annotations
 
+import subprocess
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 
@@ -28,6 +30,19 @@ def run_walls(records: list[dict]) -> dict[tuple[str, str], list[float]]:
         if (record.get("critic") or {}).get("reused", True) and not record.get("resumed"):
             walls[record["task"], record["algo"]].append(float(record["wall_time_s"]))
     return walls
+
+
+def since(records: list[dict], commit: str, repo: str | Path = ".") -> list[dict]:
+    """The records whose ``git_commit`` is ``commit`` or descends from it in ``repo`` (the cost
+    of today's code: e.g. the DP family since its UNet became matrix products); records of an
+    unknown commit are left out."""
+
+    def descends(record: dict) -> bool:
+        head = str(record.get("git_commit", "unknown")).removesuffix("+dirty")
+        check = ["git", "merge-base", "--is-ancestor", commit, head]
+        return subprocess.run(check, cwd=repo, capture_output=True).returncode == 0
+
+    return [record for record in records if descends(record)]
 
 
 def seeds(records: list[dict], tasks: tuple[str, ...] = TASKS) -> dict[str, dict[str, int]]:
