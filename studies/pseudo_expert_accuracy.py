@@ -15,25 +15,23 @@ import argparse
 
 from lcgym.core.task import get_task
 from lcgym.data.collection import datasets_root
-from lcgym.data.episodes import Episode
-from lcgym.data.pseudo_expert import Run, pseudo_expert_partition
+from lcgym.data.pseudo_expert import behaviour_composition, pseudo_expert_partition
 from lcgym.data.verify import read_episodes, read_metadata
 
 
-def behaviour_table(names: list[str], episodes: list[Episode], parts: dict[int, list[Run]]) -> str:
-    """Markdown: per behaviour and N, its share of the partition's steps, its runs, and of them
-    the runs cut from an episode that succeeded."""
+def behaviour_table(names: list[str], parts: dict[int, dict[int, tuple[int, int, int]]]) -> str:
+    """Markdown of :func:`behaviour_composition` per N: each behaviour's share of the
+    partition's steps, its runs and (in brackets) those cut from an episode that succeeded."""
     lines = [
         "| behaviour | " + " | ".join(f"N={n}: steps, runs (from successes)" for n in parts) + " |",
         "|---|" + "---:|" * len(parts),
     ]
     for index, name in enumerate(names):
         cells = []
-        for runs in parts.values():
-            mine = [r for r in runs if episodes[r.episode].behaviour == index]
-            share = sum(r.length for r in mine) / max(1, sum(r.length for r in runs))
-            won = sum(episodes[r.episode].success for r in mine)
-            cells.append(f"{100 * share:.1f}%, {len(mine)} ({won})")
+        for table in parts.values():
+            steps, runs, won = table.get(index, (0, 0, 0))
+            share = steps / max(1, sum(row[0] for row in table.values()))
+            cells.append(f"{100 * share:.1f}%, {runs} ({won})")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -58,8 +56,8 @@ def main() -> None:
         print(f"{dataset_id}: base rate {100 * stats[0].base_rate:.1f}%; {cells}", flush=True)
         if args.by_behaviour:
             names = read_metadata(dataset_id, root)["lcgym"]["behaviours"]
-            runs = {n: part[1] for n, part in partitions.items()}
-            print(behaviour_table(names, episodes, runs) + "\n", flush=True)
+            parts = {n: behaviour_composition(episodes, p[1]) for n, p in partitions.items()}
+            print(behaviour_table(names, parts) + "\n", flush=True)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from lcgym.data.episodes import (
 )
 from lcgym.data.pseudo_expert import (
     PartitionStats,
+    behaviour_composition,
     positive_runs,
     pseudo_expert_dataset,
     pseudo_expert_id,
@@ -39,6 +40,7 @@ __all__ = [
     "MixtureEntry",
     "PartitionStats",
     "Recipe",
+    "behaviour_composition",
     "build",
     "collect",
     "collect_episode",

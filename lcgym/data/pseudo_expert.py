@@ -155,6 +155,21 @@ def pseudo_expert_partition(
     return kept, runs, stats
 
 
+def behaviour_composition(
+    episodes: Sequence[Episode], runs: Sequence[Run]
+) -> dict[int, tuple[int, int, int]]:
+    """Which behaviours fill a partition: ``{behaviour: (kept steps, runs, runs cut from an
+    episode that succeeded)}`` over the behaviours of ``episodes`` (the source, in order)."""
+    table = {b: [0, 0, 0] for b in sorted({e.behaviour for e in episodes})}
+    for run in runs:
+        source = episodes[run.episode]
+        row = table[source.behaviour]
+        row[0] += run.length
+        row[1] += 1
+        row[2] += int(source.success)
+    return {b: (steps, count, won) for b, (steps, count, won) in table.items()}
+
+
 def pseudo_expert_id(source_id: str, n: int) -> str:
     """The default id of the partition of N of ``source_id``: ``general`` in its name becomes
     ``pseudo-expert-n<N>`` (``lcgym/boxclose/general-v2`` → ``lcgym/boxclose/pseudo-expert-n5-v2``,

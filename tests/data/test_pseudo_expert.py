@@ -8,6 +8,7 @@ from lcgym.cli import main
 from lcgym.core.task import get_task
 from lcgym.data import (
     Episode,
+    behaviour_composition,
     build,
     positive_runs,
     pseudo_expert_dataset,
@@ -77,6 +78,17 @@ def test_expert_accuracy_is_the_share_of_kept_steps_from_expert_episodes():
     assert run.truncations.tolist() == [False] * 4 + [True] and not run.terminations.any()
     assert run.seed == 1 and not run.is_expert
     np.testing.assert_array_equal(cut(episodes[0], 0, 3).actions, episodes[0].actions)
+
+
+def test_behaviour_composition_counts_kept_steps_runs_and_runs_from_successes():
+    won = episode([1, 1, 0, 1, 1, 1], expert=False, seed=2)
+    won.infos["success"][-1] = True
+    episodes = [episode([1, 1, 1], expert=True), episode([1, 1, 0, 0], expert=False, seed=1), won]
+    _, runs, _ = pseudo_expert_partition("boxclose", episodes, 2)
+    assert behaviour_composition(episodes, runs) == {0: (3, 1, 0), 1: (7, 3, 2)}
+    _, runs, _ = pseudo_expert_partition("boxclose", episodes, 3)
+    assert behaviour_composition(episodes, runs) == {0: (3, 1, 0), 1: (3, 1, 1)}
+    assert behaviour_composition(episodes, []) == {0: (0, 0, 0), 1: (0, 0, 0)}
 
 
 def test_default_ids_name_n_where_the_source_says_general():
