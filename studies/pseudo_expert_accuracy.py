@@ -6,12 +6,17 @@
 One line per dataset: the share of expert steps in it (the base rate) and, per N, the expert
 accuracy of the partition (`lcgym pseudo-expert SRC --n N` keeps the same runs) and its steps.
 With ``--by-behaviour``, a table per dataset of which behaviours fill each partition: their
-share of its steps, their runs and how many of those runs come from an episode that succeeded.
+share of its steps, their runs and how many of those runs come from an episode that succeeded;
+then per N the mean run length, the RMS of a − π_E(s) over the kept steps (the stored
+``expert_action``) and the share of DP's 4-action training windows that reach past a run's end
+(edge-padded where the source episode went on).
 """
 
 from __future__ import annotations
 
 import argparse
+
+import numpy as np
 
 from lcgym.core.task import get_task
 from lcgym.data.collection import datasets_root
@@ -36,6 +41,18 @@ def behaviour_table(names: list[str], parts: dict[int, dict[int, tuple[int, int,
     return "\n".join(lines)
 
 
+def run_facts(kept: list, horizon: int = 4) -> str:
+    """Mean run length, RMS(a − π_E(s)) over the kept steps, and the share of ``horizon``-action
+    windows that reach past their run's end."""
+    lengths = np.array([e.steps for e in kept])
+    gaps = np.concatenate([e.actions - np.asarray(e.infos["expert_action"])[:-1] for e in kept])
+    padded = np.minimum(lengths, horizon - 1).sum() / lengths.sum()
+    return (
+        f"mean run {lengths.mean():.1f} steps, RMS(a - pi_E(s)) {np.sqrt((gaps**2).mean()):.3f}, "
+        f"{100 * padded:.0f}% of {horizon}-action windows padded past a run's end"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("datasets", nargs="+", help="labelled lcgym/<task>/... dataset ids")
@@ -58,6 +75,8 @@ def main() -> None:
             names = read_metadata(dataset_id, root)["lcgym"]["behaviours"]
             parts = {n: behaviour_composition(episodes, p[1]) for n, p in partitions.items()}
             print(behaviour_table(names, parts) + "\n", flush=True)
+            for n, (kept, _, _) in partitions.items():
+                print(f"N={n}: {run_facts(kept)}", flush=True)
 
 
 if __name__ == "__main__":
