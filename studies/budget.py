@@ -38,7 +38,10 @@ def main() -> int:
     load = load_mixed_records if args.kind == "mixed" else load_records
     records = load(args.out, args.protocol)
     if args.since:
-        records = since(records, args.since)
+        try:
+            records = since(records, args.since)
+        except ValueError as err:
+            parser.error(str(err))
     if not records:
         raise SystemExit(f"no records of {args.protocol!r} under {args.out}")
     walls = run_walls(records)

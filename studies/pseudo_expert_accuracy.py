@@ -20,6 +20,7 @@ import numpy as np
 
 from lcgym.core.task import get_task
 from lcgym.data.collection import datasets_root
+from lcgym.data.episodes import Episode
 from lcgym.data.pseudo_expert import behaviour_composition, pseudo_expert_partition
 from lcgym.data.verify import read_episodes, read_metadata
 
@@ -41,7 +42,7 @@ def behaviour_table(names: list[str], parts: dict[int, dict[int, tuple[int, int,
     return "\n".join(lines)
 
 
-def run_facts(kept: list, horizon: int = 4) -> str:
+def run_facts(kept: list[Episode], horizon: int = 4) -> str:
     """Mean run length, RMS(a − π_E(s)) over the kept steps, and the share of ``horizon``-action
     windows that reach past their run's end."""
     lengths = np.array([e.steps for e in kept])
@@ -61,9 +62,9 @@ def main() -> None:
     parser.add_argument("--by-behaviour", action="store_true", help="which behaviours fill them")
     args = parser.parse_args()
     ns = [int(n) for n in args.n.split(",")]
+    root = datasets_root(args.root)
     for dataset_id in args.datasets:
         task = get_task(dataset_id.split("/")[1])
-        root = datasets_root(args.root)
         _, episodes, _ = read_episodes(dataset_id, root)
         partitions = {n: pseudo_expert_partition(task, episodes, n) for n in ns}
         stats = [stat for _, _, stat in partitions.values()]

@@ -35,14 +35,18 @@ def run_walls(records: list[dict]) -> dict[tuple[str, str], list[float]]:
 def since(records: list[dict], commit: str, repo: str | Path = ".") -> list[dict]:
     """The records whose ``git_commit`` is ``commit`` or descends from it in ``repo`` (the cost
     of today's code: e.g. the DP family since its UNet became matrix products); records of an
-    unknown commit are left out."""
+    unknown commit are left out. ValueError if ``commit`` names no commit of ``repo``."""
 
-    def descends(record: dict) -> bool:
-        head = str(record.get("git_commit", "unknown")).removesuffix("+dirty")
-        check = ["git", "merge-base", "--is-ancestor", commit, head]
-        return subprocess.run(check, cwd=repo, capture_output=True).returncode == 0
+    def git(*args: str) -> bool:
+        return subprocess.run(["git", *args], cwd=repo, capture_output=True).returncode == 0
 
-    return [record for record in records if descends(record)]
+    if not git("rev-parse", "--verify", "--quiet", f"{commit}^{{commit}}"):
+        raise ValueError(f"--since {commit!r}: not a commit of the repository at {repo}")
+    def head(record: dict) -> str:
+        return str(record.get("git_commit", "unknown")).removesuffix("+dirty")
+
+    later = {h for h in {head(r) for r in records} if git("merge-base", "--is-ancestor", commit, h)}
+    return [record for record in records if head(record) in later]
 
 
 def seeds(records: list[dict], tasks: tuple[str, ...] = TASKS) -> dict[str, dict[str, int]]:

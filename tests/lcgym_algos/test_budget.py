@@ -1,5 +1,7 @@
 """lcgym_algos/bench/budget.py: the measured wall time per run counts only whole runs."""
 
+import pytest
+
 from lcgym_algos.bench.budget import run_walls
 
 
@@ -42,3 +44,5 @@ def test_since_keeps_the_records_of_a_commit_and_its_descendants(tmp_path):
     kept = since(records, heads[1], repo=tmp_path)
     assert [r["wall_time_s"] for r in kept] == [1.0, 1.0, 2.0]
     assert [r["git_commit"] for r in kept[:2]] == heads[1:]
+    with pytest.raises(ValueError, match="not a commit"):
+        since(records, "no-such-commit", repo=tmp_path)
