@@ -42,6 +42,7 @@ def since(records: list[dict], commit: str, repo: str | Path = ".") -> list[dict
 
     if not git("rev-parse", "--verify", "--quiet", f"{commit}^{{commit}}"):
         raise ValueError(f"--since {commit!r}: not a commit of the repository at {repo}")
+
     def head(record: dict) -> str:
         return str(record.get("git_commit", "unknown")).removesuffix("+dirty")
 
