@@ -13,6 +13,9 @@ mean steps spent in it, RMS(a − π_E(s)) of the policy's actions and their goo
 training data's lines give, per stage, its share of steps, its RMS(a − π_E(s)) and good-<A> share.
 ``--cut-prob p`` cuts every training episode after each step with probability p (a seeded
 ``numpy.random.Generator``): runs that end where the episode went on, as a partition's do.
+``--drop-at-target r`` (tasks whose action is a hand target, obs[:3] the hand: Meta-World) drops
+the training steps taken with the hand already within r of π_E's target, keeping the rest as
+runs: the hovering of noisy experts that never meet π_E's tolerance to move on.
 The report (JSON) is written to ``--out``/report.json. The endpoint is the final model only,
 not the bench's mean over its last evaluations.
 """
@@ -44,6 +47,19 @@ def cut_at_random(episodes: list[Episode], prob: float, seed: int) -> list[Episo
         for end in ends:
             runs.append(cut(episode, start, end - start))
             start = end
+    return runs
+
+
+def drop_at_target(episodes: list[Episode], radius: float) -> list[Episode]:
+    """The runs of steps whose hand (obs[:3]) is at least ``radius`` from π_E's target."""
+    runs = []
+    for episode in episodes:
+        target = np.asarray(episode.infos["expert_action"])[:-1, :3]
+        keep = np.linalg.norm(episode.observations[:-1, :3] - target, axis=1) >= radius
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.astype(int), [0]])))
+        runs += [
+            cut(episode, int(a), int(b - a)) for a, b in zip(edges[::2], edges[1::2], strict=True)
+        ]
     return runs
 
 
@@ -171,6 +187,8 @@ def _run(args: argparse.Namespace) -> int:
     _, episodes, _ = read_episodes(dataset, root)
     if args.cut_prob:
         episodes = cut_at_random(episodes, args.cut_prob, args.seed)
+    if args.drop_at_target:
+        episodes = drop_at_target(episodes, args.drop_at_target)
     learner = train(args, task, episodes)
     report = {
         "task": task.name,
@@ -179,6 +197,7 @@ def _run(args: argparse.Namespace) -> int:
         "protocol": args.protocol,
         "dataset": dataset,
         "cut_prob": args.cut_prob,
+        "drop_at_target": args.drop_at_target,
         "overrides": args.overrides,
         "data": data_facts(task, episodes),
         "policy": rollout_facts(task, learner, args.episodes),
@@ -190,7 +209,8 @@ def _run(args: argparse.Namespace) -> int:
     tmp.replace(out)
     policy = report["policy"]
     print(
-        f"{args.algo} seed {args.seed} on {dataset} (cut {args.cut_prob}): success "
+        f"{args.algo} seed {args.seed} on {dataset} (cut {args.cut_prob}, drop at target "
+        f"{args.drop_at_target}): success "
         f"{100 * policy['success']:.1f}% of {args.episodes}, mean length "
         f"{policy['mean_length']:.1f}; data {report['data']['episodes']} episodes / "
         f"{report['data']['steps']} steps"
@@ -207,6 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--protocol", default="cpu-v2")
     parser.add_argument("--dataset", help="the expert data (default: the task's D_E)")
     parser.add_argument("--cut-prob", type=float, default=0.0, help="cut runs at random")
+    parser.add_argument("--drop-at-target", type=float, default=0.0, help="drop hovering (m)")
     parser.add_argument("--root", help="Minari datasets folder")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--out", required=True, help="run folder (model, report.json)")
