@@ -1,5 +1,6 @@
 """Where a learned policy fails: per stage of the task, how far its episodes get and how close
-its actions are to the expert's, beside the same facts of the data it was trained on.
+its actions are to the expert's, beside the same facts of the data it was trained on
+(:mod:`lcgym_algos.bench.stages`).
 
     python studies/policy_stages.py --task boxclose --algo dp --seed 0 --root <root> \
         --dataset lcgym/boxclose/pseudo-expert-n10-v2 --out runs/stages/dp-n10-s0
@@ -31,10 +32,11 @@ import numpy as np
 
 from lcgym.cli import run_command
 from lcgym.core.task import Task, get_task
-from lcgym.data.collection import EVAL_SEED_OFFSET, datasets_root
+from lcgym.data.collection import datasets_root
 from lcgym.data.episodes import Episode
 from lcgym.data.pseudo_expert import cut
 from lcgym.data.verify import read_episodes
+from lcgym_algos.bench.stages import data_stages, rollout_stages, stage_table
 
 
 def cut_at_random(episodes: list[Episode], prob: float, seed: int) -> list[Episode]:
@@ -61,72 +63,6 @@ def drop_at_target(episodes: list[Episode], radius: float) -> list[Episode]:
             cut(episode, int(a), int(b - a)) for a, b in zip(edges[::2], edges[1::2], strict=True)
         ]
     return runs
-
-
-def stage_facts(stages: np.ndarray, gaps: np.ndarray, good: np.ndarray, n: int) -> list[dict]:
-    """Per stage: steps, RMS of the action gaps and good-<A> share of the steps labelled with it."""
-    rows = []
-    for k in range(n):
-        mask = stages == k
-        count = int(mask.sum())
-        rows.append(
-            {
-                "steps": count,
-                "rms_gap": float(np.sqrt((gaps[mask] ** 2).sum(1).mean())) if count else None,
-                "good_share": float(good[mask].mean()) if count else None,
-            }
-        )
-    return rows
-
-
-def data_facts(task: Task, episodes: list[Episode]) -> dict[str, Any]:
-    """The training data's stage mix, action gaps to π_E and good-<A> share per stage."""
-    codes = np.concatenate([e.codes for e in episodes])
-    actions = np.concatenate([e.actions for e in episodes])
-    expert = np.concatenate([np.asarray(e.infos["expert_action"])[:-1] for e in episodes])
-    good = codes[:, 1] == task.schema.heads[1].classes.index("good")
-    rows = stage_facts(codes[:, 0], actions - expert, good, len(task.schema.stages))
-    return {"episodes": len(episodes), "steps": len(actions), "stages": rows}
-
-
-def rollout_facts(task: Task, learner: Any, episodes: int) -> dict[str, Any]:
-    """The learner's episodes on the labelled env: success, stages reached, per-stage facts."""
-    from lcgym_algos.evaluation import make_eval_env
-
-    env = make_eval_env(task, labels=True)
-    session = learner.session(1)
-    n_stages = len(task.schema.stages)
-    good_class = task.schema.heads[1].classes.index("good")
-    stages, gaps, good, reached, wins, lengths = [], [], [], [], [], []
-    for i in range(episodes):
-        obs, info = env.reset(seed=EVAL_SEED_OFFSET + i)
-        session.reset(0, obs.copy())
-        expert, top, length, done, success = info["expert_action"], -1, 0, False, False
-        while not done:
-            action = session.act(obs[None].astype(np.float32), [0])[0]
-            obs, _, terminated, truncated, info = env.step(action)
-            session.observe(0, info)
-            stage, optimal = int(info["critique_codes"][0]), int(info["critique_codes"][1])
-            stages.append(stage)
-            gaps.append(np.asarray(action, dtype=np.float64) - expert)
-            good.append(optimal == good_class)
-            top, length = max(top, stage), length + 1
-            expert, done, success = info["expert_action"], terminated or truncated, info["success"]
-        reached.append(top)
-        wins.append(bool(success))
-        lengths.append(length)
-    env.close()
-    rows = stage_facts(np.array(stages), np.array(gaps), np.array(good), n_stages)
-    top = np.array(reached)
-    for k, row in enumerate(rows):
-        row["episodes_reaching"] = float((top >= k).mean())
-        row["mean_steps_per_episode"] = row["steps"] / episodes
-    return {
-        "episodes": episodes,
-        "success": float(np.mean(wins)),
-        "mean_length": float(np.mean(lengths)),
-        "stages": rows,
-    }
 
 
 def train(args: argparse.Namespace, task: Task, expert_eps: list[Episode]) -> Any:
@@ -157,29 +93,6 @@ def train(args: argparse.Namespace, task: Task, expert_eps: list[Episode]) -> An
     return learner
 
 
-def table(report: dict[str, Any], names: list[str]) -> str:
-    """Markdown: one row per stage, the data's facts beside the policy's."""
-    data, policy = report["data"]["stages"], report["policy"]["stages"]
-    lines = [
-        "| stage | data: share of steps | data: RMS gap | data: good <A> | policy: episodes "
-        "reaching | policy: steps / episode | policy: RMS gap | policy: good <A> |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
-    ]
-    total = max(1, report["data"]["steps"])
-
-    def fmt(x: float | None, pct: bool = False) -> str:
-        return "–" if x is None else (f"{100 * x:.1f}%" if pct else f"{x:.3f}")
-
-    for name, d, p in zip(names, data, policy, strict=True):
-        lines.append(
-            f"| {name} | {100 * d['steps'] / total:.1f}% | {fmt(d['rms_gap'])} | "
-            f"{fmt(d['good_share'], True)} | {fmt(p['episodes_reaching'], True)} | "
-            f"{p['mean_steps_per_episode']:.1f} | {fmt(p['rms_gap'])} | "
-            f"{fmt(p['good_share'], True)} |"
-        )
-    return "\n".join(lines)
-
-
 def _run(args: argparse.Namespace) -> int:
     task = get_task(args.task)
     root = datasets_root(args.root)
@@ -199,8 +112,8 @@ def _run(args: argparse.Namespace) -> int:
         "cut_prob": args.cut_prob,
         "drop_at_target": args.drop_at_target,
         "overrides": args.overrides,
-        "data": data_facts(task, episodes),
-        "policy": rollout_facts(task, learner, args.episodes),
+        "data": data_stages(task, episodes),
+        "policy": rollout_stages(task, learner, args.episodes),
     }
     out = Path(args.out) / "report.json"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -215,7 +128,7 @@ def _run(args: argparse.Namespace) -> int:
         f"{policy['mean_length']:.1f}; data {report['data']['episodes']} episodes / "
         f"{report['data']['steps']} steps"
     )
-    print(table(report, [s.name for s in task.schema.stages]))
+    print(stage_table(task, report["data"], policy))
     return 0
 
 
