@@ -94,6 +94,9 @@ def train(args: argparse.Namespace, task: Task, expert_eps: list[Episode]) -> An
 
 
 def _run(args: argparse.Namespace) -> int:
+    from lcgym_algos.bench.runner import git_commit
+
+    commit = git_commit()  # the code that trains, asked before it does
     task = get_task(args.task)
     root = datasets_root(args.root)
     dataset = args.dataset or task.dataset_id("expert")
@@ -104,6 +107,7 @@ def _run(args: argparse.Namespace) -> int:
         episodes = drop_at_target(episodes, args.drop_at_target)
     learner = train(args, task, episodes)
     report = {
+        "git_commit": commit,
         "task": task.name,
         "algo": args.algo,
         "seed": args.seed,
