@@ -9,7 +9,10 @@ With ``--by-behaviour``, a table per dataset of which behaviours fill each parti
 share of its steps, their runs and how many of those runs come from an episode that succeeded;
 then per N the mean run length, the RMS of a − π_E(s) over the kept steps (the stored
 ``expert_action``) and the share of DP's 4-action training windows that reach past a run's end
-(edge-padded where the source episode went on).
+(edge-padded where the source episode went on). With ``--at-target R`` (Meta-World, whose
+action is a hand target and obs[:3] the hand), the share of steps taken with the hand already
+within R of π_E's target, per behaviour of D_G and per N: noisy experts that hover at a waypoint
+whose tolerance (1 cm in x-y for BoxClose's pre-grasp point) their noise keeps them from meeting.
 """
 
 from __future__ import annotations
@@ -54,12 +57,40 @@ def run_facts(kept: list[Episode], horizon: int = 4) -> str:
     )
 
 
+def at_target_share(episodes: list[Episode], radius: float) -> float:
+    """Share of the steps taken with the hand (obs[:3]) within ``radius`` of π_E's target."""
+    hand = np.concatenate([e.observations[:-1, :3] for e in episodes])
+    target = np.concatenate([np.asarray(e.infos["expert_action"])[:-1, :3] for e in episodes])
+    return float((np.linalg.norm(hand - target, axis=1) < radius).mean())
+
+
+def at_target_lines(
+    names: list[str], episodes: list[Episode], partitions: dict, radius: float
+) -> list[str]:
+    """:func:`at_target_share` of each behaviour of D_G (with its success and mean length),
+    then of each partition."""
+    lines = []
+    for index, name in enumerate(names):
+        own = [e for e in episodes if e.behaviour == index]
+        if own:
+            lines.append(
+                f"{name}: {len(own)} episodes, {100 * np.mean([e.success for e in own]):.0f}% "
+                f"succeed, mean length {np.mean([e.steps for e in own]):.1f}, "
+                f"{100 * at_target_share(own, radius):.1f}% of steps within {radius} of "
+                "pi_E's target"
+            )
+    for n, (kept, _, _) in partitions.items():
+        lines.append(f"N={n}: {100 * at_target_share(kept, radius):.1f}% within {radius}")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("datasets", nargs="+", help="labelled lcgym/<task>/... dataset ids")
     parser.add_argument("--root", help="Minari datasets folder")
     parser.add_argument("--n", default="2,3,5,10", help="comma list of N")
     parser.add_argument("--by-behaviour", action="store_true", help="which behaviours fill them")
+    parser.add_argument("--at-target", type=float, help="hovering radius (m), Meta-World")
     args = parser.parse_args()
     ns = [int(n) for n in args.n.split(",")]
     root = datasets_root(args.root)
@@ -78,6 +109,9 @@ def main() -> None:
             print(behaviour_table(names, parts) + "\n", flush=True)
             for n, (kept, _, _) in partitions.items():
                 print(f"N={n}: {run_facts(kept)}", flush=True)
+        if args.at_target:
+            names = read_metadata(dataset_id, root)["lcgym"]["behaviours"]
+            print("\n".join(at_target_lines(names, episodes, partitions, args.at_target)))
 
 
 if __name__ == "__main__":
