@@ -17,8 +17,9 @@ training data's lines give, per stage, its share of steps, its RMS(a − π_E(s)
 ``--drop-at-target r`` (tasks whose action is a hand target, obs[:3] the hand: Meta-World) drops
 the training steps taken with the hand already within r of π_E's target, keeping the rest as
 runs: the hovering of noisy experts that never meet π_E's tolerance to move on.
-The report (JSON) is written to ``--out``/report.json. The endpoint is the final model only,
-not the bench's mean over its last evaluations.
+The report (JSON) is written to ``--out``/report.json; ``--show REPORT ...`` prints saved ones.
+``--trace K`` prints the first K held-out episodes step by step (hand, action, π_E, codes).
+The endpoint is the final model only, not the bench's mean over its last evaluations.
 """
 
 from __future__ import annotations
@@ -124,22 +125,61 @@ def _run(args: argparse.Namespace) -> int:
     tmp = out.with_suffix(".tmp")
     tmp.write_text(json.dumps(report, indent=1))
     tmp.replace(out)
-    policy = report["policy"]
-    print(
-        f"{args.algo} seed {args.seed} on {dataset} (cut {args.cut_prob}, drop at target "
-        f"{args.drop_at_target}): success "
-        f"{100 * policy['success']:.1f}% of {args.episodes}, mean length "
-        f"{policy['mean_length']:.1f}; data {report['data']['episodes']} episodes / "
-        f"{report['data']['steps']} steps"
+    print(summary(report))
+    if args.trace:
+        print(trace(task, learner, args.trace))
+    return 0
+
+
+def trace(task: Task, learner: Any, episodes: int) -> str:
+    """Step by step, the first held-out episodes: hand (obs[:3]), action, π_E(s), <T>/<A> codes."""
+    from lcgym.data.collection import EVAL_SEED_OFFSET
+    from lcgym_algos.evaluation import make_eval_env
+
+    env, lines = make_eval_env(task, labels=True), []
+    session = learner.session(1)
+    with np.printoptions(precision=3, suppress=True):
+        for i in range(episodes):
+            obs, info = env.reset(seed=EVAL_SEED_OFFSET + i)
+            session.reset(0, obs.copy())
+            done, t = False, 0
+            while not done:
+                action = session.act(obs[None].astype(np.float32), [0])[0]
+                expert, hand = info["expert_action"], obs[:3]
+                obs, _, terminated, truncated, info = env.step(action)
+                session.observe(0, info)
+                done = terminated or truncated
+                lines.append(
+                    f"episode {i} step {t}: hand {hand} action {action} pi_E {expert} "
+                    f"codes {info['critique_codes'][:2]}{' success' if info['success'] else ''}"
+                )
+                t += 1
+    env.close()
+    return "\n".join(lines)
+
+
+def summary(report: dict[str, Any]) -> str:
+    """A report's headline and its per-stage table."""
+    policy, data = report["policy"], report["data"]
+    head = (
+        f"{report['algo']} seed {report['seed']} on {report['dataset']} (cut "
+        f"{report['cut_prob']}, drop at target {report.get('drop_at_target', 0.0)}): success "
+        f"{100 * policy['success']:.1f}% of {policy['episodes']}, mean length "
+        f"{policy['mean_length']:.1f}; data {data['episodes']} episodes / {data['steps']} steps"
     )
-    print(stage_table(task, report["data"], policy))
+    return head + "\n" + stage_table(get_task(report["task"]), data, policy)
+
+
+def _show(args: argparse.Namespace) -> int:
+    for path in args.show:
+        print(summary(json.loads(Path(path).read_text())) + "\n")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--task", required=True)
-    parser.add_argument("--algo", required=True)
+    parser.add_argument("--task")
+    parser.add_argument("--algo")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--protocol", default="cpu-v2")
     parser.add_argument("--dataset", help="the expert data (default: the task's D_E)")
@@ -147,9 +187,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--drop-at-target", type=float, default=0.0, help="drop hovering (m)")
     parser.add_argument("--root", help="Minari datasets folder")
     parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--out", required=True, help="run folder (model, report.json)")
+    parser.add_argument("--out", help="run folder (model, report.json)")
+    parser.add_argument("--trace", type=int, default=0, help="print K episodes step by step")
+    parser.add_argument("--show", nargs="+", help="print saved reports, train nothing")
     parser.add_argument("overrides", nargs="*", help="config overrides key=value")
-    parser.set_defaults(func=_run)
+    args = parser.parse_args(argv)
+    if not args.show and not (args.task and args.algo and args.out):
+        parser.error("--task, --algo and --out are required (or --show REPORT ...)")
+    parser.set_defaults(func=_show if args.show else _run)
     return run_command(parser, parser.parse_args(argv))
 
 
