@@ -66,6 +66,11 @@ def drop_at_target(episodes: list[Episode], radius: float) -> list[Episode]:
     return runs
 
 
+RUN_KEYS = ("task", "algo", "seed", "protocol", "dataset", "cut_prob", "drop_at_target")
+RUN_KEYS += ("overrides",)
+"""The settings a run folder's model was trained with: reusing it under others is refused."""
+
+
 def train(args: argparse.Namespace, task: Task, expert_eps: list[Episode]) -> Any:
     """The learner trained on ``expert_eps`` (and the task's D_G), or the one saved in --out."""
     import torch
@@ -76,7 +81,12 @@ def train(args: argparse.Namespace, task: Task, expert_eps: list[Episode]) -> An
     from lcgym_algos.data import TransitionData
 
     torch.set_num_threads(1)
-    model_dir = Path(args.out) / "model"
+    model_dir, spec_file = Path(args.out) / "model", Path(args.out) / "run.json"
+    spec = {key: getattr(args, key) for key in RUN_KEYS}
+    if spec_file.exists() and json.loads(spec_file.read_text()) != spec:
+        raise ValueError(f"{args.out} holds a run of other settings ({spec_file}): another --out")
+    spec_file.parent.mkdir(parents=True, exist_ok=True)
+    spec_file.write_text(json.dumps(spec, indent=1))
     if (model_dir / "config.json").exists():
         return load_learner(model_dir)
     overrides = load_protocol(args.protocol).overrides(args.algo, task.name)
