@@ -66,8 +66,16 @@ def drop_at_target(episodes: list[Episode], radius: float) -> list[Episode]:
     return runs
 
 
-RUN_KEYS = ("task", "algo", "seed", "protocol", "dataset", "cut_prob", "drop_at_target")
-RUN_KEYS += ("overrides",)
+RUN_KEYS = (
+    "task",
+    "algo",
+    "seed",
+    "protocol",
+    "dataset",
+    "cut_prob",
+    "drop_at_target",
+    "overrides",
+)
 """The settings a run folder's model was trained with: reusing it under others is refused."""
 
 
