@@ -37,7 +37,7 @@ from lcgym.data.collection import datasets_root
 from lcgym.data.episodes import Episode
 from lcgym.data.pseudo_expert import cut
 from lcgym.data.verify import read_episodes
-from lcgym_algos.bench.stages import data_stages, rollout_stages, stage_table
+from lcgym_algos.bench.stages import data_stages, labelled_steps, rollout_stages, stage_table
 
 
 def cut_at_random(episodes: list[Episode], prob: float, seed: int) -> list[Episode]:
@@ -151,28 +151,14 @@ def _run(args: argparse.Namespace) -> int:
 
 def trace(task: Task, learner: Any, episodes: int) -> str:
     """Step by step, the first held-out episodes: hand (obs[:3]), action, π_E(s), <T>/<A> codes."""
-    from lcgym.data.collection import EVAL_SEED_OFFSET
-    from lcgym_algos.evaluation import make_eval_env
-
-    env, lines = make_eval_env(task, labels=True), []
-    session = learner.session(1)
+    lines, steps = [], [0] * episodes
     with np.printoptions(precision=3, suppress=True):
-        for i in range(episodes):
-            obs, info = env.reset(seed=EVAL_SEED_OFFSET + i)
-            session.reset(0, obs.copy())
-            done, t = False, 0
-            while not done:
-                action = session.act(obs[None].astype(np.float32), [0])[0]
-                expert, hand = info["expert_action"], obs[:3]
-                obs, _, terminated, truncated, info = env.step(action)
-                session.observe(0, info)
-                done = terminated or truncated
-                lines.append(
-                    f"episode {i} step {t}: hand {hand} action {action} pi_E {expert} "
-                    f"codes {info['critique_codes'][:2]}{' success' if info['success'] else ''}"
-                )
-                t += 1
-    env.close()
+        for i, obs, action, expert, info in labelled_steps(task, learner, episodes):
+            t, steps[i] = steps[i], steps[i] + 1
+            lines.append(
+                f"episode {i} step {t}: hand {obs[:3]} action {action} pi_E {expert} "
+                f"codes {info['critique_codes'][:2]}{' success' if info['success'] else ''}"
+            )
     return "\n".join(lines)
 
 
@@ -212,8 +198,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not args.show and not (args.task and args.algo and args.out):
         parser.error("--task, --algo and --out are required (or --show REPORT ...)")
-    parser.set_defaults(func=_show if args.show else _run)
-    return run_command(parser, parser.parse_args(argv))
+    args.func = _show if args.show else _run
+    return run_command(parser, args)
 
 
 if __name__ == "__main__":

@@ -103,14 +103,14 @@ def main() -> None:
             f"N={s.n} {100 * s.expert_accuracy:.1f}% of {s.kept_steps} steps" for s in stats
         )
         print(f"{dataset_id}: base rate {100 * stats[0].base_rate:.1f}%; {cells}", flush=True)
-        if args.by_behaviour:
+        if args.by_behaviour or args.at_target:
             names = read_metadata(dataset_id, root)["lcgym"]["behaviours"]
+        if args.by_behaviour:
             parts = {n: behaviour_composition(episodes, p[1]) for n, p in partitions.items()}
             print(behaviour_table(names, parts) + "\n", flush=True)
             for n, (kept, _, _) in partitions.items():
                 print(f"N={n}: {run_facts(kept)}", flush=True)
         if args.at_target:
-            names = read_metadata(dataset_id, root)["lcgym"]["behaviours"]
             print("\n".join(at_target_lines(names, episodes, partitions, args.at_target)))
 
 

@@ -9,7 +9,7 @@ an episode when one of its steps is labelled with it or a later one.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -53,40 +53,49 @@ def data_stages(task: Task, episodes: Sequence[Episode]) -> dict[str, Any]:
     return {"episodes": len(episodes), "steps": len(actions), "stages": rows}
 
 
-def rollout_stages(
+def labelled_steps(
     task: Task, learner: Any, episodes: int, seed_offset: int = EVAL_SEED_OFFSET
-) -> dict[str, Any]:
-    """``learner``'s episodes (seeds ``seed_offset + i``, one labelled env): success, mean
-    length, and per stage the :func:`stage_facts`, the share of episodes reaching it and the
-    mean steps per episode spent in it."""
+) -> Iterator[tuple[int, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]]:
+    """``learner``'s episodes on one labelled env (seeds ``seed_offset + i``), step by step:
+    (episode index, s_t, a_t, π_E(s_t), the step's info)."""
     from lcgym_algos.evaluation import make_eval_env
 
     env = make_eval_env(task, labels=True)
     session = learner.session(1)
-    stages, gaps, good, reached, wins, lengths = [], [], [], [], [], []
     try:
         for i in range(episodes):
             obs, info = env.reset(seed=seed_offset + i)
             session.reset(0, obs.copy())
-            top, length, done = -1, 0, False
+            done = False
             while not done:
                 expert = np.asarray(info["expert_action"], dtype=np.float64)
                 action = session.act(obs[None].astype(np.float32), [0])[0]
+                before = obs
                 obs, _, terminated, truncated, info = env.step(action)
                 session.observe(0, info)
-                stages.append(int(info["critique_codes"][0]))
-                good.append(int(info["critique_codes"][1]) == _good_class(task))
-                gaps.append(np.asarray(action, dtype=np.float64) - expert)
-                top, length = max(top, stages[-1]), length + 1
                 done = terminated or truncated
-            reached.append(top)
-            wins.append(bool(info["success"]))
-            lengths.append(length)
+                yield i, before, action, expert, info
     finally:
         env.close()
+
+
+def rollout_stages(
+    task: Task, learner: Any, episodes: int, seed_offset: int = EVAL_SEED_OFFSET
+) -> dict[str, Any]:
+    """``learner``'s episodes (:func:`labelled_steps`): success, mean length, and per stage
+    the :func:`stage_facts`, the share of episodes reaching it and the mean steps per episode
+    spent in it."""
+    stages, gaps, good = [], [], []
+    reached, wins, lengths = np.full(episodes, -1), np.zeros(episodes), np.zeros(episodes)
+    for i, _, action, expert, info in labelled_steps(task, learner, episodes, seed_offset):
+        stages.append(int(info["critique_codes"][0]))
+        good.append(int(info["critique_codes"][1]) == _good_class(task))
+        gaps.append(np.asarray(action, dtype=np.float64) - expert)
+        reached[i] = max(reached[i], stages[-1])
+        wins[i], lengths[i] = bool(info["success"]), lengths[i] + 1
     rows = stage_facts(np.array(stages), np.array(gaps), np.array(good), len(task.schema.stages))
     for k, row in enumerate(rows):
-        row["episodes_reaching"] = float((np.array(reached) >= k).mean())
+        row["episodes_reaching"] = float((reached >= k).mean())
         row["mean_steps_per_episode"] = row["steps"] / episodes
     return {
         "episodes": episodes,
