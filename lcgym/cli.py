@@ -341,10 +341,23 @@ def _cmd_combine(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_subset(args: argparse.Namespace) -> int:
+    from lcgym.data.subset import subset_dataset, tagged_id
+
+    behaviours = [b.strip() for b in args.behaviours.split(",") if b.strip()]
+    target, block = subset_dataset(
+        args.dataset, behaviours, args.to or tagged_id(args.dataset, args.tag), root=args.root
+    )
+    print(f"wrote {target}: {block['episodes']} episodes of {', '.join(block['kept_behaviours'])}")
+    return 0
+
+
 def _cmd_pseudo_expert(args: argparse.Namespace) -> int:
     from lcgym.data.pseudo_expert import pseudo_expert_dataset, render_partition_card
 
-    target, block = pseudo_expert_dataset(args.dataset, args.n, args.to, root=args.root)
+    target, block = pseudo_expert_dataset(
+        args.dataset, args.n, args.to, root=args.root, span=args.span
+    )
     card = render_partition_card(block, target)
     if args.card:
         Path(args.card).parent.mkdir(parents=True, exist_ok=True)
@@ -552,6 +565,19 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     add_root_argument(p)
     p.set_defaults(func=_cmd_combine)
 
+    p = sub.add_parser("subset", help="the episodes of some behaviours of a dataset, new id")
+    p.add_argument("dataset", help="source dataset, e.g. lcgym/boxclose/general-v2")
+    p.add_argument(
+        "--behaviours", required=True, help="comma list of the source's behaviours to keep"
+    )
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--to", help="new dataset id")
+    where.add_argument(
+        "--tag", help="new id: -TAG before the version (general-v2 -> general-TAG-v2)"
+    )
+    add_root_argument(p)
+    p.set_defaults(func=_cmd_subset)
+
     p = sub.add_parser(
         "pseudo-expert",
         help="pseudo-expert partition of a labelled D_G: its runs of ≥ N consecutive good <A>",
@@ -562,6 +588,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         "--to",
         help="new dataset id (default: 'general' in the source's name becomes "
         "'pseudo-expert-n<N>', e.g. lcgym/boxclose/pseudo-expert-n5-v2)",
+    )
+    p.add_argument(
+        "--span",
+        default="episode",
+        help="'episode': a run stays within an episode (default); 'stream': it goes on across "
+        "episodes as stored",
     )
     p.add_argument("--card", help="also write the partition's card (Markdown) to this path")
     add_root_argument(p)

@@ -1,13 +1,21 @@
 """Pseudo-expert partitions of a labelled D_G: the paper's mixed-quality setting (its Table 4).
 
 The paper builds a pseudo-expert dataset from D_G alone by "selecting sequences with N
-consecutive positive <A>" and treats it as D_E. Read here as: within each episode of D_G, the
-maximal runs of consecutive transitions whose <A> label is good; a run of length ≥ N is kept
-whole (every step of it, not only its last N), shorter runs are dropped. Each kept run becomes
-one episode of the new dataset, cut from its source episode (observations s_o … s_{o+L}, the
-step's labels and infos) and truncated at its end unless the source episode terminated there;
-its source episode index and offset o are stored in the episode's Minari metadata
-(``source_episode``, ``source_offset``).
+consecutive positive <A>" and treats it as D_E. Two readings of "sequence" (``span``):
+
+- ``"episode"`` (the default): within each episode of D_G, the maximal runs of consecutive
+  transitions whose <A> label is good; a run of length ≥ N is kept whole (every step of it,
+  not only its last N), shorter runs are dropped.
+- ``"stream"``: the same over D_G's transitions as stored, one after another, so a run goes on
+  across an episode's end into the next episode while both stay good. The paper's BoxClose
+  expert episodes are 8.4 steps long (4,214 steps in 500) and its N = 10 partition is 86.8%
+  expert steps, which no run inside an episode can give; runs across episodes can.
+
+Each kept run (a stream run: each of its pieces within one episode) becomes one episode of the
+new dataset, cut from its source episode (observations s_o … s_{o+L}, the step's labels and
+infos) and truncated at its end unless the source episode terminated there; its source
+episode index and offset o are stored in the episode's Minari metadata (``source_episode``,
+``source_offset``).
 
 Expert accuracy (the paper's quality proxy) is the share of kept steps that come from expert
 episodes of D_G (``is_expert``: the episode belongs to D_E); the base rate is the share of
@@ -27,13 +35,24 @@ import lcgym
 from lcgym.core.task import Task, get_task
 from lcgym.data.collection import code_digest, create_dataset, write_atomically
 from lcgym.data.episodes import Episode
-from lcgym.data.verify import CHECKSUM_KEY, carried_metadata, content_checksum, read_source
-
-RULE = (
-    "maximal runs of consecutive good-<A> transitions within each episode of the source, kept "
-    "whole when at least N long; each run is one episode, truncated at its end"
+from lcgym.data.verify import (
+    CHECKSUM_KEY,
+    carried_metadata,
+    content_checksum,
+    read_source,
+    source_env,
 )
-"""The selection rule, as recorded in a partition's metadata."""
+
+RULES = {
+    "episode": "maximal runs of consecutive good-<A> transitions within each episode of the "
+    "source, kept whole when at least N long; each run is one episode, truncated at its end",
+    "stream": "maximal runs of consecutive good-<A> transitions of the source's transitions as "
+    "stored (a run crosses episode ends), kept whole when at least N long; each run's piece "
+    "within one source episode is one episode, truncated at its end",
+}
+"""The selection rule of each span, as recorded in a partition's metadata."""
+SPANS = tuple(RULES)
+"""How far a run reaches: within one episode, or across episodes in stored order."""
 KIND = "pseudo-expert"
 """The ``kind`` of a partition's ``lcgym`` metadata block."""
 SOURCE_KEYS = ("source_episode", "source_offset")
@@ -87,6 +106,30 @@ def positive_runs(good: Sequence[bool] | np.ndarray, n: int) -> list[tuple[int, 
     return [(int(s), int(e - s)) for s, e in zip(starts, ends, strict=True) if e - s >= n]
 
 
+def stream_runs(good: Sequence[np.ndarray], n: int) -> list[Run]:
+    """The pieces, per episode, of every maximal run of True in the episodes' ``good`` flags
+    read one after another (a run crosses episode ends) that is at least ``n`` long."""
+    lengths = np.array([len(g) for g in good])
+    starts = np.concatenate([[0], np.cumsum(lengths)])
+    pieces = []
+    for offset, length in positive_runs(np.concatenate([np.asarray(g, bool) for g in good]), n):
+        end = offset + length
+        first = int(np.searchsorted(starts, offset, side="right")) - 1
+        for episode in range(first, len(good)):
+            lo, hi = max(offset, starts[episode]), min(end, starts[episode + 1])
+            if lo >= end:
+                break
+            if hi > lo:
+                pieces.append(Run(episode, int(lo - starts[episode]), int(hi - lo)))
+    return pieces
+
+
+def check_span(span: str) -> None:
+    """``span`` is one of :data:`SPANS`, else ValueError."""
+    if span not in SPANS:
+        raise ValueError(f"span must be one of {', '.join(SPANS)}, got {span!r}")
+
+
 def check_n(n: int) -> None:
     """N is a whole number ≥ 1, else ValueError."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
@@ -132,17 +175,23 @@ def cut(episode: Episode, offset: int, length: int) -> Episode:
 
 
 def pseudo_expert_partition(
-    task: str | Task, episodes: Sequence[Episode], n: int
+    task: str | Task, episodes: Sequence[Episode], n: int, span: str = "episode"
 ) -> tuple[list[Episode], list[Run], PartitionStats]:
-    """The pseudo-expert partition of N of ``episodes`` (a labelled D_G, in order): the kept
-    runs as episodes, the runs, and the partition's sizes and expert accuracy."""
+    """The pseudo-expert partition of N of ``episodes`` (a labelled D_G, in order) under
+    ``span`` (:data:`SPANS`): the kept runs as episodes, the runs, and the partition's sizes
+    and expert accuracy."""
     check_n(n)
+    check_span(span)
     spec = get_task(task)
-    runs = [
-        Run(index, offset, length)
-        for index, episode in enumerate(episodes)
-        for offset, length in positive_runs(good_action(spec, episode), n)
-    ]
+    good = [good_action(spec, episode) for episode in episodes]
+    if span == "stream":
+        runs = stream_runs(good, n)
+    else:
+        runs = [
+            Run(index, offset, length)
+            for index, flags in enumerate(good)
+            for offset, length in positive_runs(flags, n)
+        ]
     kept = [cut(episodes[r.episode], r.offset, r.length) for r in runs]
     stats = PartitionStats(
         n=n,
@@ -170,14 +219,15 @@ def behaviour_composition(
     return {b: (steps, count, won) for b, (steps, count, won) in table.items()}
 
 
-def pseudo_expert_id(source_id: str, n: int) -> str:
+def pseudo_expert_id(source_id: str, n: int, span: str = "episode") -> str:
     """The default id of the partition of N of ``source_id``: ``general`` in its name becomes
     ``pseudo-expert-n<N>`` (``lcgym/boxclose/general-v2`` → ``lcgym/boxclose/pseudo-expert-n5-v2``,
-    ``general-seed1-v1`` → ``pseudo-expert-n5-seed1-v1``); another name gets the prefix
-    ``pseudo-expert-n<N>-``."""
+    ``general-seed1-v1`` → ``pseudo-expert-n5-seed1-v1``; span ``"stream"``:
+    ``pseudo-expert-stream-n5-v2``); another name gets the prefix ``pseudo-expert-n<N>-``."""
     check_n(n)
+    check_span(span)
     namespace, _, name = source_id.rpartition("/")
-    prefix = f"pseudo-expert-n{n}"
+    prefix = "pseudo-expert-" + ("" if span == "episode" else f"{span}-") + f"n{n}"
     name = (
         prefix + name.removeprefix("general") if name.startswith("general") else f"{prefix}-{name}"
     )
@@ -216,33 +266,37 @@ def pseudo_expert_dataset(
     n: int,
     target_id: str | None = None,
     root: str | Path | None = None,
+    span: str = "episode",
 ) -> tuple[str, dict[str, Any]]:
     """Write the pseudo-expert partition of N of the labelled dataset ``source_id`` (a D_G).
 
-    The rule (module docstring) keeps the maximal good-<A> runs of length ≥ ``n``. The new
+    The rule of ``span`` (module docstring) keeps the maximal good-<A> runs of length ≥ ``n``.
+    The new
     dataset keeps the source's env spec, requirements and reference scores; its ``lcgym``
     block (task, behaviour table, heads and label settings of the source, then ``kind``
-    ``"pseudo-expert"``, ``rule``, ``n``, ``source``, ``source_content_sha256``, ``partition``:
-    :class:`PartitionStats` with expert accuracy and base rate, and the content checksum) is
-    the card's source. Written atomically like ``build``.
+    ``"pseudo-expert"``, ``rule``, ``span``, ``n``, ``source``, ``source_content_sha256``,
+    ``partition``: :class:`PartitionStats` with expert accuracy and base rate, and the content
+    checksum) is the card's source. Written atomically like ``build``.
 
     Args:
         source_id: an lcgym dataset, e.g. ``"lcgym/boxclose/general-v2"``.
         n: the least run length N (≥ 1).
         target_id: the new id (default :func:`pseudo_expert_id`; must not exist).
         root: Minari datasets folder (default: ``$MINARI_DATASETS_PATH``).
+        span: ``"episode"`` or ``"stream"`` (:data:`SPANS`).
 
     Returns:
         ``(target_id, its lcgym metadata block)``.
     """
     import minari
-    from gymnasium.envs.registration import EnvSpec
 
     check_n(n)
-    target_id = target_id or pseudo_expert_id(source_id, n)
+    check_span(span)
+    target_id = target_id or pseudo_expert_id(source_id, n, span)
     base, source, episodes, checksum, block, task = read_source(source_id, target_id, root)
     metadata = source.storage.metadata
-    kept, runs, stats = pseudo_expert_partition(task, episodes, n)
+    kept, runs, stats = pseudo_expert_partition(task, episodes, n, span)
+    rule = RULES[span]
     if not kept:
         raise ValueError(
             f"no step of {source_id} lies in a run of ≥ {n} consecutive good <A> steps "
@@ -253,7 +307,8 @@ def pseudo_expert_dataset(
         "code": code_digest(),
         "task": task.name,
         "kind": KIND,
-        "rule": RULE,
+        "rule": rule,
+        "span": span,
         "n": n,
         "source": source_id,
         "source_content_sha256": checksum,
@@ -262,11 +317,10 @@ def pseudo_expert_dataset(
         "episodes": len(kept),
         CHECKSUM_KEY: content_checksum(kept),
     }
-    env_spec = metadata.get("env_spec")
-    env: str | EnvSpec = EnvSpec.from_json(env_spec) if isinstance(env_spec, str) else task.env_id
+    env = source_env(metadata, task.env_id)
     extra = carried_metadata(metadata)
     description = (
-        f"lcgym {task.title}: pseudo-expert partition of {source_id}, N = {n} ({RULE}). "
+        f"lcgym {task.title}: pseudo-expert partition of {source_id}, N = {n} ({rule}). "
         f"{stats.runs} runs, {stats.kept_steps} of {stats.source_steps} steps; expert accuracy "
         f"{_pct(stats.expert_accuracy)} (base rate {_pct(stats.base_rate)})."
     )
@@ -291,10 +345,12 @@ def pseudo_expert_dataset(
 
 __all__ = [
     "KIND",
-    "RULE",
+    "RULES",
+    "SPANS",
     "PartitionStats",
     "Run",
     "check_n",
+    "check_span",
     "cut",
     "good_action",
     "positive_runs",
@@ -302,4 +358,5 @@ __all__ = [
     "pseudo_expert_id",
     "pseudo_expert_partition",
     "render_partition_card",
+    "stream_runs",
 ]

@@ -153,6 +153,15 @@ CARRIED_METADATA = (
 """Minari metadata a derived dataset keeps from its source (when the source has them)."""
 
 
+def source_env(metadata: dict[str, Any], default: str) -> Any:
+    """The env spec a derived dataset keeps: the source's recorded ``env_spec``, else the id
+    ``default`` (the task's env)."""
+    from gymnasium.envs.registration import EnvSpec
+
+    spec = metadata.get("env_spec")
+    return EnvSpec.from_json(spec) if isinstance(spec, str) else default
+
+
 def carried_metadata(metadata: dict[str, Any], also: tuple[str, ...] = ()) -> dict[str, Any]:
     """The :data:`CARRIED_METADATA` fields (and ``also``) the source's ``metadata`` sets."""
     keys = (*also, *CARRIED_METADATA)

@@ -107,6 +107,7 @@ def _run(args: argparse.Namespace) -> int:
         ensure_datasets,
         ensure_pseudo_expert,
         ensure_relabelled,
+        ensure_tagged,
         load_protocol,
         make_jobs,
         run_local,
@@ -134,6 +135,8 @@ def _run(args: argparse.Namespace) -> int:
         pseudo_experts=_pseudo_experts(args.pseudo_expert),
         label_rule=args.label_rule,
         eval_workers=args.eval_workers,
+        general_tag=args.general_tag or "",
+        pseudo_expert_span=args.pseudo_expert_span,
     )
     if args.dry_run:
         print(_plan(jobs, protocol), end="")
@@ -144,8 +147,11 @@ def _run(args: argparse.Namespace) -> int:
     for task in tasks:
         ensure_datasets(task, protocol.dataset_scale, args.root)
         general = ensure_relabelled(task, args.label_rule, args.root)["general"]
+        if args.general_tag:
+            general = ensure_tagged(task, args.general_tag, args.root)
         for n in sorted({job.pseudo_expert for job in jobs if job.task == task} - {0}):
-            ensure_pseudo_expert(task, n, args.root, general)  # once, before the runs share it
+            # once, before the runs share it
+            ensure_pseudo_expert(task, n, args.root, general, args.pseudo_expert_span)
     print(f"{len(jobs)} runs to do under protocol {protocol.name!r}", flush=True)
     if args.executor == "ray":
         from lcgym_algos.bench.runner import run_ray
@@ -373,6 +379,17 @@ def add_bench_commands(parser: argparse.ArgumentParser) -> None:
         "--pseudo-expert",
         help="comma list of N, e.g. 2,3,5,10: D_E is the pseudo-expert partition of N of D_G "
         "(runs of ≥ N good <A>; the paper's Table 4), built under --root if missing",
+    )
+    p.add_argument(
+        "--pseudo-expert-span",
+        default="episode",
+        help="'episode': a partition's runs stay within an episode (default); 'stream': they "
+        "go on across episodes in D_G's stored order",
+    )
+    p.add_argument(
+        "--general-tag",
+        help="D_G is the task's general-TAG-vN under --root (e.g. `lcgym subset "
+        "lcgym/boxclose/general-v2 --behaviours ... --tag TAG`); D_E unchanged",
     )
     p.add_argument(
         "--label-rule",

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from lcgym.core.task import get_task
 from lcgym_algos.registry import TABLES, LearnerSpec
 
 FAMILY_COLORS = {"bc": "tab:blue", "dp": "tab:orange", "offline-rl": "tab:green"}
@@ -215,13 +216,27 @@ def plot_scarcity(records: list[dict], out_dir: str | Path) -> Path:
 
 
 def load_mixed_records(out: str | Path, protocol: str) -> list[dict]:
-    """The pseudo-expert runs of a protocol (``<algo>/pseudo-expert-n<N>/seed*.json``,
-    ``bench run --pseudo-expert``)."""
-    from lcgym_algos.bench.runner import PSEUDO_EXPERT_FOLDER, load_protocol
+    """The pseudo-expert runs of a protocol (``<algo>/[general-<tag>/]pseudo-expert-…/
+    seed*.json``, ``bench run --pseudo-expert``)."""
+    from lcgym_algos.bench.runner import PSEUDO_EXPERT_PREFIX, load_protocol
 
     base = Path(out) / "records" / load_protocol(protocol).name
-    pattern = f"*/*/{PSEUDO_EXPERT_FOLDER}*/seed*.json"
-    return [json.loads(p.read_text()) for p in sorted(base.glob(pattern))]
+    paths = base.glob("*/*/**/seed*.json")
+    return [
+        json.loads(p.read_text())
+        for p in sorted(paths)
+        if p.parent.name.startswith(PSEUDO_EXPERT_PREFIX)
+    ]
+
+
+def mixed_setting(record: dict) -> str:
+    """The task of a pseudo-expert record, with its D_G and span where they are not the
+    task's D_G and runs within episodes: ``boxclose (general-coarse-v2, stream runs)``."""
+    general = record["datasets"]["general"]["id"]
+    span = record["pseudo_expert"].get("span", "episode")
+    notes = [] if general == get_task(record["task"]).dataset_id("general") else [general]
+    notes += [] if span == "episode" else [f"{span} runs"]
+    return record["task"] + (f" ({', '.join(notes)})" if notes else "")
 
 
 def mixed_table(records: list[dict]) -> str:
@@ -232,13 +247,14 @@ def mixed_table(records: list[dict]) -> str:
     paper: dict[str, Any] = paper_results().get("mixed", {})
     groups: dict[tuple[str, int], list[dict]] = defaultdict(list)
     for record in records:
-        groups[record["task"], int(record["pseudo_expert"]["n"])].append(record)
+        groups[mixed_setting(record), int(record["pseudo_expert"]["n"])].append(record)
     lines = [
         "| task | N | expert accuracy (paper) | method | n | success (%) | paper (%) |",
         "|---|---:|---|---|---:|---:|---:|",
     ]
     pairs: list[Paired] = []
-    for (task, n), group in sorted(groups.items()):
+    for (setting, n), group in sorted(groups.items()):
+        task = group[0]["task"]
         measured = float(group[0]["pseudo_expert"]["expert_accuracy"])
         reference = paper.get("expert_accuracy", {}).get(task, {}).get(f"n{n}")
         accuracy = f"{100 * measured:.1f}%" + ("" if reference is None else f" ({reference:.1f}%)")
@@ -250,10 +266,10 @@ def mixed_table(records: list[dict]) -> str:
             reported = paper.get(task, {}).get(f"n{n}", {}).get(algo)
             ref = "–" if reported is None else f"{reported[0]:.1f} ± {reported[1]:.1f}"
             lines.append(
-                f"| {task} | {n} | {accuracy} | {algo} | {len(values)} | "
+                f"| {setting} | {n} | {accuracy} | {algo} | {len(values)} | "
                 f"{np.mean(values):.1f} ± {np.std(values):.1f} | {ref} |"
             )
-        pairs += [dataclasses.replace(p, task=f"{task} N={n}") for p in paired(group)]
+        pairs += [dataclasses.replace(p, task=f"{setting} N={n}") for p in paired(group)]
     text = "\n".join(lines) + "\n"
     if pairs:
         text += (

@@ -277,13 +277,23 @@ class Job:
     relabelled with it (:func:`ensure_relabelled`); the same observations and actions."""
 
     def dataset_id(self, kind: str) -> str:
-        """The id of the job's ``expert`` or ``general`` dataset (its label rule's)."""
+        """The id of the job's ``expert`` or ``general`` dataset (its label rule's; D_G with
+        :attr:`general_tag`'s ``-<tag>``)."""
         from lcgym.data.relabel import rule_dataset_id
+        from lcgym.data.subset import tagged_id
 
-        return rule_dataset_id(get_task(self.task).dataset_id(kind), self.label_rule)
+        dataset_id = rule_dataset_id(get_task(self.task).dataset_id(kind), self.label_rule)
+        if kind == "general" and self.general_tag:
+            return tagged_id(dataset_id, self.general_tag)
+        return dataset_id
 
     eval_workers: int = 1
     """Processes each evaluation's episodes spread over (a run mechanic: the same records)."""
+    general_tag: str = ""
+    """Non-empty: D_G is the task's ``general-<tag>-v<N>`` (e.g. a behaviour subset written by
+    ``lcgym subset --tag``) for the critics, the policy and its partitions; D_E unchanged."""
+    pseudo_expert_span: str = "episode"
+    """How a pseudo-expert run reaches (:data:`lcgym.data.pseudo_expert.SPANS`)."""
 
     @property
     def record_path(self) -> Path:
@@ -291,16 +301,23 @@ class Job:
         folder = Path(self.out) / "records" / name / self.task / self.algo
         if self.expert_fraction < 1.0:  # kept apart from the main table's records
             folder = folder / f"expert{self.expert_fraction:g}"
+        if self.general_tag:
+            folder = folder / f"{GENERAL_FOLDER}{self.general_tag}"
         if self.pseudo_expert:
-            folder = folder / f"{PSEUDO_EXPERT_FOLDER}{self.pseudo_expert}"
+            span = "" if self.pseudo_expert_span == "episode" else f"{self.pseudo_expert_span}-"
+            folder = folder / f"{PSEUDO_EXPERT_PREFIX}{span}n{self.pseudo_expert}"
         if self.label_rule != "paper":
             folder = folder / f"{RULE_FOLDER}{self.label_rule}"
         return folder / f"seed{self.seed}.json"
 
 
-PSEUDO_EXPERT_FOLDER = "pseudo-expert-n"
-"""Records of pseudo-expert runs lie in ``<algo>/pseudo-expert-n<N>/`` (apart from the main
-table's, as the data-scarcity runs' ``<algo>/expert<f>/``)."""
+PSEUDO_EXPERT_PREFIX = "pseudo-expert-"
+"""Records of pseudo-expert runs lie in ``<algo>/pseudo-expert-n<N>/`` (span ``stream``:
+``pseudo-expert-stream-n<N>/``), apart from the main table's, as the data-scarcity runs'
+``<algo>/expert<f>/``."""
+
+GENERAL_FOLDER = "general-"
+"""Records of runs on a tagged D_G (:attr:`Job.general_tag`) lie in ``<algo>/general-<tag>/``."""
 
 RULE_FOLDER = "rule-"
 """Records of runs on another label rule's datasets lie in ``.../rule-<name>/``."""
@@ -340,26 +357,46 @@ def ensure_relabelled(task: str, rule: str, root: str | None) -> dict[str, str]:
     return ids
 
 
-def ensure_pseudo_expert(task: str, n: int, root: str | None, source: str | None = None) -> str:
-    """The id of the pseudo-expert partition of N of the task's D_G (or ``source``) under ``root``
-    (:func:`lcgym.data.pseudo_expert_id`), written from D_G if missing (deterministic: the
-    same D_G gives the same partition). One found must come from the D_G there now (its
-    recorded source checksum), else ValueError."""
+def ensure_tagged(task: str, tag: str, root: str | None) -> str:
+    """The id of the task's tagged D_G ``general-<tag>-v<N>`` (:attr:`Job.general_tag`); it
+    must exist under ``root`` (FileNotFoundError saying how to write one)."""
+    from lcgym.data import datasets_root
+    from lcgym.data.subset import tagged_id
+
+    general = get_task(task).dataset_id("general")
+    target = tagged_id(general, tag)
+    if not (datasets_root(root) / target).exists():
+        raise FileNotFoundError(
+            f"no {target} under {datasets_root(root)}: write it first, e.g. `lcgym subset "
+            f"{general} --behaviours <names> --tag {tag} --root <root>`"
+        )
+    return target
+
+
+def ensure_pseudo_expert(
+    task: str, n: int, root: str | None, source: str | None = None, span: str = "episode"
+) -> str:
+    """The id of the pseudo-expert partition of N (runs of ``span``) of the task's D_G (or
+    ``source``) under ``root`` (:func:`lcgym.data.pseudo_expert_id`), written from D_G if
+    missing (deterministic: the same D_G gives the same partition). One found must come from
+    the D_G there now (its recorded source checksum) under that span, else ValueError."""
     from lcgym.data import datasets_root, pseudo_expert_dataset, pseudo_expert_id
     from lcgym.data.verify import dataset_checksum, read_metadata
 
     base = datasets_root(root)
     source = source or get_task(task).dataset_id("general")
-    target = pseudo_expert_id(source, n)
+    target = pseudo_expert_id(source, n, span)
     if not (base / target).exists():
         try:
-            pseudo_expert_dataset(source, n, target, base)
+            pseudo_expert_dataset(source, n, target, base, span)
         except FileExistsError:  # another run wrote it meanwhile
             pass
     block = read_metadata(target, base).get("lcgym", {})
-    if block.get("n") != n or block.get("source_content_sha256") != dataset_checksum(source, base):
+    recorded = (block.get("n"), block.get("span", "episode"), block.get("source_content_sha256"))
+    if recorded != (n, span, dataset_checksum(source, base)):
         raise ValueError(
-            f"{target} under {base} is not the partition of N = {n} of the {source} there now; "
+            f"{target} under {base} is not the {span} partition of N = {n} of the {source} "
+            "there now; "
             "remove it and rerun to rebuild it"
         )
     return target
@@ -687,7 +724,9 @@ def dataset_changes(record: dict[str, Any], job: Job) -> list[str]:
     wanted = {kind: job.dataset_id(kind) for kind in ("expert", "general")}
     recorded = {kind: entry["id"] for kind, entry in (record.get("datasets") or {}).items()}
     if job.pseudo_expert:
-        wanted["pseudo_expert"] = pseudo_expert_id(wanted["general"], job.pseudo_expert)
+        wanted["pseudo_expert"] = pseudo_expert_id(
+            wanted["general"], job.pseudo_expert, job.pseudo_expert_span
+        )
         if record.get("pseudo_expert"):
             recorded["pseudo_expert"] = record["pseudo_expert"]["id"]
     return [
@@ -730,7 +769,7 @@ def run_job(job: Job) -> dict[str, Any]:
     partition = None
     if job.pseudo_expert:
         partition = ensure_pseudo_expert(
-            job.task, job.pseudo_expert, job.root, job.dataset_id("general")
+            job.task, job.pseudo_expert, job.root, job.dataset_id("general"), job.pseudo_expert_span
         )
         policy_expert = load_task_data(job.task, root=job.root, dataset_id=partition)
     else:
@@ -789,6 +828,7 @@ def run_job(job: Job) -> dict[str, Any]:
         block = read_metadata(partition, base)["lcgym"]
         pseudo_expert = {
             "n": job.pseudo_expert,
+            "span": job.pseudo_expert_span,
             "id": partition,
             "content_sha256": dataset_checksum(partition, base),
             **{k: block["partition"][k] for k in ("expert_accuracy", "kept_steps", "runs")},
@@ -845,6 +885,8 @@ def make_jobs(
     pseudo_experts: Sequence[int] = (),
     label_rule: str = "paper",
     eval_workers: int = 1,
+    general_tag: str = "",
+    pseudo_expert_span: str = "episode",
 ) -> list[Job]:
     """Seed-major job list; runs whose record exists are dropped, after checking that the
     record's config is the one the protocol gives now (:class:`StaleRecordError` if not).
@@ -857,16 +899,27 @@ def make_jobs(
     ``label_rule``: every run trains on the tasks' datasets relabelled with that rule
     (:attr:`Job.label_rule`); each task must offer it.
     ``eval_workers``: processes per run's evaluations (:attr:`Job.eval_workers`).
+    ``general_tag``: D_G is the tasks' ``general-<tag>`` dataset (:attr:`Job.general_tag`;
+    with the paper's label rule only). ``pseudo_expert_span``: how the partitions' runs reach
+    (:attr:`Job.pseudo_expert_span`).
     """
     if eval_workers < 1:
         raise ValueError(f"evaluation workers must be at least 1, got {eval_workers}")
     for fraction in expert_fractions:
         if not 0.0 < fraction <= 1.0:
             raise ValueError(f"expert fractions must be in (0, 1], got {fraction}")
-    from lcgym.data.pseudo_expert import check_n
+    from lcgym.data.pseudo_expert import check_n, check_span
+    from lcgym.data.subset import tagged_id
 
     for n in pseudo_experts:
         check_n(n)
+    check_span(pseudo_expert_span)
+    if pseudo_expert_span != "episode" and not pseudo_experts:
+        raise ValueError("a pseudo-expert span needs pseudo-expert runs (--pseudo-expert N)")
+    if general_tag:
+        tagged_id("x-v1", general_tag)  # a bad tag is a ValueError naming it
+        if label_rule != "paper":
+            raise ValueError("a tagged D_G takes the paper's label rule (relabel it first)")
     if pseudo_experts and tuple(expert_fractions) != (1.0,):
         raise ValueError("pseudo-expert runs take all of their partition: no expert fractions")
     partitions = [(1.0, n) for n in pseudo_experts] or [(f, 0) for f in expert_fractions]
@@ -891,6 +944,8 @@ def make_jobs(
             n,
             label_rule=label_rule,
             eval_workers=eval_workers,
+            general_tag=general_tag,
+            pseudo_expert_span=pseudo_expert_span,
         )
         for s in seeds
         for f, n in partitions
