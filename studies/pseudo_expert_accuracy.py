@@ -4,7 +4,8 @@
         lcgym/boxclose/general-v2 lcgym/boxclose/general-strict-v2 lcgym/sweep/general-v2
 
 One line per dataset: the share of expert steps in it (the base rate) and, per N, the expert
-accuracy of the partition (`lcgym pseudo-expert SRC --n N` keeps the same runs) and its steps.
+accuracy of the partition (`lcgym pseudo-expert SRC --n N` keeps the same runs; ``--span
+stream``: runs across episodes, as `lcgym pseudo-expert --span stream`) and its steps.
 With ``--by-behaviour``, a table per dataset of which behaviours fill each partition: their
 share of its steps, their runs and how many of those runs come from an episode that succeeded;
 then per N the mean run length, the RMS of a − π_E(s) over the kept steps (the stored
@@ -91,13 +92,16 @@ def main() -> None:
     parser.add_argument("--n", default="2,3,5,10", help="comma list of N")
     parser.add_argument("--by-behaviour", action="store_true", help="which behaviours fill them")
     parser.add_argument("--at-target", type=float, help="hovering radius (m), Meta-World")
+    parser.add_argument(
+        "--span", default="episode", help="runs within episodes, or 'stream': across them"
+    )
     args = parser.parse_args()
     ns = [int(n) for n in args.n.split(",")]
     root = datasets_root(args.root)
     for dataset_id in args.datasets:
         task = get_task(dataset_id.split("/")[1])
         _, episodes, _ = read_episodes(dataset_id, root)
-        partitions = {n: pseudo_expert_partition(task, episodes, n) for n in ns}
+        partitions = {n: pseudo_expert_partition(task, episodes, n, args.span) for n in ns}
         stats = [stat for _, _, stat in partitions.values()]
         cells = "; ".join(
             f"N={s.n} {100 * s.expert_accuracy:.1f}% of {s.kept_steps} steps" for s in stats

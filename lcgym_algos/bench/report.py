@@ -232,9 +232,10 @@ def load_mixed_records(out: str | Path, protocol: str) -> list[dict]:
 def mixed_setting(record: dict) -> str:
     """The task of a pseudo-expert record, with its D_G and span where they are not the
     task's D_G and runs within episodes: ``boxclose (general-coarse-v2, stream runs)``."""
-    general = record["datasets"]["general"]["id"]
+    general = (record.get("datasets") or {}).get("general", {}).get("id")
     span = record["pseudo_expert"].get("span", "episode")
-    notes = [] if general == get_task(record["task"]).dataset_id("general") else [general]
+    default = get_task(record["task"]).dataset_id("general")
+    notes = [general] if general not in (None, default) else []
     notes += [] if span == "episode" else [f"{span} runs"]
     return record["task"] + (f" ({', '.join(notes)})" if notes else "")
 

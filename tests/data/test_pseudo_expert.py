@@ -15,7 +15,7 @@ from lcgym.data import (
     pseudo_expert_id,
     pseudo_expert_partition,
 )
-from lcgym.data.pseudo_expert import cut
+from lcgym.data.pseudo_expert import Run, cut, stream_runs
 from lcgym.data.verify import CHECKSUM_KEY, content_checksum, read_episodes
 from tests.data.test_collect import GENERAL_ID, tiny
 
@@ -80,6 +80,24 @@ def test_expert_accuracy_is_the_share_of_kept_steps_from_expert_episodes():
     np.testing.assert_array_equal(cut(episodes[0], 0, 3).actions, episodes[0].actions)
 
 
+def test_stream_runs_go_on_across_episode_ends_and_are_cut_into_one_piece_per_episode():
+    flags = [[1, 1, 0, 1, 1], [1, 1, 1], [0, 1], [1, 1, 0]]
+    good = [np.array(f, dtype=bool) for f in flags]
+    # the stream 1 1 0 [1 1 | 1 1 1 | 0] [1 | 1 1] 0: runs of 5 and 3 reach over episode ends
+    assert stream_runs(good, 3) == [Run(0, 3, 2), Run(1, 0, 3), Run(2, 1, 1), Run(3, 0, 2)]
+    assert stream_runs(good, 4) == [Run(0, 3, 2), Run(1, 0, 3)]
+    assert stream_runs(good, 2)[0] == Run(0, 0, 2) and stream_runs(good, 6) == []
+    episodes = [episode(f, expert=i == 1, seed=i) for i, f in enumerate(flags)]
+    kept, runs, stats = pseudo_expert_partition("boxclose", episodes, 4, span="stream")
+    assert runs == stream_runs(good, 4) and [e.steps for e in kept] == [2, 3]
+    assert (stats.kept_steps, stats.kept_expert_steps, stats.runs) == (5, 3, 2)
+    # within episodes no run of 4 exists; pieces keep their source's seed and end truncated
+    assert pseudo_expert_partition("boxclose", episodes, 4)[2].kept_steps == 0
+    assert [e.seed for e in kept] == [0, 1] and kept[0].truncations.tolist() == [False, True]
+    with pytest.raises(ValueError, match="span must be one of episode, stream"):
+        pseudo_expert_partition("boxclose", episodes, 2, span="bogus")
+
+
 def test_behaviour_composition_counts_kept_steps_runs_and_runs_from_successes():
     won = episode([1, 1, 0, 1, 1, 1], expert=False, seed=2)
     won.infos["success"][-1] = True
@@ -99,6 +117,10 @@ def test_default_ids_name_n_where_the_source_says_general():
     )
     assert (
         pseudo_expert_id("lcgym/sweep/combined-v2", 3) == "lcgym/sweep/pseudo-expert-n3-combined-v2"
+    )
+    assert (
+        pseudo_expert_id("lcgym/boxclose/general-coarse-v2", 2, span="stream")
+        == "lcgym/boxclose/pseudo-expert-stream-n2-coarse-v2"
     )
 
 
@@ -127,6 +149,13 @@ def test_the_written_partition_loads_with_its_rule_source_and_expert_accuracy(mi
     assert f"{100 * stats.expert_accuracy:.1f}%" in text and "base rate" in text
     assert "expert accuracy" in dataset.storage.metadata["description"]
     assert all(e.infos["critique_codes"][1:, 1].min() == 1 for e in episodes)  # all good <A>
+    assert block["span"] == "episode"
+    argv = ["pseudo-expert", GENERAL_ID, "--n", "2", "--span", "stream", "--root", str(minari_root)]
+    assert main(argv) == 0
+    stream = minari.load_dataset(pseudo_expert_id(GENERAL_ID, 2, "stream")).storage.metadata
+    _, _, stats = pseudo_expert_partition("boxclose", source, 2, span="stream")
+    assert stream["lcgym"]["span"] == "stream" and "crosses episode ends" in stream["lcgym"]["rule"]
+    assert stream["lcgym"]["partition"] == stats.to_dict()
 
 
 def test_bad_input_is_one_line_and_exit_code_2(minari_root, capsys):
@@ -137,6 +166,7 @@ def test_bad_input_is_one_line_and_exit_code_2(minari_root, capsys):
         (["pseudo-expert", GENERAL_ID, "--n", "0"], "must be a whole number ≥ 1"),
         (["pseudo-expert", GENERAL_ID, "--n", "1000"], "no step of"),
         (["pseudo-expert", GENERAL_ID, "--n", "2", "--to", GENERAL_ID], "must differ"),
+        (["pseudo-expert", GENERAL_ID, "--n", "2", "--span", "runs"], "span must be one of"),
     ]
     for argv, message in cases:
         with pytest.raises(SystemExit) as exit_info:

@@ -817,6 +817,52 @@ def test_pseudo_expert_runs_keep_their_records_apart_and_share_the_critic_cache(
     assert exit_info.value.code == 2 and "no pseudo-expert records" in capsys.readouterr().err
 
 
+def test_runs_on_a_tagged_d_g_with_stream_runs_use_its_partition_critics_and_folders(
+    tiny_root, tmp_path, protocol_file, capsys
+):
+    from lcgym.data import pseudo_expert_id
+    from lcgym.data.subset import subset_dataset
+    from lcgym.data.verify import read_metadata
+    from lcgym_algos.bench.report import load_mixed_records
+
+    out, protocol = str(tmp_path / "bench"), str(protocol_file)
+    general = get_task("boxclose").dataset_id("general")
+    argv = (["boxclose"], ["lc-bc-reward"], [0], protocol, out, str(tiny_root))
+    for kwargs, message in [
+        ({"pseudo_expert_span": "stream"}, "needs pseudo-expert runs"),
+        ({"pseudo_experts": [2], "pseudo_expert_span": "all"}, "span must be one of"),
+        ({"pseudo_experts": [2], "general_tag": "a b"}, "tag"),
+        ({"pseudo_experts": [2], "general_tag": "x", "label_rule": "strict"}, "paper's label"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            make_jobs(*argv, **kwargs)
+    bench = ["run", "--protocol", protocol, "--tasks", "boxclose", "--algos", "bc", "--out", out]
+    bench += ["--root", str(tiny_root), "--pseudo-expert", "2", "--general-tag", "nosuch"]
+    with pytest.raises(SystemExit) as exit_info:
+        bench_main(bench)
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "general-nosuch-v2" in err and "lcgym subset" in err
+    names = read_metadata(general, tiny_root)["lcgym"]["behaviours"]
+    subset_dataset(general, [names[0], names[-1]], general.replace("-v", "-ends-v"), tiny_root)
+    (default,) = make_jobs(*argv, pseudo_experts=[2])
+    (job,) = make_jobs(*argv, pseudo_experts=[2], general_tag="ends", pseudo_expert_span="stream")
+    assert job.dataset_id("general") == general.replace("-v", "-ends-v")
+    assert job.dataset_id("expert") == default.dataset_id("expert")
+    assert job.record_path.parts[-3:] == ("general-ends", "pseudo-expert-stream-n2", "seed0.json")
+    (first,), (record,) = run_local([default], workers=1), run_local([job], workers=1)
+    partition = pseudo_expert_id(job.dataset_id("general"), 2, "stream")
+    assert record["pseudo_expert"] == {**record["pseudo_expert"], "id": partition, "span": "stream"}
+    assert record["datasets"]["general"]["id"] == job.dataset_id("general")
+    assert read_metadata(partition, tiny_root)["lcgym"]["source"] == job.dataset_id("general")
+    assert record["critic"]["file"] != first["critic"]["file"]  # its own D_G, its own critic
+    assert not make_jobs(*argv, pseudo_experts=[2], general_tag="ends", pseudo_expert_span="stream")
+    assert len(load_mixed_records(out, protocol)) == 2
+    assert bench_main(["table", "--kind", "mixed", "--protocol", protocol, "--out", out]) == 0
+    text = capsys.readouterr().out
+    assert f"| boxclose ({job.dataset_id('general')}, stream runs) | 2 |" in text
+    assert "| boxclose | 2 |" in text
+
+
 def test_the_mixed_table_pairs_within_each_task_and_n_beside_the_paper():
     from lcgym_algos.bench.report import mixed_table, select_kind
 
