@@ -235,7 +235,7 @@ def mixed_setting(record: dict) -> str:
     general = (record.get("datasets") or {}).get("general", {}).get("id")
     span = record["pseudo_expert"].get("span", "episode")
     default = get_task(record["task"]).dataset_id("general")
-    notes = [general] if general not in (None, default) else []
+    notes = [general.rpartition("/")[2]] if general not in (None, default) else []
     notes += [] if span == "episode" else [f"{span} runs"]
     return record["task"] + (f" ({', '.join(notes)})" if notes else "")
 
@@ -289,13 +289,14 @@ def mixed_table(records: list[dict]) -> str:
 
 
 def shared_critics(records: list[dict]) -> str:
-    """Which critic cache entries the records used, per (task, learner), with the N they
+    """Which critic cache entries the records used, per (setting, learner), with the N they
     served: one entry per learner means the critic trained once on D_G for every N."""
     used: dict[tuple[str, str], dict[str, set[int]]] = defaultdict(lambda: defaultdict(set))
     for record in records:
         if record.get("critic"):
             entry = Path(record["critic"]["file"]).stem
-            used[record["task"], record["algo"]][entry].add(int(record["pseudo_expert"]["n"]))
+            setting = mixed_setting(record)
+            used[setting, record["algo"]][entry].add(int(record["pseudo_expert"]["n"]))
     if not used:
         return ""
     lines = ["\nCritic cache entries (trained on D_G, which does not change with N):\n"]

@@ -859,7 +859,8 @@ def test_runs_on_a_tagged_d_g_with_stream_runs_use_its_partition_critics_and_fol
     assert len(load_mixed_records(out, protocol)) == 2
     assert bench_main(["table", "--kind", "mixed", "--protocol", protocol, "--out", out]) == 0
     text = capsys.readouterr().out
-    assert f"| boxclose ({job.dataset_id('general')}, stream runs) | 2 |" in text
+    assert "| boxclose (general-ends-v2, stream runs) | 2 |" in text
+    assert "- boxclose (general-ends-v2, stream runs) lc-bc-reward: `reward-" in text
     assert "| boxclose | 2 |" in text
 
 
