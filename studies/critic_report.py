@@ -52,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="recompute the report of a cached critic (printed, not stored: records keep theirs)",
     )
+    parser.add_argument(
+        "--general-tag", default="", help="D_G is the task's general-TAG-vN (`lcgym subset`)"
+    )
     parser.add_argument("overrides", nargs="*", help="critic.<field>=<value> overrides")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -73,13 +76,17 @@ def main(argv: list[str] | None = None) -> int:
     protocol = load_protocol(args.protocol)
     extra = parse_overrides(args.overrides)
     expert = load_task_data(task, "expert", args.root)
-    general = load_task_data(task, "general", args.root)
+    job_of = {"general_tag": args.general_tag}
+    general_id = Job(task.name, "bc", 0, args.protocol, "unused", **job_of).dataset_id("general")
+    general = load_task_data(task, root=args.root, dataset_id=general_id)
     sections = []
     for kind in args.kinds.split(","):
         algo = KIND_ALGO[kind]
         overrides = {**protocol.overrides(algo, task.name), **extra}
         config = make_config(algo, task=task.name, **overrides).critic
-        job = Job(task.name, algo, 0, args.protocol, "unused", args.root, (), args.critics)
+        job = Job(
+            task.name, algo, 0, args.protocol, "unused", args.root, (), args.critics, **job_of
+        )
         started = time.perf_counter()
         critic, path, reused, report = shared_critic(job, config, expert, general, "cpu")
         if args.fresh:  # the same generator as the stored report's
