@@ -88,6 +88,8 @@ STUDY_PAGES = [
                       "parts-TM,parts-AM"]),
     ("mixed_quality.md", ["-m", "lcgym.cli", "bench", "table", "--protocol", "cpu-v2",
                           "--kind", "mixed", "--out", "docs/results/mixed"]),
+    ("mixed_quality.md", ["-m", "lcgym.cli", "bench", "table", "--protocol", "cpu-v2",
+                          "--kind", "mixed", "--out", "docs/results/mixed_coarse"]),
     ("lambda_mixed.md", ["studies/lambda_grid.py", "--table-only", "--protocol", "cpu-v2",
                          "--tasks", "boxclose", "--algos", "lc-bc-classifier,lc-bc-reward,lc-bc",
                          "--weights", "0.0001,0.001,0.01,0.1,1", "--pseudo-expert", "10",
