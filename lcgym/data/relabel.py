@@ -91,12 +91,9 @@ def rule_dataset_id(dataset_id: str, rule: str) -> str:
     """The id of ``dataset_id`` relabelled with label ``rule``: ``-<rule>`` before the version
     (``lcgym/boxclose/general-v2`` → ``lcgym/boxclose/general-strict-v2``); the paper's rule
     keeps the id."""
-    if rule == PAPER_RULE:
-        return dataset_id
-    stem, dash, version = dataset_id.rpartition("-")
-    if not (dash and version.startswith("v") and version[1:].isdigit()):
-        raise ValueError(f"dataset id {dataset_id!r} does not end in -v<N>")
-    return f"{stem}-{rule}-{version}"
+    from lcgym.data.subset import tagged_id
+
+    return dataset_id if rule == PAPER_RULE else tagged_id(dataset_id, rule)
 
 
 def relabel_dataset(

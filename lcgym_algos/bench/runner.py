@@ -396,8 +396,7 @@ def ensure_pseudo_expert(
     if recorded != (n, span, dataset_checksum(source, base)):
         raise ValueError(
             f"{target} under {base} is not the {span} partition of N = {n} of the {source} "
-            "there now; "
-            "remove it and rerun to rebuild it"
+            "there now; remove it and rerun to rebuild it"
         )
     return target
 
